@@ -1,0 +1,1 @@
+"""Baseline controllers: the paper's game-theoretic decisions and simple references."""

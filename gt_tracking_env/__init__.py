@@ -1,0 +1,27 @@
+"""gt-tracking-env: multi-robot target tracking among obstacles (Inujima et al., 2014).
+
+    import gt_tracking_env
+    env = gt_tracking_env.parallel_env()          # paper scenario, 3 robots
+    obs, infos = env.reset(seed=0)
+
+Registered with PettingZoo as ``gt_tracking/TargetTracking-v0`` (parallel and AEC).
+"""
+
+from pettingzoo import register as _register
+
+from . import model
+from .env import TargetTrackingEnv, env, parallel_env
+from .model import GameState, cost_tensor
+from .observations import ObservationLayout, StateLayout
+from .params import Params
+
+__version__ = "0.1.0"
+ENV_ID = "gt_tracking/TargetTracking-v0"
+
+__all__ = [
+    "ENV_ID", "GameState", "ObservationLayout", "Params", "StateLayout", "TargetTrackingEnv",
+    "cost_tensor", "env", "model", "parallel_env",
+]
+
+_register("parallel", ENV_ID, entry_point="gt_tracking_env.env:parallel_env")
+_register("aec", ENV_ID, entry_point="gt_tracking_env.env:env")

@@ -1,0 +1,417 @@
+"""The PettingZoo API: a thin `ParallelEnv` over scenario data, physics and the model."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle, seeding
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import parallel_to_aec
+
+from . import model
+from .model import GameState
+from .observations import ObservationLayout, StateLayout, build_observations, build_state
+from .params import Params
+from .physics import CONTACT_KINDS, World
+from .scenarios import ARENA_MARGIN, Scenario, initial_poses, paper_scenario, random_scenario
+
+SCENARIOS = ("paper", "random")
+MAX_ROBOTS = 16
+#: Largest |coordinate| a random scenario can reach from its origin: 4 legs of at most 4 m,
+#: obstacles up to 1.2 m beside them, plus the arena margin [m].
+RANDOM_EXTENT = 4 * 4.0 + 1.2 + ARENA_MARGIN
+COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
+
+
+def _check_int(key: str, value: Any, low: int, high: int | None = None) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{key} must be an integer, got {value!r}")
+    if value < low or (high is not None and value > high):
+        bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
+        raise ValueError(f"{key} must be {bound}, got {value!r}")
+    return int(value)
+
+
+def _check_action(agent: str, action: Any) -> int:
+    """An action is an integer (Python or numpy, or a 0-d integer array) in {0, 1, 2}."""
+    value = action
+    if isinstance(value, np.ndarray) and value.shape == () and np.issubdtype(value.dtype, np.integer):
+        value = value.item()
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(
+            f"action for {agent!r} must be an integer in {{0, 1, 2}}, got {action!r} "
+            f"({type(action).__name__})"
+        )
+    if not 0 <= value <= 2:
+        raise ValueError(f"action for {agent!r} must be in {{0, 1, 2}}, got {action!r}")
+    return int(value)
+
+
+class TargetTrackingEnv(ParallelEnv, EzPickle):
+    """A team of cylindrical robots tracks a moving target robot among obstacles.
+
+    ## Description
+    The multi-robot target-tracking task of Inujima, Nakano and Hosokawa (2014), "Multi-Robot
+    Coordination Using Switching of Methods for Deriving Equilibrium in Game Theory". N
+    unicycle robots (discs of radius Dr = 0.09 m) follow a target robot that drives at
+    vg = 0.017 m/s along a polyline route, keeping a formation around it while avoiding each
+    other, the target and static disc obstacles (radius 0.10 m). Physics is pymunk: contacts
+    are real and counted. Each control period dt = 0.1 s, a command computed at t_n acts only
+    from t_n + T0 (T0 = 0.05 s); before that the previous command still acts. The model and
+    every resolved gap of the paper are specified in SPEC.md; the equations live in
+    `gt_tracking_env.model`.
+
+    ## Action space
+    `Discrete(3)` per robot: d ∈ {0, 1, 2} selects the turn rate ω ∈ (−π/6, 0, +π/6) rad/s
+    (Eq. 8). The translational speed is not chosen: Eq. 9 derives it from the distance to
+    the predicted target (it is in the observation as `speed`).
+
+    ## Observation space
+    A float32 `Box` of size `7 + 8 + 2(N−1) + 3K` per robot, egocentric (x along the robot's
+    heading), distances in metres; see `ObservationLayout` (named slices in
+    `env.observation_layout.slices`): heading (cos, sin), previous command (v/vmax, ω/(π/6)),
+    this step's speed (v/vmax), target, predicted target, own formation slot, team centre,
+    other robots, and the K nearest obstacles as (x, y, present) padded with zeros. Bounds
+    are finite: the arena is walled, so no relative position exceeds `distance_bound`.
+    `state()` gives a world-frame vector for centralised critics (`StateLayout`).
+
+    ## Rewards
+    `reward_i = −I_i` on the realised state after the step (Eqs. 14-18 with the real
+    positions of robots, target and team centre, and the slot about the real target along its
+    route heading): `I_i = K1·I1 + K2·I2 + K3·I3 + K4·I4` for collision avoidance, team
+    cohesion, target following and formation. `infos[agent]` has `cost`, the four terms
+    (`cost_terms`), `collisions` this step by kind (robot, target, obstacle, wall),
+    `distance_to_target` [m] and `TimeLimit.truncated`.
+
+    ## Starting state
+    The target at its route's first point heading along the first leg; robots in their
+    formation slots facing the same way, jittered by uniform noise of ±`init_noise` m per
+    coordinate (seeded by `reset`). Previous positions equal current ones and the previous
+    command is (0, 0). `scenario="random"` draws a new route and obstacles at every reset.
+
+    ## Episode end
+    Termination when the target reaches the end of its route (paper scenario: 5,501 steps);
+    truncation after `max_cycles` steps. All agents finish together and leave `env.agents`.
+
+    ## Arguments
+    `scenario` ("paper" | "random"), `n_robots` (1-16, default 3), `n_obstacles` (random
+    scenario only, default 2), `max_cycles` (default 6000), `render_mode` (None | "human" |
+    "rgb_array"), `init_noise` (m, >= 0, default 0), `params` (a `Params` or a dict of its
+    fields; defaults are Table 1), `formation` (None: regular N-gon of radius 0.78 m; a number:
+    N-gon of that radius; or an (N, 2) array of offsets in the target's frame), `substeps`
+    (physics substeps per dt, default 10), `obs_obstacles` (K, default 4).
+    """
+
+    metadata = {
+        "render_modes": ["human", "rgb_array"],
+        "name": "target_tracking_v0",
+        "is_parallelizable": True,
+        "render_fps": 30,
+    }
+
+    def __init__(
+        self,
+        scenario: str = "paper",
+        n_robots: int = 3,
+        n_obstacles: int | None = None,
+        max_cycles: int = 6000,
+        render_mode: str | None = None,
+        init_noise: float = 0.0,
+        params: Params | Mapping[str, Any] | None = None,
+        formation: float | np.ndarray | None = None,
+        substeps: int = 10,
+        obs_obstacles: int = 4,
+    ) -> None:
+        EzPickle.__init__(
+            self, scenario=scenario, n_robots=n_robots, n_obstacles=n_obstacles,
+            max_cycles=max_cycles, render_mode=render_mode, init_noise=init_noise,
+            params=params, formation=formation, substeps=substeps, obs_obstacles=obs_obstacles,
+        )
+        if scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {SCENARIOS}, got {scenario!r}")
+        self.scenario_name = scenario
+        self.n_robots = _check_int("n_robots", n_robots, 1, MAX_ROBOTS)
+        if scenario == "paper":
+            if n_obstacles not in (None, 2):
+                raise ValueError(f"n_obstacles is fixed at 2 for the paper scenario, got {n_obstacles!r}")
+            self.n_obstacles = 2
+        else:
+            self.n_obstacles = _check_int("n_obstacles", 2 if n_obstacles is None else n_obstacles, 0, 32)
+        self.max_cycles = _check_int("max_cycles", max_cycles, 1)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.init_noise = self._check_noise(init_noise)
+        if params is None:
+            params = Params()
+        elif isinstance(params, Mapping):
+            unknown = set(params) - set(Params.__dataclass_fields__)
+            if unknown:
+                raise ValueError(
+                    f"params has unknown fields {sorted(unknown)}; expected some of "
+                    f"{list(Params.__dataclass_fields__)}"
+                )
+            params = Params(**params)
+        elif not isinstance(params, Params):
+            raise ValueError(f"params must be a Params, a dict of its fields or None, got {params!r}")
+        params.check_robots(self.n_robots)
+        self.params = params
+        self.formation_offsets = self._make_formation(formation)
+        self.substeps = _check_int("substeps", substeps, 2 if params.T0 > 0 else 1)
+        self.obs_obstacles = _check_int("obs_obstacles", obs_obstacles, 0, 32)
+
+        self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.iref3 = params.iref3(self.n_robots)
+        self.weights = params.weights(self.n_robots)
+
+        # Every point the env reports lies within this box, so the spaces' bounds are finite.
+        reach = float(np.max(np.linalg.norm(self.formation_offsets, axis=1))) + 2 * params.vg * params.dt + 0.5
+        if scenario == "paper":
+            arena = paper_scenario().arena
+            extent = max(abs(c) for c in arena) + reach
+        else:
+            extent = RANDOM_EXTENT + reach
+        self.coordinate_bound = float(math.ceil(extent))
+        self.distance_bound = 2.0 * self.coordinate_bound
+        self.observation_layout = ObservationLayout(self.n_robots, self.obs_obstacles)
+        self.state_layout = StateLayout(self.n_robots, self.n_obstacles)
+        self.observation_spaces = {
+            a: self.observation_layout.space(self.distance_bound) for a in self.possible_agents
+        }
+        self.action_spaces = {a: spaces.Discrete(3) for a in self.possible_agents}
+        self.state_space = self.state_layout.space(self.coordinate_bound)
+
+        self.np_random, self.np_random_seed = seeding.np_random(None)
+        self._world: World | None = None
+        self._scenario: Scenario | None = None
+        self._renderer = None
+        self._step_count = 0
+        self._prev_positions: np.ndarray | None = None
+        self._prev_target: np.ndarray | None = None
+        self._state: GameState | None = None
+        self._estimates: model.Estimates | None = None
+
+    # --- configuration checks -----------------------------------------------------------
+
+    @staticmethod
+    def _check_noise(value: Any) -> float:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ValueError(f"init_noise must be a number of metres >= 0, got {value!r}")
+        if not math.isfinite(value) or value < 0 or value > 1.0:
+            raise ValueError(f"init_noise must be finite and in [0, 1] m, got {value!r}")
+        return float(value)
+
+    def _make_formation(self, formation: Any) -> np.ndarray:
+        if formation is None:
+            return model.polygon_formation(self.n_robots)
+        if isinstance(formation, (int, float, np.integer, np.floating)) and not isinstance(formation, bool):
+            if not math.isfinite(formation) or formation <= 0:
+                raise ValueError(f"formation radius must be finite and > 0, got {formation!r}")
+            return model.polygon_formation(self.n_robots, float(formation))
+        try:
+            offsets = np.array(formation, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"formation must be None, a radius or an (N, 2) array of offsets, got {formation!r}"
+            ) from None
+        if offsets.shape != (self.n_robots, 2) or not np.all(np.isfinite(offsets)):
+            raise ValueError(
+                f"formation offsets must be a finite array of shape ({self.n_robots}, 2), "
+                f"got shape {offsets.shape}"
+            )
+        return offsets
+
+    # --- PettingZoo API -----------------------------------------------------------------
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        self._agent_index(agent, self.possible_agents)
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        self._agent_index(agent, self.possible_agents)
+        return self.action_spaces[agent]
+
+    def _agent_index(self, agent: Any, allowed: list[str]) -> int:
+        if agent not in self._index or agent not in allowed:
+            raise ValueError(f"unknown agent {agent!r}; expected one of {allowed}")
+        return self._index[agent]
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        if seed is not None:
+            self.np_random, self.np_random_seed = seeding.np_random(seed)
+        init_noise = self.init_noise
+        if options:
+            unknown = set(options) - {"init_noise"}
+            if unknown:
+                raise ValueError(f"unknown reset options {sorted(unknown)}; expected some of ['init_noise']")
+            init_noise = self._check_noise(options.get("init_noise", init_noise))
+        if self.scenario_name == "paper":
+            scenario = paper_scenario()
+        else:
+            scenario = random_scenario(self.np_random, self.n_obstacles, keep_clear=self.formation_offsets)
+        positions, headings = initial_poses(
+            scenario, self.formation_offsets, self.params, self.np_random, init_noise
+        )
+        self._scenario = scenario
+        self._world = World(scenario, self.params, positions, headings, self.substeps)
+        self._prev_positions = positions.copy()
+        self._prev_target = self._world.target()
+        self._step_count = 0
+        self.agents = list(self.possible_agents)
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        state = self._snapshot()
+        observations = self._observations(state)
+        infos = {a: {} for a in self.agents}
+        if self.render_mode == "human":
+            self.render()
+        return observations, infos
+
+    def step(self, actions: Mapping[str, Any]):
+        if self._world is None:
+            raise RuntimeError("step() called before reset(); call env.reset() first")
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended; call env.reset() to start a new one")
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        unknown = [a for a in actions if a not in self.agents]
+        if unknown:
+            raise ValueError(f"unknown agent(s) {unknown!r} in actions; expected {self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"missing action(s) for {missing}; every agent in {self.agents} must act")
+        choice = np.array([_check_action(a, actions[a]) for a in self.possible_agents])
+
+        before = self._state
+        contacts = self._world.step(self._estimates.speed, model.OMEGAS[choice])
+        self._prev_positions = before.positions
+        self._prev_target = before.target
+        self._step_count += 1
+
+        state = self._snapshot()
+        terms = model.realised_cost_terms(state)
+        costs = model.weighted_cost(terms, self.weights)
+        terminated = self._world.target_finished
+        truncated = (not terminated) and self._step_count >= self.max_cycles
+        distance = np.linalg.norm(state.positions - state.target, axis=1)
+
+        observations = self._observations(state)
+        rewards, infos = {}, {}
+        for i, a in enumerate(self.possible_agents):
+            rewards[a] = float(-costs[i])
+            infos[a] = {
+                "cost": float(costs[i]),
+                "cost_terms": dict(zip(COST_TERM_NAMES, terms[i].tolist())),
+                "collisions": dict(zip(CONTACT_KINDS, contacts[i].tolist())),
+                "distance_to_target": float(distance[i]),
+                "TimeLimit.truncated": truncated,
+            }
+        terminations = dict.fromkeys(self.possible_agents, terminated)
+        truncations = dict.fromkeys(self.possible_agents, truncated)
+        if terminated or truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _observations(self, state: GameState) -> dict[str, np.ndarray]:
+        obs = build_observations(state, self.observation_layout, self._estimates)
+        return {a: obs[i] for i, a in enumerate(self.possible_agents)}
+
+    def state(self) -> np.ndarray:
+        self._require_reset("state")
+        return build_state(self.game_state())
+
+    def game_state(self) -> GameState:
+        """A frozen snapshot of what the robots know at t_n (SPEC's camera model)."""
+        self._require_reset("game_state")
+        assert self._state is not None
+        return self._state
+
+    def _snapshot(self) -> GameState:
+        """Read the world into a new `GameState` (cached until the next step)."""
+        world = self._world
+        assert world is not None
+        self._state = GameState(
+            positions=world.positions(),
+            prev_positions=self._prev_positions,
+            headings=world.headings,
+            prev_v=world.prev_v,
+            prev_omega=world.prev_omega,
+            target=world.target(),
+            prev_target=self._prev_target,
+            target_heading=world.target_heading(),
+            obstacles=world.obstacles,
+            params=self.params,
+            formation_offsets=self.formation_offsets,
+            iref3=self.iref3,
+        )
+        self._estimates = model.estimate(self._state)
+        return self._state
+
+    @property
+    def scenario(self) -> Scenario:
+        """The current episode's scenario (route, obstacles, arena)."""
+        self._require_reset("scenario")
+        assert self._scenario is not None
+        return self._scenario
+
+    @property
+    def step_count(self) -> int:
+        return self._step_count
+
+    def _require_reset(self, what: str) -> World:
+        if self._world is None:
+            raise RuntimeError(f"{what}() called before reset(); call env.reset() first")
+        return self._world
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        world = self._require_reset("render")
+        from .rendering import Frame, Renderer
+
+        if self._renderer is None:
+            s = self.scenario
+            self._renderer = Renderer(
+                s.route, s.obstacles, s.arena, self.params.Dr, self.params.obstacle_radius,
+                self.render_mode, self.metadata["render_fps"],
+            )
+        state = self.game_state()
+        frame = Frame(
+            positions=state.positions,
+            headings=world.headings,
+            target=state.target,
+            slots=model.realised_slots(state),
+            centre=model.team_centre(state.positions),
+        )
+        return self._renderer.draw(frame)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def parallel_env(**config: Any) -> TargetTrackingEnv:
+    """The native `ParallelEnv` (see `TargetTrackingEnv` for the config keys)."""
+    return TargetTrackingEnv(**config)
+
+
+def env(**config: Any):
+    """The AEC form (`parallel_to_aec`, which adds PettingZoo's order-enforcing wrapper)."""
+    return parallel_to_aec(parallel_env(**config))
