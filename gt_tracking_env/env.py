@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -71,7 +72,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     the predicted target (it is in the observation as `speed`).
 
     ## Observation space
-    A float32 `Box` of size `7 + 8 + 2(N−1) + 3K` per robot, egocentric (x along the robot's
+    A float32 `Box` of size `13 + 2(N−1) + 3K` per robot, egocentric (x along the robot's
     heading), distances in metres; see `ObservationLayout` (named slices in
     `env.observation_layout.slices`): heading (cos, sin), previous command (v/vmax, ω/(π/6)),
     this step's speed (v/vmax), target, predicted target, own formation slot, team centre,
@@ -163,6 +164,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         params.check_robots(self.n_robots)
         self.params = params
         self.formation_offsets = self._make_formation(formation)
+        self._check_formation()
         self.substeps = _check_int("substeps", substeps, 2 if params.T0 > 0 else 1)
         self.obs_obstacles = _check_int("obs_obstacles", obs_obstacles, 0, 32)
 
@@ -229,6 +231,17 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
             )
         return offsets
 
+    def _check_formation(self) -> None:
+        """Slots must leave the robots clear of each other and of the target."""
+        f = self.formation_offsets
+        gap = 2 * self.params.Dr + 1e-3
+        pair = np.linalg.norm(f[:, None] - f[None], axis=-1) + np.eye(len(f)) * 1e9
+        if pair.min() < gap or np.linalg.norm(f, axis=1).min() < gap:
+            raise ValueError(
+                f"formation offsets {np.round(f, 3).tolist()} put robots in contact with each other "
+                f"or the target; expected slots at least 2*Dr = {2 * self.params.Dr} m apart and from the target"
+            )
+
     # --- PettingZoo API -----------------------------------------------------------------
 
     def observation_space(self, agent: str) -> spaces.Box:
@@ -252,8 +265,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         init_noise = self.init_noise
         if options:
             unknown = set(options) - {"init_noise"}
-            if unknown:
-                raise ValueError(f"unknown reset options {sorted(unknown)}; expected some of ['init_noise']")
+            if unknown:  # a warning, not an error: generic tools (PettingZoo's tests) pass extras
+                warnings.warn(f"reset() ignores unknown options {sorted(unknown)}; known: ['init_noise']", stacklevel=2)
             init_noise = self._check_noise(options.get("init_noise", init_noise))
         if self.scenario_name == "paper":
             scenario = paper_scenario()

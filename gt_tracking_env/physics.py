@@ -95,6 +95,9 @@ class World:
         space.gravity = (0.0, 0.0)
         space.collision_slop = 1e-4  # metres: pymunk's default (0.1) is meant for pixels
         space.iterations = 20
+        # Overlap left after 1 s (default 0.0018): stronger, so that the v·h a pushing robot
+        # gains at each phase start is worked off within the phase (penetration << 1 mm).
+        space.collision_bias = 1e-12
         self.space = space
 
         self.bodies: list[pymunk.Body] = []
@@ -129,29 +132,17 @@ class World:
 
         self.contacts = np.zeros((self.n_robots, len(CONTACT_KINDS)), dtype=np.int64)
 
-        #: robots currently touching something -> number of touching shapes
-        self._touching: dict[int, int] = {}
-
         def count(column: int):
             def begin(arbiter: pymunk.Arbiter, _space: pymunk.Space, _data: object) -> None:
                 for shape in arbiter.shapes:
                     robot = shape_robot.get(shape)
                     if robot is not None:
                         self.contacts[robot, column] += 1
-                        self._touching[robot] = self._touching.get(robot, 0) + 1
 
             return begin
 
-        def separate(arbiter: pymunk.Arbiter, _space: pymunk.Space, _data: object) -> None:
-            for shape in arbiter.shapes:
-                robot = shape_robot.get(shape)
-                if robot is not None and robot in self._touching:
-                    self._touching[robot] -= 1
-                    if self._touching[robot] <= 0:
-                        del self._touching[robot]
-
         for column, other in enumerate((_ROBOT, _TARGET, _OBSTACLE, _WALL)):
-            space.on_collision(_ROBOT, other, begin=count(column), separate=separate)
+            space.on_collision(_ROBOT, other, begin=count(column))
 
         durations = [self.phases[0][0]] * self.phases[0][1] + [self.phases[1][0]] * self.phases[1][1]
         self._substep_list = durations
@@ -199,8 +190,9 @@ class World:
         # Within each phase the command is constant, so the robot follows one arc; its body is
         # given the arc's chord velocity (length v·T·sinc(ωT/2), along the mid-phase heading),
         # which lands exactly on the closed-form arc at the phase's end. Pymunk resolves the
-        # contacts substep by substep; a robot in contact gets its velocity re-imposed each
-        # substep, as its motors would.
+        # contacts substep by substep. The velocity is set once per phase, not per substep:
+        # chipmunk integrates positions before solving contacts, so a velocity re-imposed every
+        # substep would drive a robot into an obstacle by v·h each substep.
         (h1, k1), (h2, k2) = self.phases
         theta0 = self.headings
         theta1 = theta0 + self.prev_omega * p.T0
@@ -224,7 +216,6 @@ class World:
 
         handles = self._body_handles
         target = self.target_body._body
-        touching = self._touching
         step = self.space.step
         k = 0
         last_target_v = None
@@ -232,9 +223,6 @@ class World:
             for handle, vel in zip(handles, velocities):
                 _set_velocity(handle, vel)
             for _ in range(count):
-                if touching:
-                    for i in touching:
-                        _set_velocity(handles[i], velocities[i])
                 if target_v[k] != last_target_v:
                     last_target_v = target_v[k]
                     _set_velocity(target, last_target_v)

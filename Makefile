@@ -1,0 +1,28 @@
+# Two commands do all the set-up on a fresh machine with Python 3.11+:
+#   make demo   - baseline evaluation on the paper scenario (tables + figures in results/paper)
+#   make test   - the whole test suite
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-dev
+
+export SDL_VIDEODRIVER ?= dummy
+export SDL_AUDIODRIVER ?= dummy
+export MPLBACKEND ?= Agg
+
+.PHONY: demo test bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e ".[dev]"
+	touch $@
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+demo: $(STAMP)
+	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --out results/paper
+
+clean:
+	rm -rf $(VENV) results .pytest_cache

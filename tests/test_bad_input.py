@@ -1,0 +1,146 @@
+"""Bad input raises a clear exception naming the bad value and what was expected."""
+
+import math
+
+import numpy as np
+import pytest
+
+import gt_tracking_env
+from gt_tracking_env.params import Params
+
+
+@pytest.fixture
+def env():
+    e = gt_tracking_env.parallel_env()
+    e.reset(seed=0)
+    return e
+
+
+def good(env):
+    return {a: 1 for a in env.agents}
+
+
+@pytest.mark.parametrize("bad", [5, -1, 3, 1.5, 1.0, None, float("nan"), "1", True, np.float64(1.0), [1]])
+def test_bad_action_values(env, bad):
+    acts = good(env)
+    acts["robot_1"] = bad
+    with pytest.raises(ValueError, match=r"robot_1.*\{0, 1, 2\}") as err:
+        env.step(acts)
+    assert repr(bad)[:3] in str(err.value)
+
+
+@pytest.mark.parametrize("ok", [0, 2, np.int64(1), np.int32(2), np.uint8(0), np.array(1)])
+def test_python_and_numpy_integers_accepted(env, ok):
+    acts = good(env)
+    acts["robot_0"] = ok
+    env.step(acts)
+
+
+def test_unknown_and_missing_agents(env):
+    acts = good(env)
+    acts["robot_9"] = 1
+    with pytest.raises(ValueError, match=r"robot_9.*expected"):
+        env.step(acts)
+    acts = good(env)
+    del acts["robot_2"]
+    with pytest.raises(ValueError, match=r"missing.*robot_2"):
+        env.step(acts)
+    with pytest.raises(TypeError, match="dict"):
+        env.step([1, 1, 1])
+    with pytest.raises(ValueError, match="robot_7"):
+        env.action_space("robot_7")
+    with pytest.raises(ValueError, match="robot_7"):
+        env.observation_space("robot_7")
+
+
+def test_calls_out_of_order():
+    e = gt_tracking_env.parallel_env(max_cycles=2)
+    for call in (lambda: e.step({}), e.state, e.game_state, lambda: e.scenario):
+        with pytest.raises(RuntimeError, match="before reset"):
+            call()
+    e.reset(seed=0)
+    e.step(good(e))
+    e.step(good(e))
+    with pytest.raises(RuntimeError, match="episode ended"):
+        e.step({a: 1 for a in e.possible_agents})
+
+
+@pytest.mark.parametrize(
+    "config,match",
+    [
+        ({"scenario": "maze"}, r"scenario.*'maze'"),
+        ({"n_robots": 0}, r"n_robots.*0"),
+        ({"n_robots": 17}, r"n_robots.*17"),
+        ({"n_robots": "3"}, r"n_robots.*'3'"),
+        ({"n_robots": 2.0}, r"n_robots.*2.0"),
+        ({"max_cycles": 0}, r"max_cycles.*0"),
+        ({"render_mode": "ansi"}, r"render_mode.*'ansi'"),
+        ({"init_noise": -0.1}, r"init_noise.*-0.1"),
+        ({"init_noise": float("nan")}, r"init_noise.*nan"),
+        ({"params": {"vgg": 1}}, r"vgg"),
+        ({"params": 3}, r"params.*3"),
+        ({"formation": -1.0}, r"formation.*-1.0"),
+        ({"formation": np.zeros((2, 2))}, r"formation.*\(3, 2\)"),
+        ({"formation": "ring"}, r"formation.*'ring'"),
+        ({"scenario": "paper", "n_obstacles": 3}, r"n_obstacles.*3"),
+        ({"scenario": "random", "n_obstacles": -1}, r"n_obstacles.*-1"),
+        ({"substeps": 1}, r"substeps.*1"),
+        ({"obs_obstacles": -2}, r"obs_obstacles.*-2"),
+        ({"params": Params(K1=(1.0, 2.0))}, r"K1.*2 per-robot values.*3"),
+        ({"params": Params(Iref3=(0.0, 0.04))}, r"Iref3.*2 values.*3"),
+    ],
+)
+def test_bad_config(config, match):
+    with pytest.raises(ValueError, match=match):
+        gt_tracking_env.parallel_env(**config)
+
+
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("vg", -0.01, r"vg.*> 0.*-0.01"),
+        ("vmax", 0.0, r"vmax.*> 0"),
+        ("Dr", float("inf"), r"Dr.*finite"),
+        ("kf", float("nan"), r"kf.*finite"),
+        ("km", 0, r"km.*> 0"),
+        ("T0", 0.1, r"T0.*0 <= T0 < dt.*0.1"),
+        ("T0", -0.01, r"T0.*>= 0"),
+        ("dt", "0.1", r"dt.*real number.*'0.1'"),
+        ("K2", -1.0, r"K2.*>= 0"),
+        ("K3", [1.0, float("nan")], r"K3.*finite"),
+        ("Ith", None, r"Ith.*None"),
+        ("obstacle_radius", 0.0, r"obstacle_radius.*> 0"),
+    ],
+)
+def test_bad_params(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        Params(**{field: value})
+
+
+def test_params_accept_per_robot_weights_and_are_frozen():
+    p = Params(K1=[1.0, 2.0, 3.0])
+    assert p.K1 == (1.0, 2.0, 3.0)
+    assert p.weights(3)[:, 0].tolist() == [1.0, 2.0, 3.0]
+    with pytest.raises(AttributeError):
+        p.vg = 1.0  # frozen
+    assert hash(Params()) == hash(Params())
+
+
+def test_formation_in_contact_and_noise_too_large_are_explained():
+    with pytest.raises(ValueError, match=r"formation offsets.*2\*Dr"):
+        gt_tracking_env.parallel_env(formation=0.15)
+    from gt_tracking_env.model import polygon_formation
+    from gt_tracking_env.scenarios import Scenario, initial_poses
+
+    offsets = polygon_formation(3)
+    blocked = Scenario("test", np.array([[0.0, 0.0], [1.0, 0.0]]), offsets[:1] + [0.05, 0.0], (-5, -5, 5, 5))
+    with pytest.raises(ValueError, match=r"init_noise=0.01.*obstacle"):
+        initial_poses(blocked, offsets, Params(), np.random.default_rng(0), 0.01)
+
+
+def test_unknown_reset_option_warns(env):
+    with pytest.warns(UserWarning, match="colour"):
+        env.reset(seed=0, options={"colour": 1})
+    with pytest.raises(ValueError, match="init_noise"):
+        env.reset(seed=0, options={"init_noise": -1})
+    assert math.isfinite(env.state()[0])

@@ -1,0 +1,176 @@
+"""The model, equation by equation, against values worked out with plain scalar arithmetic."""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from gt_tracking_env import model
+from gt_tracking_env.model import GameState
+from gt_tracking_env.params import Params
+
+
+def make_state(n=3, seed=0, params=None, spread=1.5):
+    rng = np.random.default_rng(seed)
+    positions = rng.uniform(-spread, spread, size=(n, 2))
+    return GameState(
+        positions=positions,
+        prev_positions=positions - rng.uniform(-0.003, 0.003, size=(n, 2)),
+        headings=rng.uniform(-np.pi, np.pi, n),
+        prev_v=rng.uniform(0, 0.023, n),
+        prev_omega=rng.choice(model.OMEGAS, n),
+        target=np.array([0.2, 0.1]),
+        prev_target=np.array([0.2, 0.1]) - rng.uniform(-0.002, 0.002, 2),
+        target_heading=0.3,
+        obstacles=rng.uniform(-2, 2, size=(2, 2)),
+        params=params or Params(),
+        formation_offsets=model.polygon_formation(n),
+        iref3=np.array([0.0] + [0.04] * (n - 1)),
+    )
+
+
+def test_eq5_eq6_target_velocity_and_prediction():
+    g, g_prev = np.array([2.0, 1.0]), np.array([1.998, 1.0015])
+    v = model.target_velocity(g, g_prev, 0.1)
+    assert v == pytest.approx([0.02, -0.015])
+    assert model.predict_target(g, g_prev) == pytest.approx([2.002, 0.9985])
+
+
+def test_eq7_route_direction_and_fallback():
+    pos = np.array([[1.0, 1.0], [0.0, 0.0]])
+    prev = np.array([[0.999, 0.999], [0.0, 0.0]])
+    theta = model.route_directions(pos, prev, np.array([0.1, -2.0]))
+    assert theta[0] == pytest.approx(math.pi / 4)
+    assert theta[1] == -2.0  # no displacement: the true heading
+
+
+def test_eq9_eq10_speed_with_limits():
+    p = Params()
+    g_hat = np.array([0.0, 0.0])
+    pos = np.array([[0.5, 0.0], [0.0, 0.05], [3.0, 4.0]])
+    v = model.commanded_speed(pos, g_hat, 0.017, p)
+    expected0 = 0.3 * 0.017 + (0.5 - 0.09) / (10 * 0.09) * 0.8 * 0.023
+    expected1 = max(0.0, 0.3 * 0.017 + (0.05 - 0.09) / 0.9 * 0.8 * 0.023)
+    assert v[0] == pytest.approx(expected0)
+    assert v[1] == pytest.approx(expected1)
+    assert v[2] == 0.023  # limited to vmax
+    assert model.commanded_speed(np.array([[0.0, 0.0]]), g_hat, 0.0, p)[0] == 0.0  # not negative
+
+
+def test_eq11_predicted_positions_by_hand():
+    s = make_state(n=2, seed=3)
+    p = s.params
+    g_hat = 2 * s.target - s.prev_target
+    vg = math.hypot(*((s.target - s.prev_target) / p.dt))
+    q = model.predict_positions(s)
+    assert q.shape == (2, 3, 2)
+    for i in range(2):
+        dx, dy = s.positions[i] - s.prev_positions[i]
+        theta = math.atan2(dy, dx)
+        l = math.hypot(*(g_hat - s.positions[i]))
+        v = min(max(p.kf * vg + (l - p.Dr) / (p.km * p.Dr) * p.kp * p.vmax, 0), p.vmax)
+        a = theta + s.prev_omega[i] * p.T0
+        for d, w in enumerate((-math.pi / 6, 0.0, math.pi / 6)):
+            x = s.positions[i][0] + s.prev_v[i] * p.T0 * math.cos(a) + v * (p.dt - p.T0) * math.cos(a + w * (p.dt - p.T0))
+            y = s.positions[i][1] + s.prev_v[i] * p.T0 * math.sin(a) + v * (p.dt - p.T0) * math.sin(a + w * (p.dt - p.T0))
+            assert q[i, d] == pytest.approx([x, y], abs=1e-15)
+
+
+def test_formation_polygon_robot0_behind():
+    f = model.polygon_formation(3, 0.78)
+    assert f[0] == pytest.approx([-0.78, 0.0])
+    assert np.linalg.norm(f, axis=1) == pytest.approx([0.78] * 3)
+    slots = model.formation_slots(np.array([1.0, 1.0]), math.pi / 2, f)
+    assert slots[0] == pytest.approx([1.0, 1.0 - 0.78])  # behind a target heading +y
+
+
+def test_slot_heading_fallback_when_target_still():
+    assert model.slot_heading(np.array([1.0, 1.0]), np.array([1.0, 1.0]), 0.7) == 0.7
+    assert model.slot_heading(np.array([1.0, 2.0]), np.array([1.0, 1.0]), 0.7) == pytest.approx(math.pi / 2)
+
+
+def test_cost_terms_by_hand():
+    robots = np.array([[[0.0, 0.0], [1.0, 0.0]]])
+    target = np.array([0.0, 2.0])
+    obstacles = np.array([[0.0, -0.5]])
+    slots = np.array([[0.0, 1.0], [1.0, 1.0]])
+    iref3 = np.array([0.0, 0.04])
+    t = model.cost_terms(robots, target, obstacles, slots, iref3)[0]
+    centre = (0.5, 0.0)
+    l_cg = math.hypot(0.5, 2.0)
+    # robot 0: nearest is the obstacle at 0.5; robot 1: robot 0 at 1.0 (obstacle at 1.118)
+    assert t[0] == pytest.approx([1 / 0.5, 0.5, l_cg - 0.0, 1.0])
+    assert t[1] == pytest.approx([1 / 1.0, 0.5, abs(l_cg - 0.04), 1.0])
+    w = Params().weights(2)
+    assert model.weighted_cost(t, w)[0] == pytest.approx(1.8 * 2 + 7 * 0.5 + 11 * l_cg + 2 * 1.0)
+
+
+def test_i1_finite_when_points_coincide():
+    robots = np.zeros((1, 2, 2))
+    t = model.cost_terms(robots, np.zeros(2), np.zeros((0, 2)), np.zeros((2, 2)), np.zeros(2))
+    assert np.all(np.isfinite(t)) and t[0, 0, 0] == pytest.approx(1e9)
+
+
+def loop_cost_tensor(s: GameState) -> np.ndarray:
+    """Plain loops over joint actions, scalar maths only."""
+    n = s.n_robots
+    q = model.predict_positions(s)
+    g_hat = 2 * s.target - s.prev_target
+    dx, dy = g_hat - s.target
+    phi = math.atan2(dy, dx) if math.hypot(dx, dy) >= 1e-9 else s.target_heading
+    slots = [
+        g_hat + np.array([math.cos(phi) * f[0] - math.sin(phi) * f[1], math.sin(phi) * f[0] + math.cos(phi) * f[1]])
+        for f in s.formation_offsets
+    ]
+    w = s.params.weights(n)
+    out = np.zeros((n,) + (3,) * n)
+    for d in itertools.product(range(3), repeat=n):
+        pts = [q[j, d[j]] for j in range(n)]
+        c = sum(pts) / n
+        for i in range(n):
+            near = [math.dist(pts[i], pts[j]) for j in range(n) if j != i]
+            near += [math.dist(pts[i], o) for o in s.obstacles] + [math.dist(pts[i], g_hat)]
+            i1 = 1 / max(1e-9, min(near))
+            i2 = math.dist(pts[i], c)
+            i3 = abs(math.dist(c, g_hat) - s.iref3[i])
+            i4 = math.dist(pts[i], slots[i])
+            out[(i,) + d] = w[i] @ [i1, i2, i3, i4]
+    return out
+
+
+@pytest.mark.parametrize("n,seed", [(1, 0), (2, 1), (3, 2), (3, 7), (4, 3), (5, 4)])
+def test_cost_tensor_matches_loops(n, seed):
+    s = make_state(n=n, seed=seed)
+    c = model.cost_tensor(s)
+    assert c.shape == (n,) + (3,) * n
+    np.testing.assert_allclose(c, loop_cost_tensor(s), rtol=1e-12, atol=1e-12)
+
+
+def test_cost_tensor_per_robot_weights():
+    p = Params(K1=(1.0, 2.0, 3.0), K4=(0.0, 2.0, 5.0))
+    s = make_state(n=3, seed=5, params=p)
+    np.testing.assert_allclose(model.cost_tensor(s), loop_cost_tensor(s), rtol=1e-12)
+
+
+def test_cost_tensor_rejects_too_many_robots():
+    s = make_state(n=11, seed=0, spread=5)
+    with pytest.raises(ValueError, match="N=11"):
+        model.cost_tensor(s)
+
+
+def test_realised_costs_use_real_positions():
+    s = make_state(n=3, seed=9)
+    terms = model.realised_cost_terms(s)
+    slots = model.formation_slots(s.target, s.target_heading, s.formation_offsets)
+    expected = model.cost_terms(s.positions[None], s.target, s.obstacles, slots, s.iref3)[0]
+    np.testing.assert_array_equal(terms, expected)
+    assert model.realised_costs(s) == pytest.approx(terms @ np.array([1.8, 7, 11, 2]))
+
+
+def test_game_state_is_read_only():
+    s = make_state()
+    with pytest.raises(ValueError):
+        s.positions[0, 0] = 1.0
+    with pytest.raises(AttributeError):
+        s.target_heading = 1.0
