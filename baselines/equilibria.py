@@ -58,6 +58,8 @@ def regrets(costs: np.ndarray, players: list[int] | None = None) -> np.ndarray:
 
 
 def _unravel(flat: np.ndarray, shape: tuple[int, ...]) -> list[Profile]:
+    if not shape:  # a game without players left (a lone Stackelberg leader)
+        return [() for _ in flat]
     return [tuple(int(x) for x in p) for p in zip(*np.unravel_index(flat, shape))]
 
 

@@ -258,8 +258,12 @@ def joint_actions(n_robots: int) -> np.ndarray:
 def cost_tensor(state: GameState) -> np.ndarray:
     """Eqs. 13-18 over every joint action: C[i, d_1, …, d_N] = I_i(d), shape (N, 3, …, 3).
 
-    Vectorised over the 3^N joint actions: each robot's predicted positions (Eq. 11) are
-    gathered per profile and the cost elements evaluated by `cost_terms` in one batch.
+    Vectorised over the 3^N joint actions by separability: a distance between two robots
+    depends only on their own two actions, a distance to an obstacle, the target or a slot on
+    one action, and the team centre (Eq. 12) is a sum of per-robot terms. Each term is a
+    small table broadcast over the (3,)*N grid; no loop runs over joint actions (the loops
+    below are over robots and robot pairs). `cost_terms` states the same equations per
+    configuration; the tests check both against plain loops.
     """
     n = state.n_robots
     if not 1 <= n <= MAX_TENSOR_ROBOTS:
@@ -267,12 +271,35 @@ def cost_tensor(state: GameState) -> np.ndarray:
             f"cost_tensor supports 1..{MAX_TENSOR_ROBOTS} robots (3^N joint actions), got N={n}"
         )
     est = estimate(state)
-    candidates = predict_positions(state, est)  # (N, 3, 2)
-    profiles = joint_actions(n)  # (3^N, N)
-    robots = candidates[np.arange(n), profiles]  # (3^N, N, 2)
-    terms = cost_terms(robots, est.predicted_target, state.obstacles, est.slots, state.iref3)
-    costs = weighted_cost(terms, state.params.weights(n))  # (3^N, N)
-    return np.ascontiguousarray(costs.T).reshape((n,) + (N_ACTIONS,) * n)
+    q = predict_positions(state, est)  # (N, 3, 2)
+    g_hat = est.predicted_target
+    grid = (N_ACTIONS,) * n
+    rows = np.arange(n)[:, None]
+    choice = joint_actions(n).T  # (N, 3^N): robot i's action in each joint action
+    # per-(i, d_i) tables gathered onto the grid: robot i's own predicted position, its
+    # nearest of target and obstacles (Eq. 15) and its distance to its slot (Eq. 18)
+    qx, qy = q[rows, choice, 0], q[rows, choice, 1]  # (N, 3^N)
+    static = _norm(q - g_hat)
+    if state.obstacles.shape[0]:
+        static = np.minimum(static, _norm(q[:, :, None, :] - state.obstacles).min(axis=-1))
+    nearest = static[rows, choice].reshape((n,) + grid)
+    # robot-robot distances depend on (d_i, d_j) only: one 3x3 table per pair (Eq. 15)
+    pair = _norm(q[:, :, None, None, :] - q[None, None, :, :, :])  # (N, 3, N, 3)
+    for i in range(n):
+        for j in range(i + 1, n):
+            shape = [1] * n
+            shape[i] = shape[j] = N_ACTIONS
+            table = pair[i, :, j, :].reshape(shape)
+            np.minimum(nearest[i], table, out=nearest[i])
+            np.minimum(nearest[j], table, out=nearest[j])
+    cx, cy = qx.mean(axis=0), qy.mean(axis=0)  # Eq. 12, (3^N,)
+    w = state.params.weights(n)[:, :, None]  # (N, 4, 1)
+    i1 = 1.0 / np.maximum(EPS_DISTANCE, nearest.reshape(n, -1))  # Eq. 15
+    i2 = np.hypot(qx - cx, qy - cy)  # Eq. 16
+    i3 = np.abs(np.hypot(cx - g_hat[0], cy - g_hat[1]) - state.iref3[:, None])  # Eq. 17
+    i4 = _norm(q - est.slots[:, None, :])[rows, choice]  # Eq. 18
+    costs = w[:, 0] * i1 + w[:, 1] * i2 + w[:, 2] * i3 + w[:, 3] * i4  # Eq. 14
+    return costs.reshape((n,) + grid)
 
 
 def realised_slots(state: GameState) -> np.ndarray:

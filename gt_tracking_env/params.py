@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from functools import lru_cache
 from typing import Union
 
 import numpy as np
@@ -110,7 +111,10 @@ class Params:
             )
 
     def weights(self, n_robots: int) -> np.ndarray:
-        """Cost weights as an array of shape (N, 4): columns K1..K4 of Eq. 14."""
+        """Cost weights as a read-only array of shape (N, 4): columns K1..K4 of Eq. 14."""
+        return _weights(self, n_robots)
+
+    def _weights(self, n_robots: int) -> np.ndarray:
         cols = []
         for name in ("K1", "K2", "K3", "K4"):
             w = getattr(self, name)
@@ -123,7 +127,9 @@ class Params:
                 cols.append(np.asarray(w, dtype=float))
             else:
                 cols.append(np.full(n_robots, w, dtype=float))
-        return np.stack(cols, axis=1)
+        table = np.stack(cols, axis=1)
+        table.flags.writeable = False
+        return table
 
     def iref3(self, n_robots: int) -> np.ndarray:
         """Desired centre-to-target distances `Iref3_i`, shape (N,) [m]."""
@@ -139,6 +145,11 @@ class Params:
         """Raise `ValueError` if per-robot fields do not fit `n_robots` robots."""
         self.weights(n_robots)
         self.iref3(n_robots)
+
+
+@lru_cache(maxsize=64)
+def _weights(params: Params, n_robots: int) -> np.ndarray:
+    return params._weights(n_robots)  # cached: the weights are read at every step
 
 
 def _as_iref3(value: object) -> tuple[float, ...]:
