@@ -1,0 +1,104 @@
+"""Matplotlib figures of an evaluation: the paper's Figs. 3-6 and a communication chart."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+COLOURS = ["tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:cyan", "tab:brown", "tab:pink", "tab:olive"]
+SNAPSHOTS = 6  # formation snapshots per trajectory plot
+
+
+def _save(fig, path: Path) -> Path:
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def trajectories(traces: dict[str, dict[str, np.ndarray]], path: Path, obstacle_radius: float = 0.1) -> Path:
+    """Robot and target paths per policy with obstacles, route and formation snapshots
+    (the paper's Figs. 3-4)."""
+    names = list(traces)
+    cols = min(3, len(names))
+    rows = (len(names) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.4 * rows), squeeze=False)
+    for ax, name in zip(axes.ravel(), names):
+        t = traces[name]
+        pos, target = t["positions"], t["target"]
+        ax.plot(*t["route"].T, color="0.8", lw=4, zorder=0, label="route")
+        ax.plot(*target.T, color="tab:red", lw=1, label="target")
+        for o in t["obstacles"]:
+            ax.add_patch(plt.Circle(o, obstacle_radius, color="0.3"))
+        for i in range(pos.shape[1]):
+            ax.plot(pos[:, i, 0], pos[:, i, 1], color=COLOURS[i % len(COLOURS)], lw=0.8, label=f"robot_{i}")
+        for k in np.linspace(0, len(pos) - 1, SNAPSHOTS).astype(int):
+            ring = np.vstack([pos[k], pos[k][:1]])
+            ax.plot(*ring.T, color="k", lw=0.5, alpha=0.6)
+            ax.scatter(*t["slots"][k].T, s=12, facecolors="none", edgecolors="k", lw=0.5)
+            ax.scatter(*target[k], s=18, color="tab:red", zorder=3)
+        ax.set_title(name)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+    for ax in axes.ravel()[len(names):]:
+        ax.axis("off")
+    axes.ravel()[0].legend(fontsize=7, loc="upper left")
+    fig.suptitle("Trajectories, canonical episode (black: formation snapshots, circles: slots)")
+    return _save(fig, path)
+
+
+def max_cost(traces: dict[str, dict[str, np.ndarray]], threshold: float, dt: float, path: Path) -> Path:
+    """The team's maximum realised cost I_MAX over time, every policy, Ith drawn (Fig. 5)."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for name, t in traces.items():
+        ax.plot(np.arange(1, len(t["i_max"]) + 1) * dt, t["i_max"], lw=0.8, label=name)
+    ax.axhline(threshold, color="k", ls="--", lw=1, label=f"Ith = {threshold}")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("I_MAX (realised)")
+    ax.set_title("Maximum cost in the team, canonical episode")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def switching_mode(trace: dict[str, np.ndarray], dt: float, path: Path) -> Path:
+    """The switching policy's mode over time (Fig. 6)."""
+    fig, ax = plt.subplots(figsize=(9, 2.6))
+    mode = trace["stackelberg"].astype(int)
+    ax.step(np.arange(1, len(mode) + 1) * dt, mode, where="post", lw=0.8)
+    ax.set_yticks([0, 1], ["Nash", "Stackelberg"])
+    ax.set_xlabel("time [s]")
+    ax.set_title(f"Switching policy's mode (Stackelberg {mode.mean():.1%} of steps)")
+    return _save(fig, path)
+
+
+def communication(summary: dict, path: Path) -> Path:
+    """Messages per episode per policy (mean ± std over episodes)."""
+    names = list(summary)
+    means = [summary[n]["comm_ratio"]["mean"] for n in names]
+    stds = [summary[n]["comm_ratio"]["std"] for n in names]
+    fig, ax = plt.subplots(figsize=(1.3 * len(names) + 2, 3.5))
+    ax.bar(names, means, yerr=stds, color="tab:blue", capsize=3)
+    ax.axhline(0.771, color="tab:red", ls="--", lw=1, label="paper: switching 77.1%")
+    ax.set_ylabel("messages / always-Stackelberg's")
+    ax.set_title("Communication")
+    ax.legend(fontsize=8)
+    plt.setp(ax.get_xticklabels(), rotation=20)
+    return _save(fig, path)
+
+
+def write_gif(frames: np.ndarray, path: Path, fps: int = 20) -> Path:
+    """An animated GIF from (F, H, W, 3) uint8 frames."""
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    tmp = path.with_name(f".{path.stem}.tmp.gif")
+    images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    tmp.replace(path)
+    return path

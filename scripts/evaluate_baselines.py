@@ -1,0 +1,104 @@
+#!/usr/bin/env python
+"""Evaluate the baseline policies (and saved PPO models) on the paper scenario.
+
+Writes DIR/metrics.csv (one row per policy x episode), DIR/summary.md, DIR/summary.json and
+the figures (trajectories, I_MAX over time, switching mode, communication). All logic lives in
+`baselines.evaluation`; this file only parses arguments.
+
+    python scripts/evaluate_baselines.py --out results/paper
+    python scripts/evaluate_baselines.py --policies nash,switching --episodes 3 --max-cycles 500
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit status 2, no usage dump
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def seed_list(text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not seeds or any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
+    return seeds
+
+
+def main(argv: list[str] | None = None) -> int:
+    from baselines.evaluation import EvaluationConfig, check_policy_name, console_summary, run_evaluation
+
+    defaults = EvaluationConfig(out=Path("results/paper"))
+    ap = OneLineParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--policies", default=",".join(defaults.policies),
+                    help="comma-separated names (nash, stackelberg, switching, team_optimum, straight, random)")
+    ap.add_argument("--ppo", action="append", default=[], metavar="PATH",
+                    help="a saved SB3 PPO model (.zip) to evaluate beside the baselines (repeatable)")
+    ap.add_argument("--scenario", default="paper", choices=["paper", "random"])
+    ap.add_argument("--episodes", type=positive_int, default=len(defaults.seeds),
+                    help="seeded episodes with init_noise (seeds 0..N-1), besides the canonical one")
+    ap.add_argument("--seeds", type=seed_list, help="explicit seeds, e.g. 0,1,2 (overrides --episodes)")
+    ap.add_argument("--init-noise", type=float, default=defaults.init_noise, help="start jitter [m]")
+    ap.add_argument("--no-canonical", action="store_true", help="skip the noise-free episode")
+    ap.add_argument("--n-robots", type=positive_int, default=3)
+    ap.add_argument("--max-cycles", type=positive_int, default=defaults.max_cycles)
+    ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--out", type=Path, default=defaults.out)
+    ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument("--gif", action="store_true", help="also write an animation of one episode per policy")
+    ap.add_argument("--resume", action="store_true", help="skip episodes already in DIR/metrics.csv")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+
+    policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
+    policies += tuple(f"ppo:{path}" for path in args.ppo)
+    try:
+        if not policies:
+            raise ValueError("--policies is empty")
+        for name in policies:
+            check_policy_name(name)
+        if not 0 <= args.init_noise <= 1:
+            raise ValueError(f"--init-noise must be in [0, 1] m, got {args.init_noise}")
+        if args.n_robots > 10:
+            raise ValueError(f"--n-robots must be in 1..10 for the game-theoretic policies, got {args.n_robots}")
+        args.out.mkdir(parents=True, exist_ok=True)
+        probe = args.out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except (ValueError, OSError) as err:
+        ap.error(str(err))
+    seeds = args.seeds if args.seeds is not None else tuple(range(args.episodes))
+    cfg = EvaluationConfig(
+        out=args.out, policies=policies, scenario=args.scenario, n_robots=args.n_robots,
+        max_cycles=args.max_cycles, seeds=seeds, init_noise=args.init_noise,
+        canonical=not args.no_canonical, workers=args.workers, figures=not args.no_figures,
+        gif=args.gif, resume=args.resume, progress=not args.quiet,
+    )
+    result = run_evaluation(cfg)
+    print(console_summary(result))
+    print(f"wrote {args.out}/metrics.csv, summary.md, summary.json" + ("" if args.no_figures else " and figures"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

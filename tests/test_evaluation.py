@@ -1,0 +1,117 @@
+"""Evaluation: metrics on hand-made trajectories, a short end-to-end run, workers and resume."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines import evaluation as ev
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "evaluate_baselines.py"
+
+
+def test_formation_error_by_hand():
+    pos = np.array([[[0.0, 0.0], [1.0, 0.0]], [[0.0, 0.0], [1.0, 0.0]]])
+    slots = np.array([[[0.0, 0.0], [1.0, 0.0]], [[0.0, 0.3], [1.0, -0.4]]])
+    np.testing.assert_allclose(ev.formation_errors(pos, slots), [0.0, 0.35])
+
+
+def test_order_reversal_by_hand():
+    slots = np.array([[[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]] * 3)
+    pos = np.array([
+        [[-0.9, 0.0], [0.9, 0.1], [0.0, 0.8]],  # own slots
+        [[0.9, 0.0], [-0.9, 0.0], [0.0, 0.9]],  # robots 0 and 1 swapped
+        [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]],  # all at one point: every assignment ties
+    ])
+    assert ev.order_reversed(pos, slots).tolist() == [False, True, False]
+
+
+def test_min_clearance_by_hand():
+    pos = np.array([[[0.0, 0.0], [0.5, 0.0]]])
+    target = np.array([[0.0, 1.0]])
+    obstacles = np.array([[0.0, -0.4]])
+    # gaps: robot-robot 0.5-0.18, robot0-obstacle 0.4-0.19=0.21, robot0-target 1-0.18
+    assert ev.min_clearances(pos, target, obstacles, 0.09, 0.1)[0] == pytest.approx(0.21)
+
+
+def test_communication_ratio_against_always_stackelberg():
+    assert ev.communication_ratio(400, 100, 3) == 1.0  # Stackelberg every step: N + 1 = 4
+    assert ev.communication_ratio(308, 100, 3) == pytest.approx(0.77)
+    assert ev.communication_ratio(0, 100, 3) == 0.0
+
+
+def run_script(*args, check=True):
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, check=check, cwd=ROOT
+    )
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval")
+    run_script("--policies", "nash,stackelberg,switching,straight", "--seeds", "0,1", "--max-cycles", "300",
+               "--workers", "2", "--gif", "--out", str(out), "--quiet")
+    return out
+
+
+def test_short_run_writes_every_file(short_run):
+    for name in ("metrics.csv", "summary.md", "summary.json", "trajectories.png", "max_cost.png",
+                 "switching_mode.png", "communication.png", "episode_switching.gif"):
+        assert (short_run / name).stat().st_size > 0, name
+    rows = list(csv.DictReader(open(short_run / "metrics.csv")))
+    assert len(rows) == 4 * 3  # 4 policies x (canonical + 2 seeds)
+    assert {r["episode"] for r in rows} == {"canonical", "seed-0", "seed-1"}
+    assert all(r["steps"] == "300" for r in rows)
+    by = {(r["policy"], r["episode"]): r for r in rows}
+    assert float(by[("stackelberg", "seed-0")]["comm_ratio"]) == 1.0
+    assert float(by[("nash", "seed-0")]["comm_ratio"]) == 0.0
+    assert 0 <= float(by[("switching", "seed-0")]["comm_ratio"]) <= 1
+    summary = json.loads((short_run / "summary.json").read_text())
+    assert summary["policies"]["nash"]["episodes"]["mean"] == 3
+    claims = {c["claim"] for c in summary["paper_claims"]}
+    assert any("77.1" in c["paper"] for c in summary["paper_claims"]) and len(claims) >= 4
+    md = (short_run / "summary.md").read_text()
+    assert "| switching |" in md and "± " in md
+
+
+def test_results_identical_for_one_and_two_workers(short_run, tmp_path):
+    run_script("--policies", "nash,stackelberg,switching,straight", "--seeds", "0,1", "--max-cycles", "300",
+               "--workers", "1", "--no-figures", "--out", str(tmp_path), "--quiet")
+    one = [{k: v for k, v in r.items() if k != "decision_time_ms"} for r in csv.DictReader(open(tmp_path / "metrics.csv"))]
+    two = [{k: v for k, v in r.items() if k != "decision_time_ms"} for r in csv.DictReader(open(short_run / "metrics.csv"))]
+    assert one == two
+
+
+def test_resume_skips_finished_episodes(tmp_path):
+    args = ["--policies", "nash,straight", "--max-cycles", "50", "--no-figures", "--out", str(tmp_path), "--quiet"]
+    run_script(*args, "--seeds", "0")
+    first = (tmp_path / "metrics.csv").read_text()
+    run_script(*args, "--seeds", "0,1", "--resume")
+    rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
+    assert len(rows) == 2 * 3
+    kept = first.splitlines()[1]
+    assert kept in (tmp_path / "metrics.csv").read_text()  # finished rows kept verbatim, not re-run
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--policies", "nash,bogus"], "unknown policy 'bogus'"),
+        (["--scenario", "maze"], "invalid choice: 'maze'"),
+        (["--episodes", "0"], "positive integer"),
+        (["--max-cycles", "-5"], "positive integer"),
+        (["--workers", "x"], "positive integer"),
+        (["--ppo", "/nonexistent/model.zip"], "does not exist"),
+        (["--out", "/proc/forbidden"], "error"),
+    ],
+)
+def test_bad_arguments_one_line_exit_2(args, message):
+    res = run_script(*args, "--quiet", check=False)
+    assert res.returncode == 2
+    assert message in res.stderr
+    assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
