@@ -1,0 +1,247 @@
+"""Throughput and latency measurements, each beside a peer measured in the same process.
+
+Used by `scripts/benchmark.py`. Every figure is a median over repeated runs; comparisons
+are interleaved (round-robin), so that drifts of the machine affect all sides alike.
+"""
+
+from __future__ import annotations
+
+import time
+import tracemalloc
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+import gt_tracking_env
+from gt_tracking_env.model import cost_tensor
+
+from . import equilibria
+from .policies import make_policy
+
+DECISION_RULES: dict[str, Callable[[np.ndarray], Any]] = {
+    "nash": equilibria.nash_details,
+    "stackelberg": equilibria.always_stackelberg_details,
+    "switching": lambda c: equilibria.switching_details(c, 7.96),
+    "team_optimum": equilibria.team_optimum_details,
+}
+
+
+@dataclass
+class Budget:
+    """How much to measure: steps per run, repeats, decision calls, episode length."""
+
+    steps: int = 3000
+    repeats: int = 5
+    decisions: int = 300
+    episode_cycles: int = 6000
+    ppo_steps: int = 4096
+
+    @classmethod
+    def quick(cls) -> Budget:
+        return cls(steps=100, repeats=2, decisions=10, episode_cycles=100, ppo_steps=256)
+
+
+def peak_memory_mib(fn: Callable[[], Any]) -> float:
+    """Peak Python-heap allocation (numpy buffers included) while `fn` runs [MiB]."""
+    tracemalloc.start()
+    try:
+        fn()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return peak / 2**20
+
+
+# --- 1. raw env.step throughput -------------------------------------------------------------
+
+
+def _stepper(make_env: Callable[[], Any], steps: int, seed: int = 0) -> Callable[[], float]:
+    """A closure that runs `steps` random-action steps (actions pre-sampled) and returns steps/s."""
+    env = make_env()
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    agents = list(env.possible_agents)
+    spaces = [env.action_space(a) for a in agents]
+    for s in spaces:
+        s.seed(int(rng.integers(2**31)))
+    actions = [{a: s.sample() for a, s in zip(agents, spaces)} for _ in range(steps)]
+
+    def run() -> float:
+        start = time.perf_counter()
+        for act in actions:
+            if not env.agents:
+                env.reset()
+            env.step({a: act[a] for a in env.agents})
+        return steps / (time.perf_counter() - start)
+
+    return run
+
+
+def env_factories() -> dict[str, Callable[[], Any]]:
+    """Our env in several configurations plus the peers that are installed."""
+    big = 10**9
+    out: dict[str, Callable[[], Any]] = {
+        "ours paper N=3": lambda: gt_tracking_env.parallel_env(max_cycles=big),
+    }
+    for n in (3, 5, 8, 16):
+        out[f"ours random N={n}"] = lambda n=n: gt_tracking_env.parallel_env(scenario="random", n_robots=n, max_cycles=big)
+    try:
+        from mpe2 import simple_spread_v3
+
+        out["mpe2 simple_spread N=3"] = lambda: simple_spread_v3.parallel_env(N=3, max_cycles=big)
+    except ImportError:
+        pass
+    try:
+        from pettingzoo.butterfly import pistonball_v6
+
+        out["pistonball"] = lambda: pistonball_v6.parallel_env(max_cycles=big)
+    except ImportError:
+        pass
+    return out
+
+
+def env_throughput(budget: Budget) -> list[dict[str, Any]]:
+    """Raw env.step throughput [steps/s], median over interleaved repeats, and peak memory.
+
+    Each env runs about the same wall time per repeat: `budget.steps` steps for an env as fast
+    as ours, fewer for a slow one (calibrated on a 20-step warm-up)."""
+    factories = env_factories()
+    runners = {}
+    for name, f in factories.items():
+        rate = _stepper(f, 20)()
+        runners[name] = _stepper(f, int(min(budget.steps, max(20, rate * budget.steps / 5000))))
+    samples: dict[str, list[float]] = {name: [] for name in runners}
+    for _ in range(budget.repeats):
+        for name, run in runners.items():
+            samples[name].append(run())
+    rows = []
+    ref = np.median(samples["mpe2 simple_spread N=3"]) if "mpe2 simple_spread N=3" in samples else None
+    for name, values in samples.items():
+        med = float(np.median(values))
+        mem = peak_memory_mib(_stepper(factories[name], max(10, budget.steps // 10)))
+        rows.append({
+            "env": name, "steps_per_s": med, "ratio_to_mpe2": med / ref if ref else None,
+            "peak_mib": mem,
+        })
+    return rows
+
+
+# --- 2. decision latency --------------------------------------------------------------------
+
+
+def _states(n: int, count: int, seed: int = 0) -> list:
+    env = gt_tracking_env.parallel_env(scenario="random", n_robots=n, init_noise=0.02)
+    obs, _ = env.reset(seed=seed)
+    policy = make_policy("nash")
+    states = []
+    for _ in range(count):
+        for _ in range(5):
+            obs, *_ = env.step(policy.act(obs, env))
+        states.append(env.game_state())
+    return states
+
+
+def _pygambit_seconds(costs: np.ndarray) -> float | None:
+    """Time of pygambit's pure-equilibrium enumeration on the same game, or None if missing."""
+    try:
+        import pygambit as gbt
+    except ImportError:
+        return None
+    payoffs = [-costs[i] for i in range(costs.shape[0])]  # gambit maximises payoffs
+    game = gbt.Game.from_arrays(*payoffs)
+    start = time.perf_counter()
+    gbt.nash.enumpure_solve(game)
+    return time.perf_counter() - start
+
+
+def decision_latency(budget: Budget, sizes: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8)) -> list[dict[str, Any]]:
+    """Latency from `game_state()` to a joint action (cost tensor included) [µs]."""
+    rows = []
+    for n in sizes:
+        calls = max(3, budget.decisions if n <= 6 else budget.decisions // 10)
+        states = _states(n, min(calls, 20))
+        times: dict[str, list[float]] = {k: [] for k in DECISION_RULES}
+        for k in range(calls):
+            s = states[k % len(states)]
+            for name, rule in DECISION_RULES.items():
+                start = time.perf_counter()
+                rule(cost_tensor(s))
+                times[name].append(time.perf_counter() - start)
+        row: dict[str, Any] = {"n_robots": n, "joint_actions": 3**n}
+        for name, values in times.items():
+            row[f"{name}_median_us"] = 1e6 * float(np.median(values))
+            row[f"{name}_p95_us"] = 1e6 * float(np.percentile(values, 95))
+        gambit = [_pygambit_seconds(cost_tensor(s)) for s in states[: min(3, len(states))]]
+        if gambit[0] is not None:
+            row["pygambit_median_us"] = 1e6 * float(np.median(gambit))
+            row["pygambit_ratio"] = row["pygambit_median_us"] / row["nash_median_us"]
+        row["peak_mib"] = peak_memory_mib(lambda: DECISION_RULES["switching"](cost_tensor(states[0])))
+        rows.append(row)
+    return rows
+
+
+# --- 3. closed-loop episodes ----------------------------------------------------------------
+
+
+def episode_times(budget: Budget, policies: tuple[str, ...] = ("nash", "stackelberg", "switching", "team_optimum", "straight", "random")) -> list[dict[str, Any]]:
+    """Wall time of a whole paper-scenario episode per baseline policy [s]."""
+
+    def episode(name: str, cycles: int) -> tuple[float, int]:
+        env = gt_tracking_env.parallel_env(max_cycles=cycles)
+        obs, _ = env.reset(seed=0)
+        policy = make_policy(name)
+        policy.reset(seed=0)
+        steps = 0
+        start = time.perf_counter()
+        while env.agents:
+            obs, *_ = env.step(policy.act(obs, env))
+            steps += 1
+        return time.perf_counter() - start, steps
+
+    rows = []
+    for name in policies:
+        runs = [episode(name, budget.episode_cycles) for _ in range(max(1, budget.repeats // 2))]
+        rows.append({
+            "policy": name, "seconds": float(np.median([r[0] for r in runs])), "steps": runs[0][1],
+            "peak_mib_200_steps": peak_memory_mib(lambda: episode(name, min(200, budget.episode_cycles))),
+        })
+    return rows
+
+
+# --- 4. PPO training throughput -------------------------------------------------------------
+
+
+def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
+    """PPO agent-steps/s with our VecEnv adapter on our env and on mpe2 simple_spread (same
+    PPO settings); empty if stable-baselines3 is not installed."""
+    try:
+        import torch
+        from stable_baselines3 import PPO
+
+        from gt_tracking_env.vector import ParallelEnvVec
+    except ImportError:
+        return []
+    torch.set_num_threads(1)
+    makers: dict[str, Callable[[], Any]] = {"ours paper N=3": lambda: gt_tracking_env.parallel_env(max_cycles=500)}
+    try:
+        from mpe2 import simple_spread_v3
+
+        makers["mpe2 simple_spread N=3"] = lambda: simple_spread_v3.parallel_env(N=3, max_cycles=500)
+    except ImportError:
+        pass
+    rows = []
+    for name, make in makers.items():
+        def train() -> float:
+            venv = ParallelEnvVec([make, make])
+            venv.seed(0)
+            model = PPO("MlpPolicy", venv, n_steps=128, batch_size=256, n_epochs=4, verbose=0, device="cpu")
+            start = time.perf_counter()
+            model.learn(total_timesteps=budget.ppo_steps)
+            elapsed = time.perf_counter() - start
+            venv.close()
+            return model.num_timesteps / elapsed
+
+        rows.append({"env": name, "agent_steps_per_s": float(np.median([train() for _ in range(2)]))})
+    return rows

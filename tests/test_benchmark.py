@@ -1,0 +1,29 @@
+"""The benchmark script runs end to end with a tiny budget (no timing assertions)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_benchmark_quick_smoke(tmp_path):
+    out = tmp_path / "bench.json"
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--quick", "--sections", "env,decisions,episodes",
+         "--out", str(out)],
+        capture_output=True, text=True, check=True, cwd=ROOT,
+    )
+    assert "Raw env.step throughput" in res.stdout and "| ours paper N=3 |" in res.stdout
+    data = json.loads(out.read_text())
+    assert {"meta", "env", "decisions", "episodes"} <= set(data)
+    assert all(r["steps_per_s"] > 0 for r in data["env"])
+    assert [r["n_robots"] for r in data["decisions"]] == [2, 3, 4, 5, 6, 7, 8]
+    assert {r["policy"] for r in data["episodes"]} >= {"nash", "stackelberg", "switching"}
+
+
+def test_benchmark_rejects_unknown_section():
+    res = subprocess.run([sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--sections", "gpu"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 2 and "gpu" in res.stderr
