@@ -172,6 +172,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self.iref3 = params.iref3(self.n_robots)
+        for constant in (self.iref3, self.formation_offsets):
+            constant.flags.writeable = False  # shared by every GameState without copies
         self.weights = params.weights(self.n_robots)
 
         # Every point the env reports lies within this box, so the spaces' bounds are finite.
@@ -317,17 +319,20 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         costs = model.weighted_cost(terms, self.weights)
         terminated = self._world.target_finished
         truncated = (not terminated) and self._step_count >= self.max_cycles
-        distance = np.linalg.norm(state.positions - state.target, axis=1)
+        offset = state.positions - state.target
+        distance = np.hypot(offset[:, 0], offset[:, 1]).tolist()
 
         observations = self._observations(state)
         rewards, infos = {}, {}
-        for i, a in enumerate(self.possible_agents):
-            rewards[a] = float(-costs[i])
+        for a, cost, term, contact, dist in zip(
+            self.possible_agents, costs.tolist(), terms.tolist(), contacts.tolist(), distance
+        ):
+            rewards[a] = -cost
             infos[a] = {
-                "cost": float(costs[i]),
-                "cost_terms": dict(zip(COST_TERM_NAMES, terms[i].tolist())),
-                "collisions": dict(zip(CONTACT_KINDS, contacts[i].tolist())),
-                "distance_to_target": float(distance[i]),
+                "cost": cost,
+                "cost_terms": dict(zip(COST_TERM_NAMES, term)),
+                "collisions": dict(zip(CONTACT_KINDS, contact)),
+                "distance_to_target": dist,
                 "TimeLimit.truncated": truncated,
             }
         terminations = dict.fromkeys(self.possible_agents, terminated)

@@ -70,7 +70,10 @@ class GameState:
             "positions", "prev_positions", "headings", "prev_v", "prev_omega",
             "target", "prev_target", "obstacles", "formation_offsets", "iref3",
         ):
-            arr = np.array(getattr(self, name), dtype=float)
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray) and value.dtype == float and not value.flags.writeable:
+                continue  # already a frozen float array: share it
+            arr = np.array(value, dtype=float)
             arr.flags.writeable = False
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "target_heading", float(self.target_heading))

@@ -79,7 +79,8 @@ class World:
     ) -> None:
         self.params = params
         self.route = Route(scenario.route)
-        self.obstacles = np.asarray(scenario.obstacles, dtype=float).reshape(-1, 2)
+        self.obstacles = np.array(scenario.obstacles, dtype=float).reshape(-1, 2)
+        self.obstacles.flags.writeable = False
         self.n_robots = len(positions)
         self.substeps = substeps
         k1 = round(substeps * params.T0 / params.dt) if params.T0 > 0 else 0
@@ -149,6 +150,7 @@ class World:
         self._substep_durations = np.array(durations)
         self._substep_ends = np.concatenate([[0.0], np.cumsum(durations)])
         self._body_handles = [b._body for b in self.bodies]
+        self._half_phase = np.array([[0.5 * params.T0], [0.5 * (params.dt - params.T0)]])
 
         self.headings = np.array(headings, dtype=float)
         self.prev_v = np.zeros(self.n_robots)
@@ -193,18 +195,13 @@ class World:
         # contacts substep by substep. The velocity is set once per phase, not per substep:
         # chipmunk integrates positions before solving contacts, so a velocity re-imposed every
         # substep would drive a robot into an obstacle by v·h each substep.
-        (h1, k1), (h2, k2) = self.phases
-        theta0 = self.headings
-        theta1 = theta0 + self.prev_omega * p.T0
-        phase_v = []
-        for theta, speed, turn, duration in (
-            (theta0, self.prev_v, self.prev_omega, p.T0),
-            (theta1, v, omega, p.dt - p.T0),
-        ):
-            half = 0.5 * turn * duration
-            chord = speed * np.sinc(half / np.pi)
-            mid = theta + half
-            phase_v.append(list(zip((chord * np.cos(mid)).tolist(), (chord * np.sin(mid)).tolist())))
+        theta1 = self.headings + self.prev_omega * p.T0
+        speed = np.stack([self.prev_v, v])  # (2, N): delay phase, new-command phase
+        turn = np.stack([self.prev_omega, omega])
+        half = turn * self._half_phase  # ω·T/2 per phase
+        chord = speed * np.sinc(half / np.pi)
+        mid = np.stack([self.headings, theta1]) + half
+        phase_v = [list(zip(a, b)) for a, b in zip((chord * np.cos(mid)).tolist(), (chord * np.sin(mid)).tolist())]
 
         s = np.minimum(self.target_s + p.vg * self._substep_ends, self.route.length)
         tx = np.interp(s, self.route.cumulative, self.route.waypoints[:, 0])
