@@ -15,7 +15,9 @@ export MPLBACKEND ?= Agg
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e ".[dev]"
+	# torch first, pinned: 2.13.0 is a CPU build; anything else may pull a multi-GB CUDA build
+	$(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q -e ".[dev,train]"
 	touch $@
 
 test: $(STAMP)
@@ -23,6 +25,10 @@ test: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --out results/paper
+
+bench: $(STAMP)
+	$(BIN)/python -m pip install -q -e ".[bench]"
+	$(BIN)/python scripts/benchmark.py --out results/benchmark.json
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -146,7 +146,6 @@ class World:
             space.on_collision(_ROBOT, other, begin=count(column))
 
         durations = [self.phases[0][0]] * self.phases[0][1] + [self.phases[1][0]] * self.phases[1][1]
-        self._substep_list = durations
         self._substep_durations = np.array(durations)
         self._substep_ends = np.concatenate([[0.0], np.cumsum(durations)])
         self._body_handles = [b._body for b in self.bodies]
