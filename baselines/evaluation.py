@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import multiprocessing
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Sequence
@@ -86,11 +87,14 @@ def load_policy(name: str):
     return make_policy(name)
 
 
-def check_policy_name(name: str) -> None:
+def check_policy_name(name: str, env_config: dict[str, Any] | None = None) -> None:
+    """Raise ValueError unless `name` is a baseline, or "ppo:<path>" of a PPO model that fits
+    an env made with `env_config`."""
     if name.startswith("ppo:"):
-        path = Path(name[4:])
-        if not path.is_file():
-            raise ValueError(f"PPO model file {str(path)!r} does not exist")
+        policy = load_policy(name)  # ValueError for a missing file or a non-PPO zip
+        env = gt_tracking_env.parallel_env(**(env_config or {}))
+        env.reset(seed=0)
+        policy._check_spaces(env)
         return
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)} or ppo:<path>")
@@ -255,7 +259,8 @@ def run_many(
             if on_done:
                 on_done(spec, results[k])
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # spawn, not fork: a forked child of a process that has loaded torch (PPO) can hang
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = {pool.submit(run_episode, spec): k for k, spec in enumerate(specs)}
             for fut in as_completed(futures):
                 k = futures[fut]

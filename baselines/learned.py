@@ -56,8 +56,9 @@ class LearnedPolicy:
         theirs = base.observation_space(base.possible_agents[0])
         if mine.shape != theirs.shape or not (np.allclose(mine.low, theirs.low) and np.allclose(mine.high, theirs.high)):
             raise ValueError(
-                f"the model's observation space {mine} does not match the env's {theirs} "
-                f"(different N, obs_obstacles or layout?)"
+                f"the model's observation space (shape {mine.shape}, bounds {float(mine.low.min())}.."
+                f"{float(mine.high.max())}) does not match the env's (shape {theirs.shape}, bounds "
+                f"{float(theirs.low.min())}..{float(theirs.high.max())}): different N, obs_obstacles or layout?"
             )
         if getattr(self.model.action_space, "n", None) != 3:
             raise ValueError(f"the model's action space {self.model.action_space} is not Discrete(3)")

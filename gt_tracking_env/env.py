@@ -178,12 +178,9 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
 
         # Every point the env reports lies within this box, so the spaces' bounds are finite.
         reach = float(np.max(np.linalg.norm(self.formation_offsets, axis=1))) + 2 * params.vg * params.dt + 0.5
-        if scenario == "paper":
-            arena = paper_scenario().arena
-            extent = max(abs(c) for c in arena) + reach
-        else:
-            extent = RANDOM_EXTENT + reach
-        self.coordinate_bound = float(math.ceil(extent))
+        # One bound for every scenario, so that a policy trained on "random" runs on "paper".
+        paper_extent = max(abs(c) for c in paper_scenario().arena)
+        self.coordinate_bound = float(math.ceil(max(paper_extent, RANDOM_EXTENT) + reach))
         self.distance_bound = 2.0 * self.coordinate_bound
         self.observation_layout = ObservationLayout(self.n_robots, self.obs_obstacles)
         self.state_layout = StateLayout(self.n_robots, self.n_obstacles)

@@ -75,12 +75,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if not policies:
             raise ValueError("--policies is empty")
-        for name in policies:
-            check_policy_name(name)
-        if not 0 <= args.init_noise <= 1:
-            raise ValueError(f"--init-noise must be in [0, 1] m, got {args.init_noise}")
         if args.n_robots > 10:
             raise ValueError(f"--n-robots must be in 1..10 for the game-theoretic policies, got {args.n_robots}")
+        for name in policies:
+            check_policy_name(name, {"scenario": args.scenario, "n_robots": args.n_robots})
+        if not 0 <= args.init_noise <= 1:
+            raise ValueError(f"--init-noise must be in [0, 1] m, got {args.init_noise}")
         args.out.mkdir(parents=True, exist_ok=True)
         probe = args.out / ".write-test"
         probe.write_text("")

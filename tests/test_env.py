@@ -181,3 +181,9 @@ def test_human_render_headless():
     assert env.render() is None
     env.close()
     env.close()
+
+
+def test_spaces_identical_across_scenarios():
+    # a policy trained on random scenarios must run on the paper scenario
+    paper, rand = gt_tracking_env.parallel_env(), gt_tracking_env.parallel_env(scenario="random")
+    assert paper.observation_space("robot_0") == rand.observation_space("robot_0")
