@@ -49,7 +49,11 @@ def regrets(costs: np.ndarray, players: list[int] | None = None) -> np.ndarray:
         costs: cost tensor (N, A, …, A).
         players: the players whose deviations count (default all); others are held fixed.
     """
-    c = _check(costs)
+    return _regrets(_check(costs), players)
+
+
+def _regrets(c: np.ndarray, players: list[int] | None = None) -> np.ndarray:
+    """`regrets` on an already validated tensor (the decision rules validate once)."""
     players = list(range(c.shape[0])) if players is None else players
     rho = np.zeros(c.shape[1:])
     for i in players:
@@ -66,7 +70,7 @@ def _unravel(flat: np.ndarray, shape: tuple[int, ...]) -> list[Profile]:
 def pure_nash_equilibria(costs: np.ndarray) -> list[Profile]:
     """All pure Nash equilibria (Eq. 19): profiles with ρ(d) <= tol, sorted."""
     c = _check(costs)
-    rho = regrets(c)
+    rho = _regrets(c)
     return _unravel(np.flatnonzero(rho <= tolerance(c)), rho.shape)
 
 
@@ -131,7 +135,7 @@ def nash_details(costs: np.ndarray) -> Decision:
     the minimal-regret profiles when none exists."""
     c = _check(costs)
     tol = tolerance(c)
-    rho = regrets(c)
+    rho = _regrets(c)
     mask, eps = _candidates(rho, tol)
     flat = _select(selection_scores(c), mask, tol)
     profile = _unravel(np.array([flat]), rho.shape)[0]
@@ -164,7 +168,7 @@ def stackelberg_details(costs: np.ndarray, leader: int) -> Decision:
     leader = int(leader)
     tol = tolerance(c)
     followers = [i for i in range(n) if i != leader]
-    rho = regrets(c, followers)  # the leader's own deviations do not count
+    rho = _regrets(c, followers)  # the leader's own deviations do not count
     scores = selection_scores(c, followers) if followers else np.zeros(c.shape[1:])
     best: tuple[float, int, np.ndarray, float, int] | None = None
     for d_l in range(c.shape[1 + leader]):
@@ -224,7 +228,7 @@ def team_optimum_details(costs: np.ndarray) -> Decision:
     total = c.sum(axis=0)
     flat = _select(total, np.ones(total.shape, dtype=bool), tol * c.shape[0])
     profile = _unravel(np.array([flat]), total.shape)[0]
-    rho = regrets(c)
+    rho = _regrets(c)
     return Decision(
         profile=profile, mode="team_optimum", leader=None, equilibria=[profile], pure=True,
         epsilon=0.0, costs=_costs_at(c, profile), regret=float(rho[profile]),

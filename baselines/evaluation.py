@@ -171,7 +171,6 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0) -> EpisodeResult:
     policy = load_policy(spec.policy)
     obs, _ = env.reset(seed=spec.seed)
     policy.reset(seed=spec.seed)
-    state = env.game_state()
     n, p = env.n_robots, env.params
     positions, targets, slots, headings = [], [], [], []
     i_max, mean_cost, modes, messages, decision_time, no_pure = [], [], [], [], [], []
