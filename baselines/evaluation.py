@@ -157,18 +157,21 @@ class EpisodeResult:
     traces: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-def run_episode(spec: EpisodeSpec, frame_every: int = 0) -> EpisodeResult:
+def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> EpisodeResult:
     """Run one closed-loop episode and measure it.
 
     Args:
         spec: what to run.
         frame_every: if > 0, also keep an `rgb_array` frame every that many steps (for GIFs).
+        policy: an object with the policy protocol to use instead of loading `spec.policy`
+            (which then only labels the results), e.g. a model being trained.
     """
     env = gt_tracking_env.parallel_env(
         scenario=spec.scenario, n_robots=spec.n_robots, max_cycles=spec.max_cycles,
         init_noise=spec.init_noise, render_mode="rgb_array" if frame_every else None,
     )
-    policy = load_policy(spec.policy)
+    if policy is None:
+        policy = load_policy(spec.policy)
     obs, _ = env.reset(seed=spec.seed)
     policy.reset(seed=spec.seed)
     n, p = env.n_robots, env.params

@@ -102,3 +102,40 @@ def write_gif(frames: np.ndarray, path: Path, fps: int = 20) -> Path:
     images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
     tmp.replace(path)
     return path
+
+
+#: Learning-curve panels: (column of evaluations.csv, axis label).
+CURVE_METRICS = [
+    ("i_max_mean", "I_MAX mean (lower is better)"),
+    ("formation_error_mean", "formation error [m]"),
+    ("collisions_total", "collisions per episode"),
+]
+
+
+def learning_curve(
+    rows: list[dict[str, float]],
+    path: Path,
+    references: dict[str, dict[str, float]] | None = None,
+    title: str = "PPO on the paper scenario",
+) -> Path:
+    """Evaluation metrics against training timesteps, with baseline policies as horizontal
+    lines (`references`: policy → metric → value).
+
+    Args:
+        rows: one dict per evaluation with "timesteps" and the `CURVE_METRICS` columns.
+    """
+    fig, axes = plt.subplots(1, len(CURVE_METRICS), figsize=(5 * len(CURVE_METRICS), 3.6))
+    steps = np.array([float(r["timesteps"]) for r in rows])
+    for ax, (key, label) in zip(axes, CURVE_METRICS):
+        ax.plot(steps, [float(r[key]) for r in rows], "o-", color="tab:blue", ms=3, label="PPO")
+        for k, (name, values) in enumerate((references or {}).items()):
+            if key in values:
+                ax.axhline(values[key], color=COLOURS[(k + 1) % len(COLOURS)], ls="--", lw=1, label=name)
+        ax.set_xlabel("training timesteps (agent-steps)")
+        ax.set_ylabel(label)
+        if key == "i_max_mean":
+            ax.set_yscale("log")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)

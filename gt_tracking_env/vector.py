@@ -6,7 +6,9 @@ Each agent of each copy is one slot of the vector env, so one policy is shared b
 ["TimeLimit.truncated"]`, so SB3 bootstraps the value of the final observation), stores the
 `terminal_observation`, seeds each copy from `VecEnv.seed` reproducibly, and needs no
 pickling. It requires every agent to act at every step and all agents to finish together —
-true of this env and of MPE's simple_spread. Needs the `train` extra.
+true of this env and of MPE's simple_spread. `SubprocParallelEnvVec` runs the copies in worker
+processes (one `ParallelEnvVec` each) with the same slots, seeds and results. Needs the
+`train` extra.
 """
 
 from __future__ import annotations
@@ -14,9 +16,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import multiprocessing as mp
+import math
+
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices
+from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnvIndices
 
 
 class ParallelEnvVec(VecEnv):
@@ -24,11 +29,14 @@ class ParallelEnvVec(VecEnv):
 
     Args:
         env_fns: one constructor per copy.
+        reward_scale: rewards are multiplied by this before SB3 sees them (PPO's value loss
+            works best with per-step rewards of order 1); `infos` keep the env's own values.
     """
 
-    def __init__(self, env_fns: Sequence[Callable[[], Any]]) -> None:
+    def __init__(self, env_fns: Sequence[Callable[[], Any]], reward_scale: float = 1.0) -> None:
         if not env_fns:
             raise ValueError("ParallelEnvVec needs at least one env constructor")
+        self.reward_scale = _check_reward_scale(reward_scale)
         self.envs = [fn() for fn in env_fns]
         self.agents = list(self.envs[0].possible_agents)
         first = self.agents[0]
@@ -41,6 +49,10 @@ class ParallelEnvVec(VecEnv):
         self.n_agents = len(self.agents)
         super().__init__(len(self.envs) * self.n_agents, obs_space, act_space)
         self._actions: np.ndarray | None = None
+
+    def set_seeds_and_options(self, seeds: list, options: list) -> None:
+        """Set the per-slot seeds and options the next `reset` uses (as `VecEnv.seed` does)."""
+        self._seeds, self._options = list(seeds), list(options)
 
     def _copy_seed(self, k: int) -> int | None:
         return self._seeds[k * self.n_agents]
@@ -85,7 +97,7 @@ class ParallelEnvVec(VecEnv):
         self._actions = None
         return (
             np.concatenate(obs_out),
-            np.asarray(rew_out, dtype=np.float32).ravel(),
+            (self.reward_scale * np.asarray(rew_out, dtype=np.float64)).astype(np.float32).ravel(),
             np.asarray(done_out, dtype=bool).ravel(),
             infos_out,
         )
@@ -109,6 +121,164 @@ class ParallelEnvVec(VecEnv):
             getattr(self.envs[i // self.n_agents], method_name)(*method_args, **method_kwargs)
             for i in self._get_indices(indices)
         ]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+def _check_reward_scale(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not (
+        math.isfinite(value) and value > 0
+    ):
+        raise ValueError(f"reward_scale must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _subproc_worker(remote: Any, parent_remote: Any, env_fns: CloudpickleWrapper, reward_scale: float) -> None:
+    parent_remote.close()
+    vec = ParallelEnvVec(env_fns.var, reward_scale)
+    try:
+        while True:
+            cmd, data = remote.recv()
+            if cmd == "step":
+                vec.step_async(data)
+                remote.send(vec.step_wait())
+            elif cmd == "reset":
+                vec.set_seeds_and_options(*data)
+                remote.send(vec.reset())
+            elif cmd == "spaces":
+                remote.send((vec.observation_space, vec.action_space, vec.n_agents, vec.agents))
+            elif cmd == "get_attr":
+                remote.send(vec.get_attr(data[0], data[1]))
+            elif cmd == "set_attr":
+                remote.send(vec.set_attr(data[0], data[1], data[2]))
+            elif cmd == "env_method":
+                name, args, kwargs, indices = data
+                remote.send(vec.env_method(name, *args, indices=indices, **kwargs))
+            elif cmd == "close":
+                vec.close()
+                break
+            else:
+                raise RuntimeError(f"unknown command {cmd!r}")
+    except (EOFError, KeyboardInterrupt):
+        pass
+    finally:
+        remote.close()
+
+
+class SubprocParallelEnvVec(VecEnv):
+    """`ParallelEnvVec` with its copies split over worker processes (same slot order).
+
+    Copy k's agents are slots k·n_agents ... k·n_agents + n_agents − 1, exactly as in
+    `ParallelEnvVec`, and copy k is seeded `seed + k·n_agents`, so for the same seed both give
+    the same observations, rewards and episodes. Workers are started with "spawn" (or
+    "forkserver"): never fork a process that has loaded torch.
+
+    Args:
+        env_fns: one constructor per copy (pickled with cloudpickle, so lambdas are fine).
+        n_workers: worker processes (default: one per copy, at most `os.cpu_count()`).
+        reward_scale: as in `ParallelEnvVec`.
+        start_method: multiprocessing start method; default "forkserver" where available.
+    """
+
+    def __init__(
+        self,
+        env_fns: Sequence[Callable[[], Any]],
+        n_workers: int | None = None,
+        reward_scale: float = 1.0,
+        start_method: str | None = None,
+    ) -> None:
+        import os
+
+        if not env_fns:
+            raise ValueError("SubprocParallelEnvVec needs at least one env constructor")
+        reward_scale = _check_reward_scale(reward_scale)
+        if n_workers is None:
+            n_workers = min(len(env_fns), os.cpu_count() or 1)
+        if isinstance(n_workers, bool) or not isinstance(n_workers, int) or not 1 <= n_workers <= len(env_fns):
+            raise ValueError(f"n_workers must be an integer in [1, {len(env_fns)}] (the number of copies), got {n_workers!r}")
+        if start_method is None:
+            start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+        ctx = mp.get_context(start_method)
+        # contiguous blocks of copies per worker, so slot order matches ParallelEnvVec
+        bounds = np.linspace(0, len(env_fns), n_workers + 1).round().astype(int)
+        self._blocks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        self.remotes, self.processes = [], []
+        for a, b in self._blocks:
+            remote, work_remote = ctx.Pipe()
+            args = (work_remote, remote, CloudpickleWrapper(list(env_fns[a:b])), reward_scale)
+            process = ctx.Process(target=_subproc_worker, args=args, daemon=True)
+            process.start()
+            work_remote.close()
+            self.remotes.append(remote)
+            self.processes.append(process)
+        self.remotes[0].send(("spaces", None))
+        obs_space, act_space, self.n_agents, self.agents = self.remotes[0].recv()
+        self.n_copies = len(env_fns)
+        self.closed = False
+        super().__init__(self.n_copies * self.n_agents, obs_space, act_space)
+
+    def _slot_range(self, w: int) -> tuple[int, int]:
+        a, b = self._blocks[w]
+        return a * self.n_agents, b * self.n_agents
+
+    def reset(self) -> np.ndarray:
+        for w, remote in enumerate(self.remotes):
+            lo, hi = self._slot_range(w)
+            remote.send(("reset", (self._seeds[lo:hi], self._options[lo:hi])))
+        obs = np.concatenate([remote.recv() for remote in self.remotes])
+        self._reset_seeds()
+        self._reset_options()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        actions = np.asarray(actions).reshape(self.num_envs)
+        for w, remote in enumerate(self.remotes):
+            lo, hi = self._slot_range(w)
+            remote.send(("step", actions[lo:hi]))
+
+    def step_wait(self):
+        results = [remote.recv() for remote in self.remotes]
+        obs, rew, done, infos = zip(*results)
+        return np.concatenate(obs), np.concatenate(rew), np.concatenate(done), [i for part in infos for i in part]
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        for remote in self.remotes:
+            remote.send(("close", None))
+        for process in self.processes:
+            process.join()
+        self.closed = True
+
+    def _by_worker(self, indices: VecEnvIndices) -> list[tuple[int, list[int]]]:
+        """Global slot indices grouped by worker, as that worker's local slot indices."""
+        out: dict[int, list[int]] = {}
+        for i in self._get_indices(indices):
+            for w in range(len(self._blocks)):
+                lo, hi = self._slot_range(w)
+                if lo <= i < hi:
+                    out.setdefault(w, []).append(i - lo)
+        return sorted(out.items())
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        out = []
+        for w, local in self._by_worker(indices):
+            self.remotes[w].send(("get_attr", (attr_name, local)))
+            out.extend(self.remotes[w].recv())
+        return out
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        for w, local in self._by_worker(indices):
+            self.remotes[w].send(("set_attr", (attr_name, value, local)))
+            self.remotes[w].recv()
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        out = []
+        for w, local in self._by_worker(indices):
+            self.remotes[w].send(("env_method", (method_name, method_args, method_kwargs, local)))
+            out.extend(self.remotes[w].recv())
+        return out
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]

@@ -11,7 +11,6 @@ the figures (trajectories, I_MAX over time, switching mode, communication). All 
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
@@ -20,32 +19,8 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
-class OneLineParser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit status 2, no usage dump
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def seed_list(text: str) -> tuple[int, ...]:
-    try:
-        seeds = tuple(int(s) for s in text.split(",") if s.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-    if not seeds or any(s < 0 for s in seeds):
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
-    return seeds
-
-
 def main(argv: list[str] | None = None) -> int:
+    from baselines.cli import OneLineParser, positive_int, seed_list
     from baselines.evaluation import EvaluationConfig, check_policy_name, console_summary, run_evaluation
 
     defaults = EvaluationConfig(out=Path("results/paper"))
@@ -87,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
         probe.unlink()
     except (ValueError, OSError) as err:
         ap.error(str(err))
+    if args.seeds == ():
+        ap.error("--seeds is empty")
     seeds = args.seeds if args.seeds is not None else tuple(range(args.episodes))
     cfg = EvaluationConfig(
         out=args.out, policies=policies, scenario=args.scenario, n_robots=args.n_robots,

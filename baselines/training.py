@@ -1,0 +1,235 @@
+"""The parts of PPO training on this env that are not PPO itself: vector envs, checkpoints a run
+can resume from, evaluation on the paper scenario during training, and a progress bar.
+
+`scripts/train_ppo.py` puts them together. A run folder holds `args.json`, `model.zip`,
+`checkpoints/ppo_<timesteps>.zip`, `evaluations.csv`, `learning_curve.png`, `run.json` and
+(when tensorboard is installed) `tensorboard/`. Needs the `train` extra.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import io
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor
+from tqdm.auto import tqdm
+
+import gt_tracking_env
+from gt_tracking_env.vector import ParallelEnvVec, SubprocParallelEnvVec
+
+from . import figures
+from .evaluation import CANONICAL, EpisodeSpec, atomic_write, run_episode
+from .learned import LearnedPolicy
+
+CHECKPOINTS = "checkpoints"
+EVALUATIONS = "evaluations.csv"
+CURVE = "learning_curve.png"
+#: Metrics of the evaluation script recorded at each evaluation during training.
+EVAL_METRICS = (
+    "i_max_mean", "i_max_p95", "mean_cost", "formation_error_mean", "formation_error_final",
+    "reversal_steps", "collisions_total", "min_clearance", "lost_steps", "completed",
+)
+
+
+def make_vec_env(env_config: dict[str, Any], n_envs: int, n_workers: int = 0, reward_scale: float = 1.0) -> VecEnv:
+    """`n_envs` copies of the env, each robot one slot, wrapped in SB3's `VecMonitor`.
+
+    Args:
+        env_config: keyword arguments of `gt_tracking_env.parallel_env`.
+        n_envs: env copies (slots = n_envs × n_robots).
+        n_workers: 0 steps all copies in this process; k > 0 spreads them over k processes.
+        reward_scale: factor on the rewards PPO sees.
+    """
+    fns = [functools.partial(gt_tracking_env.parallel_env, **env_config) for _ in range(n_envs)]
+    if n_workers:
+        venv: VecEnv = SubprocParallelEnvVec(fns, n_workers=n_workers, reward_scale=reward_scale)
+    else:
+        venv = ParallelEnvVec(fns, reward_scale=reward_scale)
+    return VecMonitor(venv)
+
+
+# --- checkpoints -----------------------------------------------------------------------------
+
+
+def checkpoint_path(out: Path, timesteps: int) -> Path:
+    return Path(out) / CHECKPOINTS / f"ppo_{timesteps:010d}.zip"
+
+
+def latest_checkpoint(out: Path) -> Path | None:
+    """The checkpoint with the most timesteps in a run folder, or None."""
+    found = sorted((Path(out) / CHECKPOINTS).glob("ppo_*.zip"))
+    return found[-1] if found else None
+
+
+def save_model(model: Any, path: Path) -> Path:
+    """Save atomically (an interrupted save never leaves a half-written zip)."""
+    buffer = io.BytesIO()
+    model.save(buffer)
+    atomic_write(path, buffer.getvalue())
+    return path
+
+
+class CheckpointEvery(BaseCallback):
+    """Saves the model every `every` timesteps, keeping the newest `keep` checkpoints.
+
+    Saves happen at the start of a rollout, right after a PPO update, so the saved
+    parameters and `num_timesteps` agree and a resumed run repeats no update.
+    """
+
+    def __init__(self, out: Path, every: int, keep: int = 2) -> None:
+        super().__init__()
+        self.out, self.every, self.keep = Path(out), int(every), int(keep)
+        self.last = 0
+
+    def _on_training_start(self) -> None:
+        self.last = self.model.num_timesteps
+
+    def _on_rollout_start(self) -> None:
+        if self.model.num_timesteps - self.last >= self.every:
+            self.save()
+
+    def _on_training_end(self) -> None:
+        if self.model.num_timesteps != self.last:
+            self.save()  # so --resume with a larger --total-timesteps continues from the end
+
+    def save(self) -> Path:
+        path = save_model(self.model, checkpoint_path(self.out, self.model.num_timesteps))
+        self.last = self.model.num_timesteps
+        for old in sorted((self.out / CHECKPOINTS).glob("ppo_*.zip"))[: -self.keep]:
+            old.unlink()
+        return path
+
+    def _on_step(self) -> bool:
+        return True
+
+
+# --- evaluation during training --------------------------------------------------------------
+
+
+def read_evaluations(path: Path) -> list[dict[str, float]]:
+    if not Path(path).is_file():
+        return []
+    with open(path, newline="") as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def write_evaluations(path: Path, rows: Sequence[dict[str, float]]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write(path, buf.getvalue())
+
+
+def evaluate_model(
+    model: Any, n_robots: int, seeds: Sequence[int] = (), init_noise: float = 0.05, max_cycles: int = 6000
+) -> dict[str, float]:
+    """The evaluation script's metrics for a model on the paper scenario, averaged over the
+    canonical episode and one jittered episode per seed (deterministic actions)."""
+    policy = LearnedPolicy(model, deterministic=True)
+    specs = [EpisodeSpec("ppo", CANONICAL, 0, 0.0, n_robots=n_robots, max_cycles=max_cycles)]
+    specs += [EpisodeSpec("ppo", f"seed-{k}", int(k), init_noise, n_robots=n_robots, max_cycles=max_cycles) for k in seeds]
+    rows = []
+    for spec in specs:
+        m = run_episode(spec, policy=policy).metrics
+        m["collisions_total"] = sum(v for k, v in m.items() if k.startswith("collisions_"))
+        rows.append(m)
+    return {key: float(np.mean([float(r[key]) for r in rows])) for key in EVAL_METRICS}
+
+
+class PaperEvaluation(BaseCallback):
+    """Every `every` timesteps (and at the start and end of training) evaluates the model on
+    the paper scenario, appends a row to `evaluations.csv`, logs `eval/*` to SB3's logger
+    (TensorBoard) and redraws `learning_curve.png`.
+
+    Args:
+        out: the run folder.
+        every: timesteps between evaluations.
+        n_robots: N of the evaluation env (the model's N).
+        seeds: jittered episodes besides the canonical one.
+        references: baseline metrics drawn as horizontal lines (policy → metric → value).
+    """
+
+    def __init__(
+        self, out: Path, every: int, n_robots: int, seeds: Sequence[int] = (), init_noise: float = 0.05,
+        max_cycles: int = 6000, references: dict[str, dict[str, float]] | None = None, verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        self.out, self.every = Path(out), int(every)
+        self.kwargs = {"n_robots": n_robots, "seeds": tuple(seeds), "init_noise": init_noise, "max_cycles": max_cycles}
+        self.references = references or {}
+        self.rows: list[dict[str, float]] = []
+        self.last = -1
+
+    def _on_training_start(self) -> None:
+        # a resumed run keeps the rows up to its checkpoint
+        self.rows = [r for r in read_evaluations(self.out / EVALUATIONS) if r["timesteps"] <= self.model.num_timesteps]
+        self.last = int(self.rows[-1]["timesteps"]) if self.rows else -1
+        if not self.rows:
+            self.evaluate()
+
+    def _on_rollout_start(self) -> None:
+        if self.model.num_timesteps - self.last >= self.every:
+            self.evaluate()
+
+    def _on_training_end(self) -> None:
+        if self.model.num_timesteps != self.last:
+            self.evaluate()
+
+    def evaluate(self) -> dict[str, float]:
+        start = time.perf_counter()
+        row = {"timesteps": float(self.model.num_timesteps), **evaluate_model(self.model, **self.kwargs)}
+        row["eval_seconds"] = time.perf_counter() - start
+        self.rows.append(row)
+        self.last = self.model.num_timesteps
+        for key in EVAL_METRICS:
+            self.logger.record(f"eval/{key}", row[key])
+        write_evaluations(self.out / EVALUATIONS, self.rows)
+        figures.learning_curve(self.rows, self.out / CURVE, self.references)
+        if self.verbose:
+            tqdm.write(f"eval @ {self.model.num_timesteps:,} steps: I_MAX {row['i_max_mean']:.2f}, "
+                       f"formation err {row['formation_error_mean']:.3f} m, collisions {row['collisions_total']:.0f}")
+        return row
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class ProgressBar(BaseCallback):
+    """A tqdm bar over timesteps that starts where a resumed run left off."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        super().__init__()
+        self.enabled = enabled
+        self.bar: Any = None
+
+    def _on_training_start(self) -> None:
+        total = self.locals["total_timesteps"]  # SB3 has added the timesteps already done
+        self.bar = tqdm(total=total, initial=self.model.num_timesteps, unit="step", disable=not self.enabled,
+                        dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        return True
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+def references_from_summary(path: Path, policies: Sequence[str] = ("nash", "switching", "straight")) -> dict[str, dict[str, float]]:
+    """Baseline means from an evaluation's summary.json, for the learning curve's reference
+    lines; empty if the file does not exist."""
+    import json
+
+    path = Path(path)
+    if not path.is_file():
+        return {}
+    summary = json.loads(path.read_text())["policies"]
+    return {name: {k: v["mean"] for k, v in summary[name].items()} for name in policies if name in summary}

@@ -1,0 +1,171 @@
+"""scripts/train_ppo.py and baselines.training, at tiny budgets (skipped without the train extra)."""
+
+import csv
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import gt_tracking_env  # noqa: E402
+from baselines import training  # noqa: E402
+from baselines.learned import LearnedPolicy  # noqa: E402
+from gt_tracking_env.vector import ParallelEnvVec, SubprocParallelEnvVec  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "train_ppo.py"
+spec = importlib.util.spec_from_file_location("train_ppo", SCRIPT)
+train_ppo = importlib.util.module_from_spec(spec)
+sys.modules["train_ppo"] = train_ppo  # dataclasses look their module up there
+spec.loader.exec_module(train_ppo)
+
+TINY = ["--n-envs", "2", "--n-steps", "64", "--batch-size", "128", "--n-epochs", "2", "--max-cycles", "200",
+        "--eval-every", "1000", "--eval-max-cycles", "40", "--checkpoint-every", "500", "--no-progress",
+        "--no-tensorboard", "--references", "none"]
+
+
+def train(out: Path, *extra: str) -> None:
+    assert train_ppo.main(["--out", str(out), *TINY, *extra]) == 0
+
+
+def params(path: Path) -> dict:
+    from stable_baselines3 import PPO
+
+    return {k: v.numpy() for k, v in PPO.load(path, device="cpu").policy.state_dict().items()}
+
+
+def test_training_run_writes_a_model_that_acts(tmp_path):
+    out = tmp_path / "run"
+    train(out, "--total-timesteps", "2000")
+    for name in ("args.json", "model.zip", "evaluations.csv", "learning_curve.png", "run.json"):
+        assert (out / name).is_file(), name
+    run = json.loads((out / "run.json").read_text())
+    assert run["timesteps"] >= 2000 and run["resumed_from"] == 0
+    rows = list(csv.DictReader(open(out / "evaluations.csv")))
+    assert [float(r["timesteps"]) for r in rows][0] == 0 and float(rows[-1]["timesteps"]) == run["timesteps"]
+    assert all(np.isfinite(float(r["i_max_mean"])) for r in rows)
+
+    policy = LearnedPolicy.load(out / "model.zip")
+    env = gt_tracking_env.parallel_env(max_cycles=30)
+    obs, _ = env.reset(seed=1)
+    while env.agents:
+        actions = policy.act(obs, env)
+        assert set(actions) == set(env.possible_agents) and set(actions.values()) <= {0, 1, 2}
+        obs, *_ = env.step(actions)
+
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "evaluate_baselines.py"), "--ppo", str(out / "model.zip"),
+         "--policies", "straight", "--seeds", "0", "--max-cycles", "30", "--workers", "1", "--no-figures",
+         "--quiet", "--out", str(tmp_path / "eval")], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    policies = {r["policy"] for r in csv.DictReader(open(tmp_path / "eval" / "metrics.csv"))}
+    assert policies == {"straight", f"ppo:{out / 'model.zip'}"}
+
+
+def test_same_seed_same_parameters_and_other_seed_differs(tmp_path):
+    train(tmp_path / "a", "--total-timesteps", "1500", "--seed", "3")
+    train(tmp_path / "b", "--total-timesteps", "1500", "--seed", "3", "--n-workers", "2")
+    train(tmp_path / "c", "--total-timesteps", "1500", "--seed", "4")
+    a, b, c = (params(tmp_path / k / "model.zip") for k in "abc")
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])  # in-process and 2 workers alike
+    assert any(not np.array_equal(a[k], c[k]) for k in a)
+
+
+def test_resume_continues_the_step_count(tmp_path):
+    out = tmp_path / "run"
+    train(out, "--total-timesteps", "1000")
+    first = json.loads((out / "run.json").read_text())["timesteps"]
+    # an interrupted run: only checkpoints are left
+    (out / "model.zip").unlink()
+    kept = training.latest_checkpoint(out)
+    assert kept is not None and int(kept.stem.split("_")[1]) == first
+    assert train_ppo.main(["--out", str(out), "--resume", "--total-timesteps", "2000"]) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["resumed_from"] == first and run["timesteps"] >= 2000
+    args = json.loads((out / "args.json").read_text())
+    assert args["n_steps"] == 64 and args["total_timesteps"] == 2000  # saved args, updated by the new ones
+    steps = [float(r["timesteps"]) for r in csv.DictReader(open(out / "evaluations.csv"))]
+    assert steps == sorted(set(steps)) and steps[-1] == run["timesteps"]
+    assert len(list((out / training.CHECKPOINTS).glob("*.zip"))) <= 2
+
+
+def test_truncation_reaches_sb3_as_truncation(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Spy(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.done_infos = []
+
+        def _on_step(self):
+            for done, info in zip(self.locals["dones"], self.locals["infos"]):
+                if done:
+                    self.done_infos.append(info)
+            return True
+
+    venv = training.make_vec_env({"max_cycles": 25}, n_envs=2, n_workers=2)
+    model = PPO("MlpPolicy", venv, n_steps=50, batch_size=100, n_epochs=1, device="cpu", seed=0)
+    spy = Spy()
+    model.learn(300, callback=spy)
+    venv.close()
+    assert len(spy.done_infos) == 2 * 6  # truncated at steps 25 and 50, all 6 slots
+    assert all(i["TimeLimit.truncated"] is True and i["terminal_observation"].shape == (29,) for i in spy.done_infos)
+    assert all("episode" in i for i in spy.done_infos)  # VecMonitor saw the episodes
+
+
+def test_subprocess_vec_env_matches_in_process():
+    fns = [lambda: gt_tracking_env.parallel_env(scenario="random", max_cycles=7, init_noise=0.05) for _ in range(3)]
+    a, b = ParallelEnvVec(fns, reward_scale=0.1), SubprocParallelEnvVec(fns, n_workers=2, reward_scale=0.1)
+    a.seed(5)
+    b.seed(5)
+    np.testing.assert_array_equal(a.reset(), b.reset())
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        act = rng.integers(0, 3, size=9)
+        ra, rb = a.step(act), b.step(act)
+        for x, y in zip(ra[:3], rb[:3]):
+            np.testing.assert_array_equal(x, y)
+        assert [i.get("TimeLimit.truncated") for i in ra[3]] == [i.get("TimeLimit.truncated") for i in rb[3]]
+    assert b.get_attr("n_robots") == [3] * 9 and b.get_attr("max_cycles", [4]) == [7]
+    b.set_attr("init_noise", 0.0, [8])
+    assert b.get_attr("init_noise", [0, 8]) == [0.05, 0.0]
+    assert b.env_method("game_state", indices=[3])[0].positions.shape == (3, 2)
+    b.close()
+    a.close()
+    with pytest.raises(ValueError, match="n_workers"):
+        SubprocParallelEnvVec(fns, n_workers=4)
+    with pytest.raises(ValueError, match="reward_scale"):
+        ParallelEnvVec(fns, reward_scale=float("nan"))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--scenario", "maze"], "invalid choice: 'maze'"),
+    (["--n-envs", "0"], "expected a positive integer"),
+    (["--n-workers", "9"], "--n-workers must be at most --n-envs"),
+    (["--batch-size", "100000"], "exceeds a rollout"),
+    (["--gamma", "1.5"], "--gamma must be in (0, 1]"),
+    (["--net-arch", "64,x"], "--net-arch"),
+    (["--n-robots", "40"], "--n-robots must be in 1..16"),
+    (["--resume"], "no run to resume"),
+    (["--colour", "red"], "unrecognized arguments"),
+])
+def test_bad_arguments_fail_in_one_line(tmp_path, argv, message):
+    res = subprocess.run([sys.executable, str(SCRIPT), "--out", str(tmp_path / "x"), *argv],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def test_refuses_to_overwrite_a_run(tmp_path):
+    out = tmp_path / "run"
+    train(out, "--total-timesteps", "500")
+    with pytest.raises(SystemExit) as err:
+        train(out, "--total-timesteps", "500")
+    assert err.value.code == 2
