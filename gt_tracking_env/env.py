@@ -26,6 +26,7 @@ MAX_ROBOTS = 16
 #: obstacles up to 1.2 m beside them, plus the arena margin [m].
 RANDOM_EXTENT = 4 * 4.0 + 1.2 + ARENA_MARGIN
 COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
+_OMEGAS = model.OMEGAS.tolist()
 
 
 def _check_int(key: str, value: Any, low: int, high: int | None = None) -> int:
@@ -39,6 +40,8 @@ def _check_int(key: str, value: Any, low: int, high: int | None = None) -> int:
 
 def _check_action(agent: str, action: Any) -> int:
     """An action is an integer (Python or numpy, or a 0-d integer array) in {0, 1, 2}."""
+    if type(action) is int and 0 <= action <= 2:  # the common case, checked first
+        return action
     value = action
     if isinstance(value, np.ndarray) and value.shape == () and np.issubdtype(value.dtype, np.integer):
         value = value.item()
@@ -303,10 +306,10 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"missing action(s) for {missing}; every agent in {self.agents} must act")
-        choice = np.array([_check_action(a, actions[a]) for a in self.possible_agents])
+        omega = [_OMEGAS[_check_action(a, actions[a])] for a in self.possible_agents]
 
         before = self._state
-        contacts = self._world.step(self._estimates.speed, model.OMEGAS[choice])
+        contacts = self._world.step(self._estimates.speed, omega)
         self._prev_positions = before.positions
         self._prev_target = before.target
         self._step_count += 1
@@ -372,7 +375,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
             formation_offsets=self.formation_offsets,
             iref3=self.iref3,
         )
-        self._estimates = model.estimate(self._state)
+        self._estimates = self._state.estimates
         return self._state
 
     @property

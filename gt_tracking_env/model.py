@@ -13,6 +13,7 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from .params import Params
 
@@ -26,6 +27,7 @@ EPS_DISTANCE = 1e-9
 MIN_DISPLACEMENT = 1e-9
 #: Largest team for which the full cost tensor (3^N joint actions) is built.
 MAX_TENSOR_ROBOTS = 10
+_FLOAT64 = np.dtype(float)
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
@@ -71,7 +73,7 @@ class GameState:
             "target", "prev_target", "obstacles", "formation_offsets", "iref3",
         ):
             value = getattr(self, name)
-            if isinstance(value, np.ndarray) and value.dtype == float and not value.flags.writeable:
+            if type(value) is np.ndarray and value.dtype is _FLOAT64 and not value.flags.writeable:
                 continue  # already a frozen float array: share it
             arr = np.array(value, dtype=float)
             arr.flags.writeable = False
@@ -81,6 +83,19 @@ class GameState:
     @property
     def n_robots(self) -> int:
         return self.positions.shape[0]
+
+    @property
+    def estimates(self) -> Estimates:
+        """`estimate(self)`, computed on first use and kept (the state is frozen; so are the
+        arrays), so that the env, the observations and a policy share one computation."""
+        cached = self.__dict__.get("_estimates")
+        if cached is None:
+            cached = estimate(self)
+            for value in cached:
+                if isinstance(value, np.ndarray):
+                    value.flags.writeable = False
+            object.__setattr__(self, "_estimates", cached)
+        return cached
 
 
 # --- Estimation and prediction (Eqs. 4-12) -------------------------------------------------
@@ -107,7 +122,8 @@ def route_directions(
     """
     delta = np.asarray(positions) - np.asarray(prev_positions)
     moved = _norm(delta) >= MIN_DISPLACEMENT
-    return np.where(moved, np.arctan2(delta[:, 1], delta[:, 0]), headings)
+    angles = np.arctan2(delta[:, 1], delta[:, 0])
+    return angles if moved.all() else np.where(moved, angles, headings)
 
 
 def commanded_speed(
@@ -120,7 +136,8 @@ def commanded_speed(
     """
     distance = _norm(np.asarray(predicted_target) - np.asarray(positions))
     p = params
-    raw = p.kf * target_speed + (distance - p.Dr) / (p.km * p.Dr) * p.kp * p.vmax
+    gain = p.kp * p.vmax / (p.km * p.Dr)  # scalars folded first: two array operations, not five
+    raw = distance * gain + (p.kf * target_speed - p.Dr * gain)
     return np.minimum(np.maximum(raw, 0.0), p.vmax)
 
 
@@ -156,7 +173,7 @@ def predict_positions(state: GameState, estimates: Estimates | None = None) -> n
     The previous command (v_i(t_{n−1}), ω_i(t_{n−1})) acts for T0, then the new speed
     (Eq. 9) with ω_d for dt − T0; headings follow Eq. 7's route direction.
     """
-    est = estimate(state) if estimates is None else estimates
+    est = state.estimates if estimates is None else estimates
     p = state.params
     a = est.route_direction + state.prev_omega * p.T0  # (N,)
     first = state.prev_v * p.T0  # (N,)
@@ -170,7 +187,7 @@ def predict_positions(state: GameState, estimates: Estimates | None = None) -> n
 
 def team_centre(positions: np.ndarray) -> np.ndarray:
     """Eqs. 4 and 12: the mean of robot positions over the robot axis (-2), shape (..., 2)."""
-    return positions.mean(axis=-2)
+    return positions.sum(axis=-2) / positions.shape[-2]  # sum/n: np.mean costs ~3 µs more
 
 
 def slot_heading(anchor: np.ndarray, target: np.ndarray, fallback: float) -> float:
@@ -183,8 +200,9 @@ def slot_heading(anchor: np.ndarray, target: np.ndarray, fallback: float) -> flo
 
 def formation_slots(anchor: np.ndarray, heading: float, offsets: np.ndarray) -> np.ndarray:
     """[resolved] Desired slots p'_i = anchor + R(heading)·f_i, shape (N, 2) [m]."""
-    c, s = np.cos(heading), np.sin(heading)
-    return np.asarray(anchor) + np.asarray(offsets) @ np.array([[c, s], [-s, c]])
+    # rotation as a complex product: (f_x + i f_y)·e^{i·heading}
+    turned = np.ascontiguousarray(offsets, dtype=float).view(complex) * complex(math.cos(heading), math.sin(heading))
+    return np.asarray(anchor) + turned.view(float)
 
 
 def polygon_formation(n_robots: int, radius: float = 0.78) -> np.ndarray:
@@ -228,7 +246,7 @@ def cost_terms(
     """
     k, n, _ = robots.shape
     m = obstacles.shape[0]
-    centre = robots.mean(axis=1)  # Eq. 12, (K, 2)
+    centre = team_centre(robots)  # Eq. 12, (K, 2)
     # distances from each robot to: every robot, every obstacle, the target, the centre
     points = np.empty((k, n + m + 2, 2))
     points[:, :n] = robots
@@ -247,7 +265,7 @@ def cost_terms(
 
 def weighted_cost(terms: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Eq. 14: I_i = Σ_k K_k,i · I_k,i, for terms (..., N, 4) and weights (N, 4) → (..., N)."""
-    return np.einsum("...nk,nk->...n", terms, weights)
+    return (terms * weights).sum(axis=-1)
 
 
 @lru_cache(maxsize=None)
@@ -261,48 +279,84 @@ def joint_actions(n_robots: int) -> np.ndarray:
 def cost_tensor(state: GameState) -> np.ndarray:
     """Eqs. 13-18 over every joint action: C[i, d_1, …, d_N] = I_i(d), shape (N, 3, …, 3).
 
-    Vectorised over the 3^N joint actions by separability: a distance between two robots
-    depends only on their own two actions, a distance to an obstacle, the target or a slot on
-    one action, and the team centre (Eq. 12) is a sum of per-robot terms. Each term is a
-    small table broadcast over the (3,)*N grid; no loop runs over joint actions (the loops
-    below are over robots and robot pairs). `cost_terms` states the same equations per
-    configuration; the tests check both against plain loops.
+    The per-robot tables (predicted positions, Eq. 11; nearest obstacle or target, Eq. 15;
+    distance to the slot, Eq. 18) are numpy; the loop over the 3^N joint actions, which
+    needs the team centre (Eq. 12) and the robot-robot distances of each joint action, is
+    compiled (`_joint_costs`). `cost_terms` states the same equations per configuration;
+    the tests check both against plain loops.
     """
     n = state.n_robots
     if not 1 <= n <= MAX_TENSOR_ROBOTS:
         raise ValueError(
             f"cost_tensor supports 1..{MAX_TENSOR_ROBOTS} robots (3^N joint actions), got N={n}"
         )
-    est = estimate(state)
-    q = predict_positions(state, est)  # (N, 3, 2)
-    g_hat = est.predicted_target
-    grid = (N_ACTIONS,) * n
-    rows = np.arange(n)[:, None]
-    choice = joint_actions(n).T  # (N, 3^N): robot i's action in each joint action
-    # per-(i, d_i) tables gathered onto the grid: robot i's own predicted position, its
-    # nearest of target and obstacles (Eq. 15) and its distance to its slot (Eq. 18)
-    qx, qy = q[rows, choice, 0], q[rows, choice, 1]  # (N, 3^N)
-    static = _norm(q - g_hat)
-    if state.obstacles.shape[0]:
-        static = np.minimum(static, _norm(q[:, :, None, :] - state.obstacles).min(axis=-1))
-    nearest = static[rows, choice].reshape((n,) + grid)
-    # robot-robot distances depend on (d_i, d_j) only: one 3x3 table per pair (Eq. 15)
-    pair = _norm(q[:, :, None, None, :] - q[None, None, :, :, :])  # (N, 3, N, 3)
+    est = state.estimates
+    q = predict_positions(state, est)  # (N, 3, 2), Eq. 11
+    costs = _joint_costs(q, state.obstacles, est.predicted_target, est.slots, state.iref3, state.params.weights(n))
+    return costs.reshape((n,) + (N_ACTIONS,) * n)
+
+
+@njit(cache=True, nogil=True)
+def _distance(ax: float, ay: float, bx: float, by: float) -> float:  # pragma: no cover
+    return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2)  # sqrt: hypot's overflow care is 5x slower
+
+
+@njit(cache=True, nogil=True)
+def _joint_costs(
+    q: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+    iref3: np.ndarray, weights: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - compiled; checked against loops in the tests
+    """I_i(d) for every joint action d in C order, shape (N, A^N) (Eqs. 12, 14-18).
+
+    Args: q (N, A, 2) predicted positions (Eq. 11); obstacles (M, 2); g_hat (2,) the
+    predicted target; slots (N, 2); iref3 (N,); weights (N, 4) [m, -].
+    """
+    n, a = q.shape[0], q.shape[1]
+    # tables over (i, d_i): nearest of target and obstacles (Eq. 15), distance to the slot (Eq. 18)
+    static = np.empty((n, a))
+    to_slot = np.empty((n, a))
     for i in range(n):
-        for j in range(i + 1, n):
-            shape = [1] * n
-            shape[i] = shape[j] = N_ACTIONS
-            table = pair[i, :, j, :].reshape(shape)
-            np.minimum(nearest[i], table, out=nearest[i])
-            np.minimum(nearest[j], table, out=nearest[j])
-    cx, cy = qx.mean(axis=0), qy.mean(axis=0)  # Eq. 12, (3^N,)
-    w = state.params.weights(n)[:, :, None]  # (N, 4, 1)
-    i1 = 1.0 / np.maximum(EPS_DISTANCE, nearest.reshape(n, -1))  # Eq. 15
-    i2 = np.hypot(qx - cx, qy - cy)  # Eq. 16
-    i3 = np.abs(np.hypot(cx - g_hat[0], cy - g_hat[1]) - state.iref3[:, None])  # Eq. 17
-    i4 = _norm(q - est.slots[:, None, :])[rows, choice]  # Eq. 18
-    costs = w[:, 0] * i1 + w[:, 1] * i2 + w[:, 2] * i3 + w[:, 3] * i4  # Eq. 14
-    return costs.reshape((n,) + grid)
+        for di in range(a):
+            x, y = q[i, di, 0], q[i, di, 1]
+            nearest = _distance(x, y, g_hat[0], g_hat[1])
+            for k in range(obstacles.shape[0]):
+                nearest = min(nearest, _distance(x, y, obstacles[k, 0], obstacles[k, 1]))
+            static[i, di] = nearest
+            to_slot[i, di] = _distance(x, y, slots[i, 0], slots[i, 1])
+    # robot-robot distances depend on (d_i, d_j) only
+    pair = np.empty((n, a, n, a))
+    for i in range(n):
+        for di in range(a):
+            for j in range(n):
+                for dj in range(a):
+                    pair[i, di, j, dj] = _distance(q[i, di, 0], q[i, di, 1], q[j, dj, 0], q[j, dj, 1])
+    out = np.empty((n, a**n))
+    d = np.zeros(n, dtype=np.int64)  # the joint action, advanced like an odometer (C order)
+    for f in range(a**n):
+        cx, cy = 0.0, 0.0
+        for i in range(n):
+            cx += q[i, d[i], 0]
+            cy += q[i, d[i], 1]
+        cx, cy = cx / n, cy / n  # Eq. 12
+        centre_to_target = _distance(cx, cy, g_hat[0], g_hat[1])
+        for i in range(n):
+            di = d[i]
+            nearest = static[i, di]
+            for j in range(n):
+                if j != i:
+                    nearest = min(nearest, pair[i, di, j, d[j]])
+            i1 = 1.0 / max(EPS_DISTANCE, nearest)  # Eq. 15
+            i2 = _distance(q[i, di, 0], q[i, di, 1], cx, cy)  # Eq. 16
+            i3 = abs(centre_to_target - iref3[i])  # Eq. 17
+            out[i, f] = weights[i, 0] * i1 + weights[i, 1] * i2 + weights[i, 2] * i3 + weights[i, 3] * to_slot[i, di]
+        k = n - 1
+        while k >= 0:
+            d[k] += 1
+            if d[k] < a:
+                break
+            d[k] = 0
+            k -= 1
+    return out
 
 
 def realised_slots(state: GameState) -> np.ndarray:

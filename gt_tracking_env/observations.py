@@ -92,38 +92,40 @@ def build_observations(
     """All robots' observations at once, shape (N, layout.size), float32."""
     n = state.n_robots
     p = state.params
-    pos = state.positions
-    est = model.estimate(state) if estimates is None else estimates
+    est = state.estimates if estimates is None else estimates
     k = min(layout.n_obstacles, len(state.obstacles))
-    # every point seen, in the world frame: target, ĝ, slot, centre, other robots, obstacles
-    points = np.empty((n, 3 + n + layout.n_obstacles, 2))
-    points[:, 0] = state.target
-    points[:, 1] = est.predicted_target
-    points[:, 2] = est.slots
-    points[:, 3] = pos.mean(axis=0)
+    # Points as complex numbers x + iy: the rotation into robot i's frame is one product with
+    # exp(−iθ_i), and a complex array viewed as floats is already the (x, y, x, y, …) layout.
+    pos = _complex(state.positions)
+    points = np.empty((n, 3 + n + layout.n_obstacles), dtype=complex)
+    points[:, 0] = _complex(state.target)
+    points[:, 1] = _complex(est.predicted_target)
+    points[:, 2] = _complex(est.slots)
+    points[:, 3] = pos.sum() / n  # team centre, Eq. 4
     points[:, 4 : 3 + n] = pos[_others_index(n)]
-    points[:, 3 + n :] = pos[:, None, :]  # padding: relative vector 0
+    points[:, 3 + n :] = pos[:, None]  # padding: relative vector 0
     if k:
-        diff = state.obstacles[None, :, :] - pos[:, None, :]  # (N, M, 2)
-        order = np.argsort(np.einsum("nmd,nmd->nm", diff, diff), axis=1, kind="stable")[:, :k]
-        points[:, 3 + n : 3 + n + k] = state.obstacles[order]
-    rel = points - pos[:, None, :]
-    c = np.cos(state.headings)[:, None]
-    s = np.sin(state.headings)[:, None]
-    ego = np.empty_like(rel)  # rotation by −θ_i into robot i's frame
-    ego[..., 0] = c * rel[..., 0] + s * rel[..., 1]
-    ego[..., 1] = c * rel[..., 1] - s * rel[..., 0]
+        obstacles = _complex(state.obstacles)
+        diff = obstacles[None, :] - pos[:, None]  # (N, M)
+        order = np.argsort(diff.real**2 + diff.imag**2, axis=1, kind="stable")[:, :k]
+        points[:, 3 + n : 3 + n + k] = obstacles[order]
+    facing = np.exp(1j * state.headings)  # cos θ_i + i sin θ_i
+    ego = (points - pos[:, None]) * facing.conj()[:, None]
 
     out = np.zeros((n, layout.size), dtype=np.float32)
     sl = layout.slices
-    out[:, 0] = c[:, 0]
-    out[:, 1] = s[:, 0]
+    out[:, 0:2] = facing.view(float).reshape(n, 2)
     out[:, 2] = state.prev_v / p.vmax
     out[:, 3] = state.prev_omega / OMEGA_MAX
     out[:, 4] = est.speed / p.vmax
-    out[:, sl["target"].start : sl["obstacles"].stop] = ego.reshape(n, -1)
+    out[:, sl["target"].start : sl["obstacles"].stop] = ego.view(float).reshape(n, -1)
     out[:, sl["obstacle_mask"].start : sl["obstacle_mask"].start + k] = 1.0
     return out
+
+
+def _complex(points: np.ndarray) -> np.ndarray:
+    """Points (..., 2) as complex numbers x + iy, shape (...); a view when contiguous."""
+    return np.ascontiguousarray(points, dtype=float).view(complex)[..., 0]
 
 
 _OTHERS: dict[int, np.ndarray] = {}

@@ -15,8 +15,20 @@ import numpy as np
 import pymunk
 from pymunk._chipmunk import lib as _chipmunk
 
-# Body.velocity's setter costs ~1.5 µs through pymunk's typing mixin; this is the same C call.
+# Body.velocity's setter costs ~1.5 µs through pymunk's typing mixin; these are the same C
+# calls. Space.step adds ~0.8 µs of bookkeeping for objects added or removed inside callbacks,
+# which ours never do, so after one checked step(0) the world steps chipmunk directly.
 _set_velocity = _chipmunk.cpBodySetVelocity
+_set_position = _chipmunk.cpBodySetPosition
+_space_step = _chipmunk.cpSpaceStep
+_get_position = _chipmunk.cpBodyGetPosition
+
+
+def _frozen(values) -> np.ndarray:
+    """A read-only float array: `GameState` shares such arrays instead of copying them."""
+    out = np.array(values, dtype=float)
+    out.flags.writeable = False
+    return out
 
 from .params import Params
 from .scenarios import Scenario
@@ -149,25 +161,33 @@ class World:
         self._substep_durations = np.array(durations)
         self._substep_ends = np.concatenate([[0.0], np.cumsum(durations)])
         self._body_handles = [b._body for b in self.bodies]
-        self._half_phase = np.array([[0.5 * params.T0], [0.5 * (params.dt - params.T0)]])
+        space.step(0.0)  # pymunk's checks of the bodies (a zero step moves nothing)
 
-        self.headings = np.array(headings, dtype=float)
-        self.prev_v = np.zeros(self.n_robots)
-        self.prev_omega = np.zeros(self.n_robots)
+        self.headings = _frozen(headings)
+        self.prev_v = _frozen(np.zeros(self.n_robots))
+        self.prev_omega = _frozen(np.zeros(self.n_robots))
         self.target_s = 0.0
+        self._leg = 0
+        unit = np.diff(self.route.waypoints, axis=0) / self.route.segment_lengths[:, None]
+        self._leg_unit = [tuple(u) for u in unit.tolist()]
+        self._leg_velocity = [tuple(u) for u in (params.vg * unit).tolist()]
+        self._last_target_v: tuple[float, float] | None = None
+        self._target_end = tuple(self.route.point(0.0).tolist())
 
     # --- reading ------------------------------------------------------------------------
 
     def positions(self) -> np.ndarray:
-        """Robot positions, shape (N, 2) [m]."""
-        return np.array([tuple(b.position) for b in self.bodies])
+        """Robot positions, shape (N, 2) [m], read-only."""
+        return _frozen([(q.x, q.y) for q in map(_get_position, self._body_handles)])
 
     def target(self) -> np.ndarray:
-        """Target position, shape (2,) [m]."""
-        return np.array(self.target_body.position)
+        """Target position, shape (2,) [m], read-only."""
+        q = _get_position(self.target_body._body)
+        return _frozen((q.x, q.y))
 
     def target_heading(self) -> float:
-        return self.route.heading(self.target_s)
+        """Direction of the target's current leg (the last leg once it has arrived) [rad]."""
+        return float(self.route.headings[self._leg])
 
     @property
     def target_finished(self) -> bool:
@@ -175,8 +195,8 @@ class World:
 
     # --- stepping -----------------------------------------------------------------------
 
-    def step(self, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
-        """Advance one control period with the new command (v, ω) per robot.
+    def step(self, v: np.ndarray, omega: np.ndarray | list[float]) -> np.ndarray:
+        """Advance one control period with the new command (v, ω) per robot, shapes (N,).
 
         The previous command acts for T0, then (v, ω) for dt − T0.
 
@@ -194,39 +214,65 @@ class World:
         # contacts substep by substep. The velocity is set once per phase, not per substep:
         # chipmunk integrates positions before solving contacts, so a velocity re-imposed every
         # substep would drive a robot into an obstacle by v·h each substep.
-        theta1 = self.headings + self.prev_omega * p.T0
-        speed = np.stack([self.prev_v, v])  # (2, N): delay phase, new-command phase
-        turn = np.stack([self.prev_omega, omega])
-        half = turn * self._half_phase  # ω·T/2 per phase
-        chord = speed * np.sinc(half / np.pi)
-        mid = np.stack([self.headings, theta1]) + half
-        phase_v = [list(zip(a, b)) for a, b in zip((chord * np.cos(mid)).tolist(), (chord * np.sin(mid)).tolist())]
+        # Plain floats: with a handful of robots, math on scalars beats numpy's per-call cost.
+        t0, tail = p.T0, p.dt - p.T0
+        phase_v: tuple[list, list] = ([], [])
+        headings = []
+        for h, v0, w0, v1, w1 in zip(
+            self.headings.tolist(), self.prev_v.tolist(), self.prev_omega.tolist(), v.tolist(), omega.tolist()
+        ):
+            h1 = h + w0 * t0
+            for out, start, speed, turn, duration in ((phase_v[0], h, v0, w0, t0), (phase_v[1], h1, v1, w1, tail)):
+                half = 0.5 * turn * duration
+                chord = speed * math.sin(half) / half if half else speed  # v·sinc(ωT/2)
+                out.append((chord * math.cos(start + half), chord * math.sin(start + half)))
+            headings.append((h1 + w1 * tail + math.pi) % (2 * math.pi) - math.pi)
 
-        s = np.minimum(self.target_s + p.vg * self._substep_ends, self.route.length)
-        tx = np.interp(s, self.route.cumulative, self.route.waypoints[:, 0])
-        ty = np.interp(s, self.route.cumulative, self.route.waypoints[:, 1])
-        target_v = list(zip(
-            ((tx[1:] - tx[:-1]) / self._substep_durations).tolist(),
-            ((ty[1:] - ty[:-1]) / self._substep_durations).tolist(),
-        ))
-
+        target_v = self._target_velocities()
         handles = self._body_handles
         target = self.target_body._body
-        step = self.space.step
+        space = self.space._space
         k = 0
-        last_target_v = None
         for velocities, (h, count) in zip(phase_v, self.phases):
             for handle, vel in zip(handles, velocities):
                 _set_velocity(handle, vel)
             for _ in range(count):
-                if target_v[k] != last_target_v:
-                    last_target_v = target_v[k]
-                    _set_velocity(target, last_target_v)
-                step(h)
+                if target_v[k] != self._last_target_v:
+                    self._last_target_v = target_v[k]
+                    _set_velocity(target, target_v[k])
+                _space_step(space, h)
                 k += 1
-        self.target_s = float(s[-1])
-        self.target_body.position = (float(tx[-1]), float(ty[-1]))  # pin exactly on the route
-        self.headings = np.mod(theta1 + omega * (p.dt - p.T0) + np.pi, 2 * np.pi) - np.pi
-        self.prev_v = v.copy()
-        self.prev_omega = omega.copy()
+        _set_position(target, self._target_end)  # pin exactly on the route
+        self.headings = _frozen(headings)
+        self.prev_v = _frozen(v)
+        self.prev_omega = _frozen(omega)
         return self.contacts.copy()
+
+    def _target_velocities(self) -> list[tuple[float, float]]:
+        """The target's velocity in each substep of this period; advances `target_s`.
+
+        On a leg the velocity is constant (vg along the leg); a period that reaches a corner
+        or the route's end gets the chord velocity of each substep from the interpolated path.
+        """
+        p, route = self.params, self.route
+        j = self._leg
+        s1 = self.target_s + p.vg * p.dt
+        if s1 < route.cumulative[j + 1]:
+            self.target_s = s1
+            c, d = self._leg_velocity[j]
+            t = s1 - route.cumulative[j]
+            x, y = route.waypoints[j].tolist()
+            ux, uy = self._leg_unit[j]
+            self._target_end = (x + t * ux, y + t * uy)
+            return [(c, d)] * self.substeps
+        s = np.minimum(self.target_s + p.vg * self._substep_ends, route.length)
+        tx = np.interp(s, route.cumulative, route.waypoints[:, 0])
+        ty = np.interp(s, route.cumulative, route.waypoints[:, 1])
+        self.target_s = float(s[-1])
+        self._leg = route._segment(min(self.target_s, route.length - 1e-12))
+        self._target_end = (float(tx[-1]), float(ty[-1]))
+        return list(zip(
+            ((tx[1:] - tx[:-1]) / self._substep_durations).tolist(),
+            ((ty[1:] - ty[:-1]) / self._substep_durations).tolist(),
+        ))
+
