@@ -173,8 +173,9 @@ def decision_latency(budget: Budget, sizes: tuple[int, ...] = (2, 3, 4, 5, 6, 7,
         for name, values in times.items():
             row[f"{name}_median_us"] = 1e6 * float(np.median(values))
             row[f"{name}_p95_us"] = 1e6 * float(np.percentile(values, 95))
-        gambit = [_pygambit_seconds(cost_tensor(s)) for s in states[: min(3, len(states))]]
-        if gambit[0] is not None:
+        if _pygambit_seconds(cost_tensor(states[0])) is not None:
+            # the same games as ours (up to 10), each timed twice and the faster kept
+            gambit = [min(_pygambit_seconds(cost_tensor(s)) for _ in range(2)) for s in states[:10]]
             row["pygambit_median_us"] = 1e6 * float(np.median(gambit))
             row["pygambit_ratio"] = row["pygambit_median_us"] / row["nash_median_us"]
         row["peak_mib"] = peak_memory_mib(lambda: DECISION_RULES["switching"](cost_tensor(states[0])))

@@ -1,8 +1,10 @@
-"""The paper's estimation, prediction and cost model (Eqs. 4-18), in pure numpy.
+"""The paper's estimation, prediction and cost model (Eqs. 4-18), in numpy.
 
 This module is the single source of truth for the maths: the environment's reward and the
 game-theoretic baselines both call it. Every function cites the equation it implements, with
-the gaps the paper leaves resolved as in SPEC.md. Units: metres, seconds, radians.
+the gaps the paper leaves resolved as in SPEC.md. Units: metres, seconds, radians. One loop
+is compiled with numba: the costs of all 3^N joint actions (`_joint_costs`), which numpy
+would spend hundreds of small array operations on.
 """
 
 from __future__ import annotations
@@ -28,6 +30,11 @@ MIN_DISPLACEMENT = 1e-9
 #: Largest team for which the full cost tensor (3^N joint actions) is built.
 MAX_TENSOR_ROBOTS = 10
 _FLOAT64 = np.dtype(float)
+
+
+def as_complex(points: np.ndarray) -> np.ndarray:
+    """Points (..., 2) as complex numbers x + iy, shape (...); a view when contiguous."""
+    return np.ascontiguousarray(points, dtype=float).view(complex)[..., 0]
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
@@ -175,14 +182,13 @@ def predict_positions(state: GameState, estimates: Estimates | None = None) -> n
     """
     est = state.estimates if estimates is None else estimates
     p = state.params
-    a = est.route_direction + state.prev_omega * p.T0  # (N,)
-    first = state.prev_v * p.T0  # (N,)
     tail = p.dt - p.T0
-    b = a[:, None] + OMEGAS[None, :] * tail  # (N, 3)
-    reach = (est.speed * tail)[:, None]
-    x = (state.positions[:, 0] + first * np.cos(a))[:, None] + reach * np.cos(b)
-    y = (state.positions[:, 1] + first * np.sin(a))[:, None] + reach * np.sin(b)
-    return np.stack([x, y], axis=-1)
+    # in complex numbers x + iy: a step of length l along angle φ adds l·e^{iφ}
+    facing = np.exp(1j * (est.route_direction + state.prev_omega * p.T0))  # (N,)
+    start = as_complex(state.positions) + (state.prev_v * p.T0) * facing  # after the delay T0
+    turn = np.exp(1j * tail * OMEGAS)  # e^{i·ω_d·(dt − T0)} per action, (3,)
+    ends = start[:, None] + ((est.speed * tail) * facing)[:, None] * turn  # (N, 3)
+    return ends.view(float).reshape(len(ends), N_ACTIONS, 2)
 
 
 def team_centre(positions: np.ndarray) -> np.ndarray:
@@ -311,7 +317,7 @@ def _joint_costs(
     Args: q (N, A, 2) predicted positions (Eq. 11); obstacles (M, 2); g_hat (2,) the
     predicted target; slots (N, 2); iref3 (N,); weights (N, 4) [m, -].
     """
-    n, a = q.shape[0], q.shape[1]
+    n, a = q.shape[0], N_ACTIONS  # a compile-time constant: the short loops unroll
     # tables over (i, d_i): nearest of target and obstacles (Eq. 15), distance to the slot (Eq. 18)
     static = np.empty((n, a))
     to_slot = np.empty((n, a))
@@ -323,33 +329,58 @@ def _joint_costs(
                 nearest = min(nearest, _distance(x, y, obstacles[k, 0], obstacles[k, 1]))
             static[i, di] = nearest
             to_slot[i, di] = _distance(x, y, slots[i, 0], slots[i, 1])
-    # robot-robot distances depend on (d_i, d_j) only
-    pair = np.empty((n, a, n, a))
+    # I1 = 1/max(ε, nearest distance) = the largest of the inverses (1/x is monotone), so
+    # the tables hold inverses and the loop needs no division
+    inv_static = 1.0 / np.maximum(EPS_DISTANCE, static)
+    inv_pair = np.empty((n, a, n, a))  # robot-robot distances depend on (d_i, d_j) only
     for i in range(n):
         for di in range(a):
             for j in range(n):
                 for dj in range(a):
-                    pair[i, di, j, dj] = _distance(q[i, di, 0], q[i, di, 1], q[j, dj, 0], q[j, dj, 1])
+                    inv_pair[i, di, j, dj] = 1.0 / max(EPS_DISTANCE, _distance(q[i, di, 0], q[i, di, 1], q[j, dj, 0], q[j, dj, 1]))
     out = np.empty((n, a**n))
-    d = np.zeros(n, dtype=np.int64)  # the joint action, advanced like an odometer (C order)
-    for f in range(a**n):
-        cx, cy = 0.0, 0.0
+    last = n - 1
+    d = np.zeros(n, dtype=np.int64)  # robots 0..N-2 advance like an odometer; the last robot is the inner loop
+    inv_near = np.empty(n)
+    cx, cy, to_target, inv_last = np.empty(a), np.empty(a), np.empty(a), np.empty(a)
+    for prefix in range(a**last):
+        # what does not depend on the last robot's action: partial centre, inverses among the others
+        px, py = 0.0, 0.0
+        for i in range(last):
+            px += q[i, d[i], 0]
+            py += q[i, d[i], 1]
+            inv_near[i] = inv_static[i, d[i]]
+        for i in range(last):
+            for j in range(i + 1, last):
+                v = inv_pair[i, d[i], j, d[j]]
+                inv_near[i] = max(inv_near[i], v)
+                inv_near[j] = max(inv_near[j], v)
+        # then the last robot's a actions: centre (Eq. 12) and its distance to ĝ per action
+        for b in range(a):
+            cx[b] = (px + q[last, b, 0]) / n
+            cy[b] = (py + q[last, b, 1]) / n
+            to_target[b] = _distance(cx[b], cy[b], g_hat[0], g_hat[1])
+            inv_last[b] = inv_static[last, b]
+        base = prefix * a
         for i in range(n):
-            cx += q[i, d[i], 0]
-            cy += q[i, d[i], 1]
-        cx, cy = cx / n, cy / n  # Eq. 12
-        centre_to_target = _distance(cx, cy, g_hat[0], g_hat[1])
-        for i in range(n):
-            di = d[i]
-            nearest = static[i, di]
-            for j in range(n):
-                if j != i:
-                    nearest = min(nearest, pair[i, di, j, d[j]])
-            i1 = 1.0 / max(EPS_DISTANCE, nearest)  # Eq. 15
-            i2 = _distance(q[i, di, 0], q[i, di, 1], cx, cy)  # Eq. 16
-            i3 = abs(centre_to_target - iref3[i])  # Eq. 17
-            out[i, f] = weights[i, 0] * i1 + weights[i, 1] * i2 + weights[i, 2] * i3 + weights[i, 3] * to_slot[i, di]
-        k = n - 1
+            if i == last:
+                for b in range(a):
+                    i2 = _distance(q[last, b, 0], q[last, b, 1], cx[b], cy[b])  # Eq. 16
+                    i3 = abs(to_target[b] - iref3[last])  # Eq. 17
+                    out[last, base + b] = (weights[last, 0] * inv_last[b] + weights[last, 1] * i2
+                                           + weights[last, 2] * i3 + weights[last, 3] * to_slot[last, b])
+            else:
+                di = d[i]
+                x, y = q[i, di, 0], q[i, di, 1]
+                for b in range(a):
+                    v = inv_pair[i, di, last, b]
+                    inv_last[b] = max(inv_last[b], v)
+                    i1 = max(inv_near[i], v)  # Eq. 15
+                    i2 = _distance(x, y, cx[b], cy[b])  # Eq. 16
+                    i3 = abs(to_target[b] - iref3[i])  # Eq. 17
+                    out[i, base + b] = (weights[i, 0] * i1 + weights[i, 1] * i2
+                                        + weights[i, 2] * i3 + weights[i, 3] * to_slot[i, di])
+        k = last - 1
         while k >= 0:
             d[k] += 1
             if d[k] < a:

@@ -96,16 +96,16 @@ def build_observations(
     k = min(layout.n_obstacles, len(state.obstacles))
     # Points as complex numbers x + iy: the rotation into robot i's frame is one product with
     # exp(−iθ_i), and a complex array viewed as floats is already the (x, y, x, y, …) layout.
-    pos = _complex(state.positions)
+    pos = model.as_complex(state.positions)
     points = np.empty((n, 3 + n + layout.n_obstacles), dtype=complex)
-    points[:, 0] = _complex(state.target)
-    points[:, 1] = _complex(est.predicted_target)
-    points[:, 2] = _complex(est.slots)
+    points[:, 0] = model.as_complex(state.target)
+    points[:, 1] = model.as_complex(est.predicted_target)
+    points[:, 2] = model.as_complex(est.slots)
     points[:, 3] = pos.sum() / n  # team centre, Eq. 4
     points[:, 4 : 3 + n] = pos[_others_index(n)]
     points[:, 3 + n :] = pos[:, None]  # padding: relative vector 0
     if k:
-        obstacles = _complex(state.obstacles)
+        obstacles = model.as_complex(state.obstacles)
         diff = obstacles[None, :] - pos[:, None]  # (N, M)
         order = np.argsort(diff.real**2 + diff.imag**2, axis=1, kind="stable")[:, :k]
         points[:, 3 + n : 3 + n + k] = obstacles[order]
@@ -121,11 +121,6 @@ def build_observations(
     out[:, sl["target"].start : sl["obstacles"].stop] = ego.view(float).reshape(n, -1)
     out[:, sl["obstacle_mask"].start : sl["obstacle_mask"].start + k] = 1.0
     return out
-
-
-def _complex(points: np.ndarray) -> np.ndarray:
-    """Points (..., 2) as complex numbers x + iy, shape (...); a view when contiguous."""
-    return np.ascontiguousarray(points, dtype=float).view(complex)[..., 0]
 
 
 _OTHERS: dict[int, np.ndarray] = {}
