@@ -78,20 +78,11 @@ def episode_specs(
     return specs
 
 
-def load_policy(name: str):
-    """A policy by name; "ppo:<path>" loads a learned policy (needs the `train` extra)."""
-    if name.startswith("ppo:"):
-        from .learned import LearnedPolicy
-
-        return LearnedPolicy.load(name[4:])
-    return make_policy(name)
-
-
 def check_policy_name(name: str, env_config: dict[str, Any] | None = None) -> None:
     """Raise ValueError unless `name` is a baseline, or "ppo:<path>" of a PPO model that fits
     an env made with `env_config`."""
     if name.startswith("ppo:"):
-        policy = load_policy(name)  # ValueError for a missing file or a non-PPO zip
+        policy = make_policy(name)  # ValueError for a missing file or a non-PPO zip
         env = gt_tracking_env.parallel_env(**(env_config or {}))
         env.reset(seed=0)
         policy._check_spaces(env)
@@ -171,7 +162,7 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
         init_noise=spec.init_noise, render_mode="rgb_array" if frame_every else None,
     )
     if policy is None:
-        policy = load_policy(spec.policy)
+        policy = make_policy(spec.policy)
     obs, _ = env.reset(seed=spec.seed)
     policy.reset(seed=spec.seed)
     n, p = env.n_robots, env.params

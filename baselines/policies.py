@@ -1,5 +1,5 @@
 """One policy protocol for every controller: the paper's game-theoretic decisions, simple
-references, and learned policies.
+references, and learned policies (`LearnedPolicy`, re-exported here from `baselines.learned`).
 
 A policy has `reset(seed=None)`, `act(observations, env) -> {agent: action}` and, after each
 `act`, an `info` dict with at least `mode`, `leader`, `messages`, `regret`, `costs` and
@@ -19,6 +19,7 @@ from gt_tracking_env.model import cost_tensor
 
 from . import equilibria
 from .equilibria import Decision
+from .learned import LearnedPolicy  # the adapter of saved PPO models (torch loads only with a model)
 
 #: The paper's switching threshold Ith (Table 1).
 PAPER_THRESHOLD = 7.96
@@ -197,7 +198,11 @@ POLICIES: dict[str, Callable[[], Any]] = {
 
 
 def make_policy(name: str) -> Policy:
-    """A baseline policy by name (one of `POLICIES`)."""
+    """A baseline policy by name (one of `POLICIES`), or "ppo:<path>" for a saved
+    Stable-Baselines3 PPO model (`LearnedPolicy`, needs the `train` extra)."""
+    if name.startswith("ppo:"):
+        return LearnedPolicy.load(name[4:])
     if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}")
+        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)} or ppo:<path>")
     return POLICIES[name]()
+

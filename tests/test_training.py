@@ -50,7 +50,10 @@ def test_training_run_writes_a_model_that_acts(tmp_path):
     assert [float(r["timesteps"]) for r in rows][0] == 0 and float(rows[-1]["timesteps"]) == run["timesteps"]
     assert all(np.isfinite(float(r["i_max_mean"])) for r in rows)
 
-    policy = LearnedPolicy.load(out / "model.zip")
+    from baselines.policies import Policy, make_policy
+
+    policy = make_policy(f"ppo:{out / 'model.zip'}")
+    assert isinstance(policy, LearnedPolicy) and isinstance(policy, Policy)
     env = gt_tracking_env.parallel_env(max_cycles=30)
     obs, _ = env.reset(seed=1)
     while env.agents:
