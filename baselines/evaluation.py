@@ -27,7 +27,7 @@ import gt_tracking_env
 from gt_tracking_env import model
 from gt_tracking_env.physics import CONTACT_KINDS
 
-from .policies import POLICIES, PAPER_THRESHOLD, make_policy
+from .policies import PAPER_THRESHOLD, POLICIES, make_policy
 
 #: A robot farther than this from the target [m] counts as having lost it (about twice the
 #: default formation radius of 0.78 m).

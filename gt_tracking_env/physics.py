@@ -15,6 +15,9 @@ import numpy as np
 import pymunk
 from pymunk._chipmunk import lib as _chipmunk
 
+from .params import Params
+from .scenarios import Scenario
+
 # Body.velocity's setter costs ~1.5 µs through pymunk's typing mixin; these are the same C
 # calls. Space.step adds ~0.8 µs of bookkeeping for objects added or removed inside callbacks,
 # which ours never do, so after one checked step(0) the world steps chipmunk directly.
@@ -30,8 +33,6 @@ def _frozen(values) -> np.ndarray:
     out.flags.writeable = False
     return out
 
-from .params import Params
-from .scenarios import Scenario
 
 #: Contact kinds counted per robot, in column order.
 CONTACT_KINDS = ("robot", "target", "obstacle", "wall")

@@ -13,15 +13,18 @@ processes (one `ParallelEnvVec` each) with the same slots, seeds and results. Ne
 
 from __future__ import annotations
 
+import math
+import multiprocessing as mp
+import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import multiprocessing as mp
-import math
-
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
-from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnvIndices
+from stable_baselines3.common.vec_env.base_vec_env import (
+    CloudpickleWrapper,
+    VecEnvIndices,
+)
 
 
 class ParallelEnvVec(VecEnv):
@@ -188,8 +191,6 @@ class SubprocParallelEnvVec(VecEnv):
         reward_scale: float = 1.0,
         start_method: str | None = None,
     ) -> None:
-        import os
-
         if not env_fns:
             raise ValueError("SubprocParallelEnvVec needs at least one env constructor")
         reward_scale = _check_reward_scale(reward_scale)

@@ -97,7 +97,7 @@ def test_cost_terms_by_hand():
     slots = np.array([[0.0, 1.0], [1.0, 1.0]])
     iref3 = np.array([0.0, 0.04])
     t = model.cost_terms(robots, target, obstacles, slots, iref3)[0]
-    centre = (0.5, 0.0)
+    # team centre (0.5, 0.0)
     l_cg = math.hypot(0.5, 2.0)
     # robot 0: nearest is the obstacle at 0.5; robot 1: robot 0 at 1.0 (obstacle at 1.118)
     assert t[0] == pytest.approx([1 / 0.5, 0.5, l_cg - 0.0, 1.0])
