@@ -10,7 +10,7 @@ export SDL_VIDEODRIVER ?= dummy
 export SDL_AUDIODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench train clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,12 +23,17 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# the shipped PPO model gets its own row beside the baselines (same seeds)
 demo: $(STAMP)
-	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --out results/paper
+	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo models/ppo_n3.zip --out results/paper
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -e ".[bench]"
 	$(BIN)/python scripts/benchmark.py --out results/benchmark.json
+
+# the shipped model's training run (about 22 min on 2 cores; see README)
+train: $(STAMP)
+	$(BIN)/python scripts/train_ppo.py --out runs/ppo-n3
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -42,6 +42,11 @@ def _norm(v: np.ndarray) -> np.ndarray:
     return np.hypot(v[..., 0], v[..., 1])
 
 
+@njit(cache=True, nogil=True)
+def _distance(ax: float, ay: float, bx: float, by: float) -> float:  # pragma: no cover
+    return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2)  # sqrt: hypot's overflow care is 5x slower
+
+
 @dataclass(frozen=True, eq=False)
 class GameState:
     """What every robot knows at t_n (the camera model of SPEC.md), as read-only arrays.
@@ -223,12 +228,6 @@ def polygon_formation(n_robots: int, radius: float = 0.78) -> np.ndarray:
 # --- Costs (Eqs. 13-18) ---------------------------------------------------------------------
 
 
-@lru_cache(maxsize=None)
-def _no_self(n: int, extra: int) -> np.ndarray:
-    """(N, N + extra): +inf where column j is robot i itself, else 0 (excludes j = i)."""
-    return np.where(np.eye(n, n + extra, dtype=bool), np.inf, 0.0)
-
-
 def cost_terms(
     robots: np.ndarray,
     target: np.ndarray,
@@ -250,23 +249,40 @@ def cost_terms(
         I1 = 1 / max(ε, min distance to other robots, obstacles and the target) (Eq. 15),
         I2 = |q_i − c| (Eq. 16), I3 = ||c − g| − Iref3_i| (Eq. 17), I4 = |q_i − p'_i| (Eq. 18).
     """
-    k, n, _ = robots.shape
-    m = obstacles.shape[0]
-    centre = team_centre(robots)  # Eq. 12, (K, 2)
-    # distances from each robot to: every robot, every obstacle, the target, the centre
-    points = np.empty((k, n + m + 2, 2))
-    points[:, :n] = robots
-    points[:, n : n + m] = obstacles
-    points[:, n + m] = target
-    points[:, n + m + 1] = centre
-    dist = _norm(robots[:, :, None, :] - points[:, None, :, :])  # (K, N, N + M + 2)
-    nearest = (dist[..., : n + m + 1] + _no_self(n, m + 1)).min(axis=-1)
-    terms = np.empty((k, n, 4))
-    np.divide(1.0, np.maximum(EPS_DISTANCE, nearest), out=terms[..., 0])
-    terms[..., 1] = dist[..., n + m + 1]
-    terms[..., 2] = np.abs(_norm(centre - target)[:, None] - iref3)
-    terms[..., 3] = _norm(robots - slots)
+    robots = np.ascontiguousarray(robots, dtype=float)
+    obstacles = np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 2)
+    terms = np.empty(robots.shape[:2] + (4,))
+    _cost_terms_kernel(robots, np.asarray(target, dtype=float), obstacles, np.asarray(slots, dtype=float),
+                       np.asarray(iref3, dtype=float), terms)
     return terms
+
+
+@njit(cache=True, nogil=True)
+def _cost_terms_kernel(
+    robots: np.ndarray, target: np.ndarray, obstacles: np.ndarray, slots: np.ndarray, iref3: np.ndarray,
+    terms: np.ndarray,
+) -> None:  # pragma: no cover - compiled; checked against hand-computed values in the tests
+    """`cost_terms` written into `terms` (K, N, 4), one configuration and robot at a time."""
+    k, n = robots.shape[0], robots.shape[1]
+    for c in range(k):
+        cx, cy = 0.0, 0.0
+        for i in range(n):
+            cx += robots[c, i, 0]
+            cy += robots[c, i, 1]
+        cx, cy = cx / n, cy / n  # Eq. 12
+        centre_to_target = _distance(cx, cy, target[0], target[1])
+        for i in range(n):
+            x, y = robots[c, i, 0], robots[c, i, 1]
+            nearest = _distance(x, y, target[0], target[1])
+            for o in range(obstacles.shape[0]):
+                nearest = min(nearest, _distance(x, y, obstacles[o, 0], obstacles[o, 1]))
+            for j in range(n):
+                if j != i:
+                    nearest = min(nearest, _distance(x, y, robots[c, j, 0], robots[c, j, 1]))
+            terms[c, i, 0] = 1.0 / max(EPS_DISTANCE, nearest)  # Eq. 15
+            terms[c, i, 1] = _distance(x, y, cx, cy)  # Eq. 16
+            terms[c, i, 2] = abs(centre_to_target - iref3[i])  # Eq. 17
+            terms[c, i, 3] = _distance(x, y, slots[i, 0], slots[i, 1])  # Eq. 18
 
 
 def weighted_cost(terms: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -300,11 +316,6 @@ def cost_tensor(state: GameState) -> np.ndarray:
     q = predict_positions(state, est)  # (N, 3, 2), Eq. 11
     costs = _joint_costs(q, state.obstacles, est.predicted_target, est.slots, state.iref3, state.params.weights(n))
     return costs.reshape((n,) + (N_ACTIONS,) * n)
-
-
-@njit(cache=True, nogil=True)
-def _distance(ax: float, ay: float, bx: float, by: float) -> float:  # pragma: no cover
-    return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2)  # sqrt: hypot's overflow care is 5x slower
 
 
 @njit(cache=True, nogil=True)

@@ -6,11 +6,13 @@ true heading), in metres; speeds and turn rates are normalised by `vmax` and π/
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
 from . import model
 from .model import GameState
@@ -90,47 +92,62 @@ def build_observations(
     state: GameState, layout: ObservationLayout, estimates: model.Estimates | None = None
 ) -> np.ndarray:
     """All robots' observations at once, shape (N, layout.size), float32."""
-    n = state.n_robots
     p = state.params
     est = state.estimates if estimates is None else estimates
-    k = min(layout.n_obstacles, len(state.obstacles))
-    # Points as complex numbers x + iy: the rotation into robot i's frame is one product with
-    # exp(−iθ_i), and a complex array viewed as floats is already the (x, y, x, y, …) layout.
-    pos = model.as_complex(state.positions)
-    points = np.empty((n, 3 + n + layout.n_obstacles), dtype=complex)
-    points[:, 0] = model.as_complex(state.target)
-    points[:, 1] = model.as_complex(est.predicted_target)
-    points[:, 2] = model.as_complex(est.slots)
-    points[:, 3] = pos.sum() / n  # team centre, Eq. 4
-    points[:, 4 : 3 + n] = pos[_others_index(n)]
-    points[:, 3 + n :] = pos[:, None]  # padding: relative vector 0
-    if k:
-        obstacles = model.as_complex(state.obstacles)
-        diff = obstacles[None, :] - pos[:, None]  # (N, M)
-        order = np.argsort(diff.real**2 + diff.imag**2, axis=1, kind="stable")[:, :k]
-        points[:, 3 + n : 3 + n + k] = obstacles[order]
-    facing = np.exp(1j * state.headings)  # cos θ_i + i sin θ_i
-    ego = (points - pos[:, None]) * facing.conj()[:, None]
-
-    out = np.zeros((n, layout.size), dtype=np.float32)
-    sl = layout.slices
-    out[:, 0:2] = facing.view(float).reshape(n, 2)
-    out[:, 2] = state.prev_v / p.vmax
-    out[:, 3] = state.prev_omega / OMEGA_MAX
-    out[:, 4] = est.speed / p.vmax
-    out[:, sl["target"].start : sl["obstacles"].stop] = ego.view(float).reshape(n, -1)
-    out[:, sl["obstacle_mask"].start : sl["obstacle_mask"].start + k] = 1.0
+    out = np.zeros((state.n_robots, layout.size), dtype=np.float32)
+    _fill_observations(
+        out, state.positions, state.headings, state.prev_v / p.vmax, state.prev_omega / OMEGA_MAX,
+        est.speed / p.vmax, state.target, est.predicted_target, est.slots, state.obstacles, layout.n_obstacles,
+    )
     return out
 
 
-_OTHERS: dict[int, np.ndarray] = {}
+@njit(cache=True, nogil=True)
+def _fill_observations(
+    out: np.ndarray, positions: np.ndarray, headings: np.ndarray, prev_v: np.ndarray, prev_omega: np.ndarray,
+    speed: np.ndarray, target: np.ndarray, g_hat: np.ndarray, slots: np.ndarray, obstacles: np.ndarray,
+    k_obstacles: int,
+) -> None:  # pragma: no cover - compiled; checked against plain loops in the tests
+    """Writes `ObservationLayout`'s fields row by row (compiled: with numpy, this small
+    gather-and-rotate costs ~30 array operations per step). Speeds come normalised."""
+    n = positions.shape[0]
+    m = obstacles.shape[0]
+    k = min(k_obstacles, m)
+    cx, cy = 0.0, 0.0
+    for j in range(n):
+        cx += positions[j, 0]
+        cy += positions[j, 1]
+    cx, cy = cx / n, cy / n  # team centre, Eq. 4
+    taken = np.zeros(m, dtype=np.bool_)
+    for i in range(n):
+        px, py = positions[i, 0], positions[i, 1]
+        c, s = math.cos(headings[i]), math.sin(headings[i])
+        row = out[i]
+        row[0], row[1], row[2], row[3], row[4] = c, s, prev_v[i], prev_omega[i], speed[i]
+        col = 5
 
+        def put(x: float, y: float, col: int) -> int:  # rotation by −θ_i into the robot's frame
+            row[col] = c * (x - px) + s * (y - py)
+            row[col + 1] = c * (y - py) - s * (x - px)
+            return col + 2
 
-def _others_index(n: int) -> np.ndarray:
-    """Index array (N, N−1): row i lists every robot but i, in index order."""
-    if n not in _OTHERS:
-        _OTHERS[n] = np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.intp).reshape(n, n - 1)
-    return _OTHERS[n]
+        col = put(target[0], target[1], col)
+        col = put(g_hat[0], g_hat[1], col)
+        col = put(slots[i, 0], slots[i, 1], col)
+        col = put(cx, cy, col)
+        for j in range(n):
+            if j != i:
+                col = put(positions[j, 0], positions[j, 1], col)
+        taken[:] = False
+        for t in range(k):  # the k nearest obstacles, nearest first (ties: lower index)
+            best, best_d = -1, math.inf
+            for o in range(m):
+                d = (obstacles[o, 0] - px) ** 2 + (obstacles[o, 1] - py) ** 2
+                if not taken[o] and d < best_d:
+                    best, best_d = o, d
+            taken[best] = True
+            put(obstacles[best, 0], obstacles[best, 1], col + 2 * t)
+            row[col + 2 * k_obstacles + t] = 1.0  # obstacle_mask
 
 
 @dataclass(frozen=True)

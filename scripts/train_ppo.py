@@ -60,7 +60,7 @@ class Args:
     gamma: float = arg(0.98, "discount (horizon about 5 s)")
     gae_lambda: float = arg(0.95, "GAE lambda")
     clip_range: float = arg(0.2, "PPO clip range")
-    ent_coef: float = arg(0.01, "entropy bonus")
+    ent_coef: float = arg(0.0, "entropy bonus (0.01 gave a worse paper-scenario result, see README)")
     net_arch: str = arg("64,64", "hidden layer sizes of the policy and value networks")
     torch_threads: int = arg(1, "torch CPU threads (1 keeps runs bit-identical and leaves cores to the envs)")
     # bookkeeping

@@ -187,3 +187,31 @@ def test_spaces_identical_across_scenarios():
     # a policy trained on random scenarios must run on the paper scenario
     paper, rand = gt_tracking_env.parallel_env(), gt_tracking_env.parallel_env(scenario="random")
     assert paper.observation_space("robot_0") == rand.observation_space("robot_0")
+
+
+@pytest.mark.parametrize("n_robots, n_obstacles", [(1, 0), (4, 6), (5, 3)])
+def test_observations_match_a_plain_loop(n_robots, n_obstacles):
+    env = gt_tracking_env.parallel_env(scenario="random", n_robots=n_robots, n_obstacles=n_obstacles,
+                                       init_noise=0.05, obs_obstacles=4)
+    obs, _ = env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        obs, *_ = env.step({a: int(rng.integers(3)) for a in env.agents})
+    s, p = env.game_state(), env.params
+    est = s.estimates
+    centre = s.positions.mean(axis=0)
+    for i, agent in enumerate(env.possible_agents):
+        th = s.headings[i]
+        rot = np.array([[math.cos(th), math.sin(th)], [-math.sin(th), math.cos(th)]])
+        rel = [s.target, est.predicted_target, est.slots[i], centre]
+        rel += [s.positions[j] for j in range(n_robots) if j != i]
+        order = sorted(range(n_obstacles), key=lambda o: (np.sum((s.obstacles[o] - s.positions[i]) ** 2), o))[:4]
+        rel += [s.obstacles[o] for o in order]
+        vectors = [rot @ (point - s.positions[i]) for point in rel]
+        pad = 4 - len(order)
+        expected = np.concatenate([
+            [math.cos(th), math.sin(th), s.prev_v[i] / p.vmax, s.prev_omega[i] / (math.pi / 6), est.speed[i] / p.vmax],
+            *vectors, np.zeros(2 * pad), np.ones(len(order)), np.zeros(pad),
+        ])
+        np.testing.assert_allclose(obs[agent], expected, atol=2e-6)
+        assert obs[agent].dtype == np.float32
