@@ -140,14 +140,26 @@ def pure_nash_equilibria(costs: np.ndarray) -> list[Profile]:
     return _unravel(np.flatnonzero(rho <= tol), rho.shape)
 
 
-def _candidates(rho: np.ndarray, tol: float) -> tuple[np.ndarray, float]:
+@njit(cache=True, nogil=True)
+def _candidates(rho: np.ndarray, tol: float) -> tuple[np.ndarray, float]:  # pragma: no cover
     """Pure equilibria, or the minimal-regret profiles when none exists ([resolved]).
 
     Returns a boolean mask of candidates and ε (0 when a pure equilibrium exists)."""
-    best = float(rho.min())
+    best = rho.min()
     if best <= tol:
         return rho <= tol, 0.0
     return rho <= best + tol, best
+
+
+@njit(cache=True, nogil=True)
+def _nash_kernel(c: np.ndarray, shape: np.ndarray, tol: float):  # pragma: no cover - compiled; tested
+    """The Nash decision on flattened profiles c (N, F): (chosen flat index, ε, candidate
+    flat indices ascending, ρ per profile) — `nash_details` in one compiled call."""
+    rho = _regrets_kernel(c, shape, np.arange(c.shape[0]))
+    mask, eps = _candidates(rho, tol)
+    candidates = np.flatnonzero(mask)
+    choice = candidates[0] if len(candidates) == 1 else candidates[_best_scored(c[:, candidates], tol)]
+    return choice, eps, candidates, rho
 
 
 def selection_scores(costs: np.ndarray, players: list[int] | None = None) -> np.ndarray:
@@ -235,16 +247,14 @@ def nash_details(costs: np.ndarray) -> Decision:
     """Nash decision with its details: selection (Eq. 23) over the pure equilibria, or over
     the minimal-regret profiles when none exists."""
     c, tol = _checked(costs)
-    rho = _regrets(c)
-    mask, eps = _candidates(rho, tol)
-    candidates = np.flatnonzero(mask)
-    flat = _select_among(c, candidates, tol)
-    profile = _unravel(np.array([flat]), rho.shape)[0]
-    chosen = _costs_at(c, profile)
+    shape = c.shape[1:]
+    flat_costs = np.ascontiguousarray(c).reshape(c.shape[0], -1)
+    flat, eps, candidates, rho = _nash_kernel(flat_costs, _int_array(shape), tol)
+    chosen = flat_costs[:, flat].copy()
     return Decision(
-        profile=profile, mode="nash", leader=None,
-        equilibria=_unravel(candidates, rho.shape), pure=eps == 0.0, epsilon=eps,
-        costs=chosen, i_max=float(chosen.max()), regret=float(rho[profile]),
+        profile=_unravel([flat], shape)[0], mode="nash", leader=None,
+        equilibria=_unravel(candidates, shape), pure=eps == 0.0, epsilon=float(eps),
+        costs=chosen, i_max=float(chosen.max()), regret=float(rho[flat]),
     )
 
 
@@ -272,7 +282,7 @@ def stackelberg_details(costs: np.ndarray, leader: int) -> Decision:
     best: tuple[float, int, np.ndarray, float, int] | None = None
     for d_l in range(c.shape[1 + leader]):
         index = (slice(None),) * leader + (d_l,)
-        rho_l = rho[index]
+        rho_l = np.atleast_1d(rho[index])  # 0-d when the leader plays alone
         mask, eps = _candidates(rho_l, tol)
         cost_l = c[leader][index]
         min_cost = np.where(mask, cost_l, np.inf).min()

@@ -187,13 +187,27 @@ def predict_positions(state: GameState, estimates: Estimates | None = None) -> n
     """
     est = state.estimates if estimates is None else estimates
     p = state.params
-    tail = p.dt - p.T0
-    # in complex numbers x + iy: a step of length l along angle φ adds l·e^{iφ}
-    facing = np.exp(1j * (est.route_direction + state.prev_omega * p.T0))  # (N,)
-    start = as_complex(state.positions) + (state.prev_v * p.T0) * facing  # after the delay T0
-    turn = np.exp(1j * tail * OMEGAS)  # e^{i·ω_d·(dt − T0)} per action, (3,)
-    ends = start[:, None] + ((est.speed * tail) * facing)[:, None] * turn  # (N, 3)
-    return ends.view(float).reshape(len(ends), N_ACTIONS, 2)
+    return _predict_kernel(state.positions, est.route_direction, state.prev_v, state.prev_omega, est.speed,
+                           OMEGAS, p.T0, p.dt)
+
+
+@njit(cache=True, nogil=True)
+def _predict_kernel(
+    positions: np.ndarray, route_direction: np.ndarray, prev_v: np.ndarray, prev_omega: np.ndarray,
+    speed: np.ndarray, omegas: np.ndarray, t0: float, dt: float,
+) -> np.ndarray:  # pragma: no cover - compiled; checked against the closed form in the tests
+    """Eq. 11 for every robot and action, (N, A, 2)."""
+    n, tail = positions.shape[0], dt - t0
+    out = np.empty((n, omegas.shape[0], 2))
+    for i in range(n):
+        a = route_direction[i] + prev_omega[i] * t0  # heading after the delay phase
+        x = positions[i, 0] + prev_v[i] * t0 * math.cos(a)
+        y = positions[i, 1] + prev_v[i] * t0 * math.sin(a)
+        for d in range(omegas.shape[0]):
+            b = a + omegas[d] * tail
+            out[i, d, 0] = x + speed[i] * tail * math.cos(b)
+            out[i, d, 1] = y + speed[i] * tail * math.sin(b)
+    return out
 
 
 def team_centre(positions: np.ndarray) -> np.ndarray:
