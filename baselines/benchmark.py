@@ -6,6 +6,7 @@ are interleaved (round-robin), so that drifts of the machine affect all sides al
 
 from __future__ import annotations
 
+import gc
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -143,40 +144,59 @@ def _states(n: int, count: int, seed: int = 0) -> list:
     return states
 
 
-def _pygambit_seconds(costs: np.ndarray) -> float | None:
-    """Time of pygambit's pure-equilibrium enumeration on the same game, or None if missing."""
+def _pygambit_solver() -> Callable[[np.ndarray], float] | None:
+    """A function timing pygambit's pure-equilibrium enumeration on a cost tensor [s] (the
+    game is built outside the timed part), or None if pygambit is not installed."""
     try:
         import pygambit as gbt
     except ImportError:
         return None
-    payoffs = [-costs[i] for i in range(costs.shape[0])]  # gambit maximises payoffs
-    game = gbt.Game.from_arrays(*payoffs)
-    start = time.perf_counter()
-    gbt.nash.enumpure_solve(game)
-    return time.perf_counter() - start
+
+    def seconds(costs: np.ndarray) -> float:
+        game = gbt.Game.from_arrays(*[-costs[i] for i in range(costs.shape[0])])  # gambit maximises
+        start = time.perf_counter()
+        gbt.nash.enumpure_solve(game)
+        return time.perf_counter() - start
+
+    return seconds
+
+
+def _time_decisions(states: list, calls: int, gambit: Callable[[np.ndarray], float] | None,
+                    times: dict[str, list[float]]) -> None:
+    """Rounds over the states, ours then pygambit's: interleaved block by block, since the
+    first call after a switch between the two pays for the other's memory traffic."""
+    for start in range(0, calls, len(states)):
+        block = [states[k % len(states)] for k in range(start, min(calls, start + len(states)))]
+        for s in block:
+            for name, rule in DECISION_RULES.items():
+                t0 = time.perf_counter()
+                rule(cost_tensor(s))
+                times[name].append(time.perf_counter() - t0)
+        if gambit is not None:
+            times["pygambit"].extend(gambit(cost_tensor(s)) for s in block)
 
 
 def decision_latency(budget: Budget, sizes: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8)) -> list[dict[str, Any]]:
-    """Latency from `game_state()` to a joint action (cost tensor included) [µs]."""
+    """Latency from `game_state()` to a joint action (cost tensor included) [µs], and
+    pygambit's enumeration of the same games, interleaved call by call."""
+    gambit = _pygambit_solver()
     rows = []
     for n in sizes:
         calls = max(3, budget.decisions if n <= 6 else budget.decisions // 10)
         states = _states(n, min(calls, 20))
-        times: dict[str, list[float]] = {k: [] for k in DECISION_RULES}
-        for k in range(calls):
-            s = states[k % len(states)]
-            for name, rule in DECISION_RULES.items():
-                start = time.perf_counter()
-                rule(cost_tensor(s))
-                times[name].append(time.perf_counter() - start)
+        times: dict[str, list[float]] = {k: [] for k in [*DECISION_RULES, "pygambit"]}
+        gc.collect()
+        gc.disable()  # as timeit does: the garbage pygambit leaves must not be collected in our timings
+        try:
+            _time_decisions(states, calls, gambit, times)
+        finally:
+            gc.enable()
         row: dict[str, Any] = {"n_robots": n, "joint_actions": 3**n}
         for name, values in times.items():
-            row[f"{name}_median_us"] = 1e6 * float(np.median(values))
-            row[f"{name}_p95_us"] = 1e6 * float(np.percentile(values, 95))
-        if _pygambit_seconds(cost_tensor(states[0])) is not None:
-            # the same games as ours (up to 10), each timed twice and the faster kept
-            gambit = [min(_pygambit_seconds(cost_tensor(s)) for _ in range(2)) for s in states[:10]]
-            row["pygambit_median_us"] = 1e6 * float(np.median(gambit))
+            if values:
+                row[f"{name}_median_us"] = 1e6 * float(np.median(values))
+                row[f"{name}_p95_us"] = 1e6 * float(np.percentile(values, 95))
+        if gambit is not None:
             row["pygambit_ratio"] = row["pygambit_median_us"] / row["nash_median_us"]
         row["peak_mib"] = peak_memory_mib(lambda: DECISION_RULES["switching"](cost_tensor(states[0])))
         rows.append(row)
