@@ -28,8 +28,12 @@ class LearnedPolicy:
         self._checked_env: int | None = None
 
     @classmethod
-    def load(cls, path: str | Path, deterministic: bool = True) -> LearnedPolicy:
-        """Load a PPO zip; a missing file or anything that is not an SB3 PPO zip raises ValueError."""
+    def load(cls, path: str | Path, deterministic: bool = True, torch_threads: int | None = 1) -> LearnedPolicy:
+        """Load a PPO zip; a missing file or anything that is not an SB3 PPO zip raises ValueError.
+
+        `torch_threads` (default 1) is set for the process: a batch of N observations is far
+        too small for threads, which only contend with the envs (None leaves torch's default).
+        """
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"PPO model file {str(path)!r} does not exist")
@@ -39,6 +43,10 @@ class LearnedPolicy:
             from stable_baselines3 import PPO
         except ImportError as err:  # pragma: no cover - depends on the install
             raise ValueError("loading a PPO model needs the train extra: pip install -e '.[train]'") from err
+        if torch_threads is not None:
+            import torch
+
+            torch.set_num_threads(torch_threads)
         try:
             model = PPO.load(path, device="cpu")
         except Exception as err:
