@@ -172,3 +172,14 @@ def test_refuses_to_overwrite_a_run(tmp_path):
     with pytest.raises(SystemExit) as err:
         train(out, "--total-timesteps", "500")
     assert err.value.code == 2
+
+
+def test_shipped_model_fits_the_env_and_acts():
+    policy = LearnedPolicy.load(ROOT / "models" / "ppo_n3.zip")
+    env = gt_tracking_env.parallel_env(max_cycles=20)
+    obs, _ = env.reset(seed=0)
+    while env.agents:
+        actions = policy.act(obs, env)  # raises if the observation layout no longer matches
+        obs, *_ = env.step(actions)
+    args = json.loads((ROOT / "models" / "ppo_n3.args.json").read_text())
+    assert {k: args[k] for k in ("n_robots", "scenario", "seed")} == {"n_robots": 3, "scenario": "random", "seed": 0}
