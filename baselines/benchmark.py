@@ -11,6 +11,7 @@ import time
 import tracemalloc
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -266,3 +267,35 @@ def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
 
         rows.append({"env": name, "agent_steps_per_s": float(np.median([train() for _ in range(2)]))})
     return rows
+
+
+# --- figure ---------------------------------------------------------------------------------
+
+
+def latency_figure(rows: list[dict[str, Any]], path: Path) -> Path:
+    """Median decision latency [µs] against N, log scale, with 3^N for reference (the
+    rows of `decision_latency`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = [r["n_robots"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for name in [*DECISION_RULES, "pygambit"]:
+        key = f"{name}_median_us"
+        if all(key in r for r in rows):
+            ax.plot(n, [r[key] for r in rows], "o-" if name != "pygambit" else "s--", ms=4, label=name)
+    anchor = rows[-1]["nash_median_us"] / 3 ** n[-1]
+    ax.plot(n, [anchor * 3**k for k in n], ":", color="0.5", label="∝ 3^N")
+    ax.set_yscale("log")
+    ax.set_xlabel("robots N")
+    ax.set_ylabel("median latency [µs], game_state() → joint action")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

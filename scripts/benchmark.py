@@ -2,7 +2,7 @@
 """Benchmark: env throughput beside peers, decision latency vs N, closed-loop episode time,
 PPO training throughput and peak memory. Prints Markdown tables; `--out` writes JSON.
 
-    python scripts/benchmark.py --out results/benchmark.json
+    python scripts/benchmark.py --out results/benchmark.json --figure docs/decision_latency.png
     python scripts/benchmark.py --quick            # tiny budget (smoke test)
 """
 
@@ -45,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="tiny budget, for a smoke test")
     ap.add_argument("--sections", default=",".join(SECTIONS), help=f"comma-separated subset of {SECTIONS}")
     ap.add_argument("--out", type=Path, help="write the figures as JSON here")
+    ap.add_argument("--figure", type=Path, help="plot decision latency against N here (PNG)")
     args = ap.parse_args(argv)
     sections = [s.strip() for s in args.sections.split(",") if s.strip()]
     unknown = sorted(set(sections) - set(SECTIONS))
@@ -74,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         rows = fn(budget)
         results[key] = rows
         print(table(rows, title), flush=True)
+    if args.figure and results.get("decisions"):
+        print(f"wrote {bm.latency_figure(results['decisions'], args.figure)}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=2))

@@ -12,7 +12,7 @@ def test_benchmark_quick_smoke(tmp_path):
     out = tmp_path / "bench.json"
     res = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--quick", "--sections", "env,decisions,episodes",
-         "--out", str(out)],
+         "--out", str(out), "--figure", str(tmp_path / "latency.png")],
         capture_output=True, text=True, check=True, cwd=ROOT,
     )
     assert "Raw env.step throughput" in res.stdout and "| ours paper N=3 |" in res.stdout
@@ -21,6 +21,7 @@ def test_benchmark_quick_smoke(tmp_path):
     assert all(r["steps_per_s"] > 0 for r in data["env"])
     assert [r["n_robots"] for r in data["decisions"]] == [2, 3, 4, 5, 6, 7, 8]
     assert {r["policy"] for r in data["episodes"]} >= {"nash", "stackelberg", "switching"}
+    assert (tmp_path / "latency.png").stat().st_size > 0
 
 
 def test_benchmark_rejects_unknown_section():
