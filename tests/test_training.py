@@ -183,3 +183,14 @@ def test_shipped_model_fits_the_env_and_acts():
         obs, *_ = env.step(actions)
     args = json.loads((ROOT / "models" / "ppo_n3.args.json").read_text())
     assert {k: args[k] for k in ("n_robots", "scenario", "seed")} == {"n_robots": 3, "scenario": "random", "seed": 0}
+
+
+def test_resume_with_another_n_fails_in_one_line(tmp_path, capsys):
+    out = tmp_path / "run"
+    train(out, "--total-timesteps", "500")
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as err:
+        train_ppo.main(["--out", str(out), "--resume", "--n-robots", "4", "--total-timesteps", "1000"])
+    assert err.value.code == 2
+    message = capsys.readouterr().err.strip()
+    assert "cannot resume" in message and len(message.splitlines()) == 1, message
