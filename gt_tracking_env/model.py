@@ -343,68 +343,67 @@ def _joint_costs(
     predicted target; slots (N, 2); iref3 (N,); weights (N, 4) [m, -].
     """
     n, a = q.shape[0], N_ACTIONS  # a compile-time constant: the short loops unroll
-    # tables over (i, d_i): nearest of target and obstacles (Eq. 15), distance to the slot (Eq. 18)
-    static = np.empty((n, a))
-    to_slot = np.empty((n, a))
+    na = n * a
+    # tables over r = i·A + d_i: position, the inverse distance to the nearest of target and
+    # obstacles (Eq. 15: I1 = 1/max(ε, nearest) is the largest inverse, so the loop needs no
+    # division), the weighted slot distance (Eq. 18), and robot-robot inverses per (r, s)
+    qx, qy, inv_static, slot_term = np.empty(na), np.empty(na), np.empty(na), np.empty(na)
     for i in range(n):
         for di in range(a):
             x, y = q[i, di, 0], q[i, di, 1]
             nearest = _distance(x, y, g_hat[0], g_hat[1])
             for k in range(obstacles.shape[0]):
                 nearest = min(nearest, _distance(x, y, obstacles[k, 0], obstacles[k, 1]))
-            static[i, di] = nearest
-            to_slot[i, di] = _distance(x, y, slots[i, 0], slots[i, 1])
-    # I1 = 1/max(ε, nearest distance) = the largest of the inverses (1/x is monotone), so
-    # the tables hold inverses and the loop needs no division
-    inv_static = 1.0 / np.maximum(EPS_DISTANCE, static)
-    inv_pair = np.empty((n, a, n, a))  # robot-robot distances depend on (d_i, d_j) only
-    for i in range(n):
-        for di in range(a):
-            for j in range(n):
-                for dj in range(a):
-                    inv_pair[i, di, j, dj] = 1.0 / max(EPS_DISTANCE, _distance(q[i, di, 0], q[i, di, 1], q[j, dj, 0], q[j, dj, 1]))
-    out = np.empty((n, a**n))
+            r = i * a + di
+            qx[r], qy[r] = x, y
+            inv_static[r] = 1.0 / max(EPS_DISTANCE, nearest)
+            slot_term[r] = weights[i, 3] * _distance(x, y, slots[i, 0], slots[i, 1])
+    inv_pair = np.empty((na, na))
+    for r in range(na):
+        for s in range(na):
+            inv_pair[r, s] = 1.0 / max(EPS_DISTANCE, _distance(qx[r], qy[r], qx[s], qy[s]))
+    total = a ** n
+    out = np.empty((n, total))
     last = n - 1
-    d = np.zeros(n, dtype=np.int64)  # robots 0..N-2 advance like an odometer; the last robot is the inner loop
+    d = np.zeros(n, dtype=np.int64)  # robots 0..N-2 advance like an odometer (C order)
+    rows = np.empty(n, dtype=np.int64)  # r = i·A + d_i of robots 0..N-2 in this prefix
     inv_near = np.empty(n)
-    cx, cy, to_target, inv_last = np.empty(a), np.empty(a), np.empty(a), np.empty(a)
-    for prefix in range(a**last):
+    cx, cy, tt, inv_last = np.empty(a), np.empty(a), np.empty(a), np.empty(a)
+    w0, w1, w2 = weights[:, 0].copy(), weights[:, 1].copy(), weights[:, 2].copy()
+    for prefix in range(a ** last):
         # what does not depend on the last robot's action: partial centre, inverses among the others
         px, py = 0.0, 0.0
         for i in range(last):
-            px += q[i, d[i], 0]
-            py += q[i, d[i], 1]
-            inv_near[i] = inv_static[i, d[i]]
+            r = i * a + d[i]
+            rows[i] = r
+            px += qx[r]
+            py += qy[r]
+            inv_near[i] = inv_static[r]
         for i in range(last):
+            ri = rows[i]
             for j in range(i + 1, last):
-                v = inv_pair[i, d[i], j, d[j]]
+                v = inv_pair[ri, rows[j]]
                 inv_near[i] = max(inv_near[i], v)
                 inv_near[j] = max(inv_near[j], v)
-        # then the last robot's a actions: centre (Eq. 12) and its distance to ĝ per action
+        lb = last * a  # then the last robot's A actions: centre (Eq. 12) and its distance to ĝ
         for b in range(a):
-            cx[b] = (px + q[last, b, 0]) / n
-            cy[b] = (py + q[last, b, 1]) / n
-            to_target[b] = _distance(cx[b], cy[b], g_hat[0], g_hat[1])
-            inv_last[b] = inv_static[last, b]
+            cx[b] = (px + qx[lb + b]) / n
+            cy[b] = (py + qy[lb + b]) / n
+            tt[b] = _distance(cx[b], cy[b], g_hat[0], g_hat[1])
+            inv_last[b] = inv_static[lb + b]
         base = prefix * a
-        for i in range(n):
-            if i == last:
-                for b in range(a):
-                    i2 = _distance(q[last, b, 0], q[last, b, 1], cx[b], cy[b])  # Eq. 16
-                    i3 = abs(to_target[b] - iref3[last])  # Eq. 17
-                    out[last, base + b] = (weights[last, 0] * inv_last[b] + weights[last, 1] * i2
-                                           + weights[last, 2] * i3 + weights[last, 3] * to_slot[last, b])
-            else:
-                di = d[i]
-                x, y = q[i, di, 0], q[i, di, 1]
-                for b in range(a):
-                    v = inv_pair[i, di, last, b]
-                    inv_last[b] = max(inv_last[b], v)
-                    i1 = max(inv_near[i], v)  # Eq. 15
-                    i2 = _distance(x, y, cx[b], cy[b])  # Eq. 16
-                    i3 = abs(to_target[b] - iref3[i])  # Eq. 17
-                    out[i, base + b] = (weights[i, 0] * i1 + weights[i, 1] * i2
-                                        + weights[i, 2] * i3 + weights[i, 3] * to_slot[i, di])
+        for i in range(last):
+            ri = rows[i]
+            x, y, st, ni = qx[ri], qy[ri], slot_term[ri], inv_near[i]
+            for b in range(a):
+                v = inv_pair[ri, lb + b]
+                inv_last[b] = max(inv_last[b], v)
+                out[i, base + b] = (w0[i] * max(ni, v) + w1[i] * _distance(x, y, cx[b], cy[b])  # Eqs. 14-16
+                                    + w2[i] * abs(tt[b] - iref3[i]) + st)  # Eqs. 17-18
+        for b in range(a):
+            r = lb + b
+            out[last, base + b] = (w0[last] * inv_last[b] + w1[last] * _distance(qx[r], qy[r], cx[b], cy[b])
+                                   + w2[last] * abs(tt[b] - iref3[last]) + slot_term[r])
         k = last - 1
         while k >= 0:
             d[k] += 1
