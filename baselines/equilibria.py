@@ -53,13 +53,17 @@ def _checked(costs: np.ndarray) -> tuple[np.ndarray, float]:
         hi, lo = float(c.max()), float(c.min())
         if math.isfinite(hi) and math.isfinite(lo):
             _check_shape(c)
-            return c, 1e-12 * max(1.0, hi, -lo)
+            return c, _tolerance(max(hi, -lo))
     return _check(c), 0.0  # raises with the precise message
 
 
 def tolerance(costs: np.ndarray) -> float:
     """SPEC's tolerance for ties and zero regret: 1e-12 · max(1, max |C|)."""
-    return 1e-12 * max(1.0, float(np.max(np.abs(costs))))
+    return _tolerance(float(np.max(np.abs(costs))))
+
+
+def _tolerance(largest_magnitude: float) -> float:
+    return 1e-12 * max(1.0, largest_magnitude)
 
 
 def regrets(costs: np.ndarray, players: list[int] | None = None) -> np.ndarray:

@@ -285,6 +285,11 @@ SUMMARY_COLUMNS = [
 ]
 
 
+def collisions_total(metrics: dict[str, Any]) -> float:
+    """Contacts of every kind in one episode's metrics row."""
+    return sum(float(metrics[f"collisions_{k}"]) for k in CONTACT_KINDS)
+
+
 def summarise(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
     """Mean and standard deviation over episodes, per policy and metric."""
     out: dict[str, dict[str, dict[str, float]]] = {}
@@ -292,10 +297,7 @@ def summarise(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[str, f
         sub = [r for r in rows if r["policy"] == name]
         stats: dict[str, dict[str, float]] = {"episodes": {"mean": float(len(sub)), "std": 0.0}}
         for key, _, _ in SUMMARY_COLUMNS:
-            if key == "collisions_total":
-                values = [sum(float(r[f"collisions_{k}"]) for k in CONTACT_KINDS) for r in sub]
-            else:
-                values = [float(r[key]) for r in sub]
+            values = [collisions_total(r) if key == "collisions_total" else float(r[key]) for r in sub]
             stats[key] = {"mean": float(np.mean(values)), "std": float(np.std(values))}
         out[name] = stats
     return out

@@ -25,7 +25,7 @@ import gt_tracking_env
 from gt_tracking_env.vector import ParallelEnvVec, SubprocParallelEnvVec
 
 from . import figures
-from .evaluation import CANONICAL, EpisodeSpec, atomic_write, run_episode
+from .evaluation import CANONICAL, EpisodeSpec, atomic_write, collisions_total, run_episode
 from .learned import LearnedPolicy
 
 CHECKPOINTS = "checkpoints"
@@ -139,7 +139,7 @@ def evaluate_model(
     rows = []
     for spec in specs:
         m = run_episode(spec, policy=policy).metrics
-        m["collisions_total"] = sum(v for k, v in m.items() if k.startswith("collisions_"))
+        m["collisions_total"] = collisions_total(m)
         rows.append(m)
     return {key: float(np.mean([float(r[key]) for r in rows])) for key in EVAL_METRICS}
 

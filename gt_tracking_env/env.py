@@ -201,7 +201,6 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self._prev_positions: np.ndarray | None = None
         self._prev_target: np.ndarray | None = None
         self._state: GameState | None = None
-        self._estimates: model.Estimates | None = None
 
     # --- configuration checks -----------------------------------------------------------
 
@@ -309,7 +308,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         omega = [_OMEGAS[_check_action(a, actions[a])] for a in self.possible_agents]
 
         before = self._state
-        contacts = self._world.step(self._estimates.speed, omega)
+        contacts = self._world.step(before.estimates.speed, omega)
         self._prev_positions = before.positions
         self._prev_target = before.target
         self._step_count += 1
@@ -344,7 +343,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         return observations, rewards, terminations, truncations, infos
 
     def _observations(self, state: GameState) -> dict[str, np.ndarray]:
-        obs = build_observations(state, self.observation_layout, self._estimates)
+        obs = build_observations(state, self.observation_layout)
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}
 
     def state(self) -> np.ndarray:
@@ -375,7 +374,6 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
             formation_offsets=self.formation_offsets,
             iref3=self.iref3,
         )
-        self._estimates = self._state.estimates
         return self._state
 
     @property

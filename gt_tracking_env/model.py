@@ -2,16 +2,15 @@
 
 This module is the single source of truth for the maths: the environment's reward and the
 game-theoretic baselines both call it. Every function cites the equation it implements, with
-the gaps the paper leaves resolved as in SPEC.md. Units: metres, seconds, radians. One loop
-is compiled with numba: the costs of all 3^N joint actions (`_joint_costs`), which numpy
-would spend hundreds of small array operations on.
+the gaps the paper leaves resolved as in SPEC.md. Units: metres, seconds, radians. The loops
+over robots and joint actions (Eq. 11, Eqs. 15-18, the 3^N joint actions of the cost tensor)
+are compiled with numba: numpy would spend hundreds of small array operations on them.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -32,11 +31,6 @@ MAX_TENSOR_ROBOTS = 10
 _FLOAT64 = np.dtype(float)
 
 
-def as_complex(points: np.ndarray) -> np.ndarray:
-    """Points (..., 2) as complex numbers x + iy, shape (...); a view when contiguous."""
-    return np.ascontiguousarray(points, dtype=float).view(complex)[..., 0]
-
-
 def _norm(v: np.ndarray) -> np.ndarray:
     """Euclidean norm over the last axis of length 2 (cheaper than np.linalg.norm)."""
     return np.hypot(v[..., 0], v[..., 1])
@@ -45,6 +39,15 @@ def _norm(v: np.ndarray) -> np.ndarray:
 @njit(cache=True, nogil=True)
 def _distance(ax: float, ay: float, bx: float, by: float) -> float:  # pragma: no cover
     return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2)  # sqrt: hypot's overflow care is 5x slower
+
+
+@njit(cache=True, nogil=True)
+def _nearest_static(x: float, y: float, target: np.ndarray, obstacles: np.ndarray) -> float:  # pragma: no cover
+    """Distance from (x, y) to the nearest of the target and the obstacles (Eq. 15) [m]."""
+    nearest = _distance(x, y, target[0], target[1])
+    for o in range(obstacles.shape[0]):
+        nearest = min(nearest, _distance(x, y, obstacles[o, 0], obstacles[o, 1]))
+    return nearest
 
 
 @dataclass(frozen=True, eq=False)
@@ -287,9 +290,7 @@ def _cost_terms_kernel(
         centre_to_target = _distance(cx, cy, target[0], target[1])
         for i in range(n):
             x, y = robots[c, i, 0], robots[c, i, 1]
-            nearest = _distance(x, y, target[0], target[1])
-            for o in range(obstacles.shape[0]):
-                nearest = min(nearest, _distance(x, y, obstacles[o, 0], obstacles[o, 1]))
+            nearest = _nearest_static(x, y, target, obstacles)
             for j in range(n):
                 if j != i:
                     nearest = min(nearest, _distance(x, y, robots[c, j, 0], robots[c, j, 1]))
@@ -304,22 +305,14 @@ def weighted_cost(terms: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return (terms * weights).sum(axis=-1)
 
 
-@lru_cache(maxsize=None)
-def joint_actions(n_robots: int) -> np.ndarray:
-    """All 3^N joint actions in C (lexicographic) order, shape (3^N, N), read-only."""
-    grid = np.indices((N_ACTIONS,) * n_robots).reshape(n_robots, -1).T.copy()
-    grid.flags.writeable = False
-    return grid
-
-
 def cost_tensor(state: GameState) -> np.ndarray:
     """Eqs. 13-18 over every joint action: C[i, d_1, …, d_N] = I_i(d), shape (N, 3, …, 3).
 
-    The per-robot tables (predicted positions, Eq. 11; nearest obstacle or target, Eq. 15;
-    distance to the slot, Eq. 18) are numpy; the loop over the 3^N joint actions, which
-    needs the team centre (Eq. 12) and the robot-robot distances of each joint action, is
-    compiled (`_joint_costs`). `cost_terms` states the same equations per configuration;
-    the tests check both against plain loops.
+    The predicted positions (Eq. 11) give per-(robot, action) tables: nearest obstacle or
+    target (Eq. 15), distance to the slot (Eq. 18), robot-robot distances; the compiled loop
+    over the 3^N joint actions (`_joint_costs`) adds the team centre (Eq. 12) of each.
+    `cost_terms` states the same equations per configuration; the tests check both against
+    plain loops.
     """
     n = state.n_robots
     if not 1 <= n <= MAX_TENSOR_ROBOTS:
@@ -351,12 +344,9 @@ def _joint_costs(
     for i in range(n):
         for di in range(a):
             x, y = q[i, di, 0], q[i, di, 1]
-            nearest = _distance(x, y, g_hat[0], g_hat[1])
-            for k in range(obstacles.shape[0]):
-                nearest = min(nearest, _distance(x, y, obstacles[k, 0], obstacles[k, 1]))
             r = i * a + di
             qx[r], qy[r] = x, y
-            inv_static[r] = 1.0 / max(EPS_DISTANCE, nearest)
+            inv_static[r] = 1.0 / max(EPS_DISTANCE, _nearest_static(x, y, g_hat, obstacles))
             slot_term[r] = weights[i, 3] * _distance(x, y, slots[i, 0], slots[i, 1])
     inv_pair = np.empty((na, na))
     for r in range(na):

@@ -66,10 +66,6 @@ class Route:
         t = (s - self.cumulative[j]) / self.segment_lengths[j]
         return self.waypoints[j] + t * (self.waypoints[j + 1] - self.waypoints[j])
 
-    def heading(self, s: float) -> float:
-        """Direction of the leg the target is on at arc length s [rad]."""
-        return float(self.headings[self._segment(min(s, self.length - 1e-12))])
-
 
 class World:
     """The physical world of one episode: pymunk space plus the robots' unicycle state.
@@ -171,7 +167,6 @@ class World:
         self._leg = 0
         unit = np.diff(self.route.waypoints, axis=0) / self.route.segment_lengths[:, None]
         self._leg_unit = [tuple(u) for u in unit.tolist()]
-        self._leg_velocity = [tuple(u) for u in (params.vg * unit).tolist()]
         self._last_target_v: tuple[float, float] | None = None
         self._target_end = tuple(self.route.point(0.0).tolist())
 
@@ -260,12 +255,11 @@ class World:
         s1 = self.target_s + p.vg * p.dt
         if s1 < route.cumulative[j + 1]:
             self.target_s = s1
-            c, d = self._leg_velocity[j]
             t = s1 - route.cumulative[j]
             x, y = route.waypoints[j].tolist()
             ux, uy = self._leg_unit[j]
             self._target_end = (x + t * ux, y + t * uy)
-            return [(c, d)] * self.substeps
+            return [(p.vg * ux, p.vg * uy)] * self.substeps
         s = np.minimum(self.target_s + p.vg * self._substep_ends, route.length)
         tx = np.interp(s, route.cumulative, route.waypoints[:, 0])
         ty = np.interp(s, route.cumulative, route.waypoints[:, 1])
