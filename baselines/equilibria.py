@@ -1,10 +1,15 @@
-"""Pure-strategy equilibria of the robots' cost game (Eqs. 19-24), in numpy; the two loops
-over all profiles (regrets, selection scores) are compiled with numba.
+"""Pure-strategy equilibria of the robots' cost game (Eqs. 19-24): the rules, then their fast forms.
 
 A game is a cost tensor `C` of shape (N, A, …, A) (A = 3 actions in the env, any A >= 1
 works here): `C[i, d_1, …, d_N]` is robot i's cost for the joint action d. Lower is better.
 Rules, including the resolved gaps (fallback, tie-breaks, strong Stackelberg), follow
 SPEC.md, "Equilibria".
+
+The first part states each rule by brute force over the profiles (`regret_reference`,
+`nash_reference`, `stackelberg_reference`, ...): the definitions to read. The second part is
+what the policies call — `pure_nash_equilibria`, `nash_details`, `stackelberg_details`,
+`switching_details`, `team_optimum_details` — with the loops over all profiles compiled in
+`baselines._kernels`; the tests check every fast rule against its definition.
 """
 
 from __future__ import annotations
@@ -15,205 +20,16 @@ from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
 
-#: Largest team handled (3^10 = 59,049 joint actions).
-MAX_PLAYERS = 10
+from gt_tracking_env.model import MAX_TENSOR_ROBOTS
+from gt_tracking_env.validation import is_integer, is_real
+
+from . import _kernels
+
+#: Largest team handled: the cost tensor's limit (3^10 = 59,049 joint actions).
+MAX_PLAYERS = MAX_TENSOR_ROBOTS
 
 Profile = tuple[int, ...]
-
-
-def _check(costs: np.ndarray) -> np.ndarray:
-    c = np.asarray(costs, dtype=float)
-    _check_shape(c)
-    if not np.all(np.isfinite(c)):
-        raise ValueError("cost tensor contains non-finite values (NaN or inf)")
-    return c
-
-
-def _check_shape(c: np.ndarray) -> None:
-    if c.ndim < 2:
-        raise ValueError(f"cost tensor must have shape (N, A, ..., A) with N >= 1, got shape {c.shape}")
-    n = c.shape[0]
-    if n > MAX_PLAYERS:
-        raise ValueError(f"cost tensor has N={n} players; at most {MAX_PLAYERS} are supported")
-    if c.ndim != n + 1:
-        raise ValueError(
-            f"cost tensor for N={n} players must have {n + 1} dimensions (N, A, ..., A), "
-            f"got shape {c.shape}"
-        )
-    if min(c.shape[1:]) < 1:
-        raise ValueError(f"cost tensor has an empty action axis: shape {c.shape}")
-
-
-def _checked(costs: np.ndarray) -> tuple[np.ndarray, float]:
-    """`_check` and `tolerance` from one pass for the extremes (NaN and ±inf show in them)."""
-    c = np.asarray(costs, dtype=float)
-    if c.ndim >= 2 and c.size:
-        hi, lo = float(c.max()), float(c.min())
-        if math.isfinite(hi) and math.isfinite(lo):
-            _check_shape(c)
-            return c, _tolerance(max(hi, -lo))
-    return _check(c), 0.0  # raises with the precise message
-
-
-def tolerance(costs: np.ndarray) -> float:
-    """SPEC's tolerance for ties and zero regret: 1e-12 · max(1, max |C|)."""
-    return _tolerance(float(np.max(np.abs(costs))))
-
-
-def _tolerance(largest_magnitude: float) -> float:
-    return 1e-12 * max(1.0, largest_magnitude)
-
-
-def regrets(costs: np.ndarray, players: list[int] | None = None) -> np.ndarray:
-    """Regret ρ(d) = max_i [I_i(d) − min_b I_i(b, d_−i)] of every profile, shape (A, …, A).
-
-    Args:
-        costs: cost tensor (N, A, …, A).
-        players: the players whose deviations count (default all); others are held fixed.
-    """
-    return _regrets(_check(costs), players)
-
-
-def _regrets(c: np.ndarray, players: list[int] | None = None) -> np.ndarray:
-    """`regrets` on an already validated tensor (the decision rules validate once)."""
-    n = c.shape[0]
-    shape = c.shape[1:]
-    chosen = _int_array(tuple(range(n)) if players is None else tuple(int(i) for i in players))
-    return _regrets_kernel(np.ascontiguousarray(c).reshape(n, -1), _int_array(shape), chosen).reshape(shape)
-
-
-@lru_cache(maxsize=256)
-def _int_array(values: tuple[int, ...]) -> np.ndarray:
-    out = np.array(values, dtype=np.int64)
-    out.flags.writeable = False
-    return out
-
-
-@njit(cache=True, nogil=True)
-def _regrets_kernel(c: np.ndarray, shape: np.ndarray, players: np.ndarray) -> np.ndarray:  # pragma: no cover
-    """ρ over the flattened profiles: c (N, F) in C order, shape (N,) action counts.
-
-    For player i, the profiles that differ only in d_i lie `stride` apart in the flat order,
-    so each such line of A_i profiles is visited once: its minimum, then the gaps to it."""
-    n, total = c.shape
-    rho = np.zeros(total)
-    for i in players:
-        row = c[i]
-        a = shape[i]
-        stride = 1
-        for k in range(i + 1, n):
-            stride *= shape[k]
-        for start in range(0, total, stride * a):
-            for base in range(start, start + stride):
-                if a == 3:  # the env's case, unrolled: 40 % faster
-                    x0, x1, x2 = row[base], row[base + stride], row[base + 2 * stride]
-                    best = min(x0, min(x1, x2))
-                    rho[base] = max(rho[base], x0 - best)
-                    rho[base + stride] = max(rho[base + stride], x1 - best)
-                    rho[base + 2 * stride] = max(rho[base + 2 * stride], x2 - best)
-                    continue
-                best = row[base]
-                for t in range(1, a):
-                    best = min(best, row[base + t * stride])
-                for t in range(a):
-                    rho[base + t * stride] = max(rho[base + t * stride], row[base + t * stride] - best)
-    return rho
-
-
-def _unravel(flat: np.ndarray, shape: tuple[int, ...]) -> list[Profile]:
-    if not shape:  # a game without players left (a lone Stackelberg leader)
-        return [() for _ in flat]
-    if math.prod(shape) <= 3**MAX_PLAYERS:
-        table = _profiles(tuple(shape))
-        return [table[i] for i in np.asarray(flat).tolist()]
-    return [tuple(int(x) for x in p) for p in zip(*np.unravel_index(flat, shape))]
-
-
-@lru_cache(maxsize=16)
-def _profiles(shape: tuple[int, ...]) -> list[Profile]:
-    """Every profile of a game in C (flat index) order, so that unravelling is a lookup."""
-    return list(itertools.product(*map(range, shape)))
-
-
-def pure_nash_equilibria(costs: np.ndarray) -> list[Profile]:
-    """All pure Nash equilibria (Eq. 19): profiles with ρ(d) <= tol, sorted."""
-    c, tol = _checked(costs)
-    rho = _regrets(c)
-    return _unravel(np.flatnonzero(rho <= tol), rho.shape)
-
-
-@njit(cache=True, nogil=True)
-def _candidates(rho: np.ndarray, tol: float) -> tuple[np.ndarray, float]:  # pragma: no cover
-    """Pure equilibria, or the minimal-regret profiles when none exists ([resolved]).
-
-    Returns a boolean mask of candidates and ε (0 when a pure equilibrium exists)."""
-    best = rho.min()
-    if best <= tol:
-        return rho <= tol, 0.0
-    return rho <= best + tol, best
-
-
-@njit(cache=True, nogil=True)
-def _nash_kernel(c: np.ndarray, shape: np.ndarray, tol: float):  # pragma: no cover - compiled; tested
-    """The Nash decision on flattened profiles c (N, F): (chosen flat index, ε, candidate
-    flat indices ascending, ρ per profile) — `nash_details` in one compiled call."""
-    rho = _regrets_kernel(c, shape, np.arange(c.shape[0]))
-    mask, eps = _candidates(rho, tol)
-    candidates = np.flatnonzero(mask)
-    choice = candidates[0] if len(candidates) == 1 else candidates[_best_scored(c[:, candidates], tol)]
-    return choice, eps, candidates, rho
-
-
-def selection_scores(costs: np.ndarray, players: list[int] | None = None) -> np.ndarray:
-    """Eqs. 23-24: Σ_i (I_i + |I_i − mean_j I_j|) over `players` for every profile, (A, …, A)."""
-    c = np.asarray(costs, dtype=float)
-    sub = c if players is None else c[players]
-    return _scores_kernel(np.ascontiguousarray(sub).reshape(len(sub), -1)).reshape(sub.shape[1:])
-
-
-@njit(cache=True, nogil=True)
-def _best_scored(c: np.ndarray, tol: float) -> int:  # pragma: no cover - compiled; tested
-    """Index of the smallest Eq. 23 score among the columns of c (P, K); ties within `tol`
-    go to the first."""
-    scores = _scores_kernel(c)
-    best = scores.min()
-    for k in range(scores.shape[0]):
-        if scores[k] <= best + tol:
-            return k
-    return 0
-
-
-@njit(cache=True, nogil=True)
-def _scores_kernel(c: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled; tested
-    """`selection_scores` over flattened profiles: c (P, F) → (F,)."""
-    p, total = c.shape
-    out = np.zeros(total)
-    for f in range(total):
-        mean = 0.0
-        for i in range(p):
-            mean += c[i, f]
-        mean /= p
-        for i in range(p):
-            out[f] += c[i, f] + abs(c[i, f] - mean)
-    return out
-
-
-def _select_among(c: np.ndarray, flat: np.ndarray, tol: float, players: list[int] | None = None) -> int:
-    """`_select` with the Eq. 23 scores computed only for the candidates: `flat` holds their
-    flat indices (ascending) into the profiles of the cost tensor c (N, ...)."""
-    if len(flat) == 1 or (players is not None and not players):
-        return int(flat[0])  # a single candidate, or nobody to score: the smallest candidate
-    rows = c.reshape(c.shape[0], -1) if players is None else c.reshape(c.shape[0], -1)[players]
-    return int(flat[_best_scored(rows[:, flat], tol)])
-
-
-def _select(scores: np.ndarray, mask: np.ndarray, tol: float) -> int:
-    """Flat index of the selected profile: minimal score among `mask`; ties → smallest profile."""
-    masked = np.where(mask, scores, np.inf)
-    best = masked.min()
-    return int(np.flatnonzero(masked <= best + tol)[0])
 
 
 @dataclass(frozen=True)
@@ -243,6 +59,223 @@ class Decision:
     regret: float = field(default=0.0)
 
 
+# --- The rules, by definition (brute force; for reading and for the tests) -----------------
+
+
+def tolerance(costs: np.ndarray) -> float:
+    """SPEC's tolerance for ties and zero regret: 1e-12 · max(1, max |C|)."""
+    return _tolerance(float(np.max(np.abs(costs))))
+
+
+def _tolerance(largest_magnitude: float) -> float:
+    return 1e-12 * max(1.0, largest_magnitude)
+
+
+def all_profiles(costs: np.ndarray) -> list[Profile]:
+    """Every joint action of the game, in lexicographic (C) order."""
+    return list(itertools.product(*[range(a) for a in np.shape(costs)[1:]]))
+
+
+def regret_reference(costs: np.ndarray, profile: Profile, players: list[int] | None = None) -> float:
+    """Eqs. 19-20: ρ(d) = max_i [I_i(d) − min_b I_i(b, d_−i)] over `players` (default all).
+
+    A profile is a pure Nash equilibrium when ρ(d) <= tol."""
+    c = np.asarray(costs, dtype=float)
+    d = tuple(profile)
+    worst = 0.0
+    for i in range(c.shape[0]) if players is None else players:
+        best = min(c[(i,) + d[:i] + (b,) + d[i + 1:]] for b in range(c.shape[1 + i]))
+        worst = max(worst, c[(i,) + d] - best)
+    return worst
+
+
+def selection_score_reference(costs: np.ndarray, profile: Profile, players: list[int] | None = None) -> float:
+    """Eqs. 23-24: Σ_i (I_i(d) + |I_i(d) − mean_j I_j(d)|) over `players` (default all)."""
+    c = np.asarray(costs, dtype=float)
+    values = [c[(i,) + tuple(profile)] for i in (range(c.shape[0]) if players is None else players)]
+    mean = sum(values) / len(values)
+    return sum(x + abs(x - mean) for x in values)
+
+
+def select_reference(costs: np.ndarray, candidates: list[Profile], players: list[int] | None = None) -> Profile:
+    """Eq. 23's choice among `candidates`: the smallest score; ties within tol → the
+    lexicographically smallest profile. With no players to score, the smallest candidate."""
+    if players is not None and not players:
+        return min(candidates)
+    scores = {d: selection_score_reference(costs, d, players) for d in candidates}
+    best = min(scores.values())
+    return min(d for d in candidates if scores[d] <= best + tolerance(costs))
+
+
+def nash_reference(costs: np.ndarray) -> tuple[list[Profile], Profile]:
+    """The pure Nash equilibria (sorted) and the Nash decision: Eq. 23 over the equilibria, or
+    over the minimal-regret profiles (ρ <= min ρ + tol) when none exists ([resolved])."""
+    tol = tolerance(costs)
+    rho = {d: regret_reference(costs, d) for d in all_profiles(costs)}
+    pure = [d for d in rho if rho[d] <= tol]
+    fallback = [d for d in rho if rho[d] <= min(rho.values()) + tol]
+    return pure, select_reference(costs, pure or fallback)
+
+
+def stackelberg_reference(costs: np.ndarray, leader: int) -> Profile:
+    """The strong Stackelberg decision with `leader` L (Eqs. 21-22, [resolved]).
+
+    For each leader action d_L, the followers' game (d_L fixed) gives its pure equilibria
+    (minimal-regret fallback); of those, the ones minimising I_L are kept and Eq. 23 over the
+    followers picks one. The leader takes the d_L whose response gives the smallest I_L
+    (ties → smallest d_L)."""
+    c = np.asarray(costs, dtype=float)
+    tol = tolerance(c)
+    followers = [i for i in range(c.shape[0]) if i != leader]
+    best: tuple[float, Profile] | None = None
+    for d_l in range(c.shape[1 + leader]):
+        rho = {d: regret_reference(c, d, followers) for d in all_profiles(c) if d[leader] == d_l}
+        floor = min(rho.values())
+        responses = [d for d in rho if rho[d] <= (0.0 if floor <= tol else floor) + tol]
+        leader_cost = min(c[(leader,) + d] for d in responses)
+        kept = [d for d in responses if c[(leader,) + d] <= leader_cost + tol]
+        choice = select_reference(c, kept, followers)
+        if best is None or leader_cost < best[0] - tol:
+            best = (leader_cost, choice)
+    assert best is not None
+    return best[1]
+
+
+def switching_reference(costs: np.ndarray, threshold: float) -> tuple[str, Profile]:
+    """Sec. 3.3: the Nash decision S_N unless I_MAX = max_i I_i(S_N) >= threshold; then the
+    Stackelberg decision with leader argmax_i I_i(S_N) (ties → lowest index)."""
+    c = np.asarray(costs, dtype=float)
+    _, nash = nash_reference(c)
+    at_nash = c[(slice(None),) + nash]
+    if at_nash.max() < threshold:
+        return "nash", nash
+    return "stackelberg", stackelberg_reference(c, int(np.argmax(at_nash)))
+
+
+def team_optimum_reference(costs: np.ndarray) -> Profile:
+    """The cooperative reference: the profile minimising Σ_i I_i (ties within N·tol → the
+    lexicographically smallest)."""
+    c = np.asarray(costs, dtype=float)
+    totals = {d: float(c[(slice(None),) + d].sum()) for d in all_profiles(c)}
+    best = min(totals.values())
+    return min(d for d in totals if totals[d] <= best + tolerance(c) * c.shape[0])
+
+
+# --- Checks ------------------------------------------------------------------------------
+
+
+def _check(costs: np.ndarray) -> np.ndarray:
+    c = np.asarray(costs, dtype=float)
+    _check_shape(c)
+    if not np.all(np.isfinite(c)):
+        raise ValueError("cost tensor contains non-finite values (NaN or inf)")
+    return c
+
+
+def _check_shape(c: np.ndarray) -> None:
+    if c.ndim < 2:
+        raise ValueError(f"cost tensor must have shape (N, A, ..., A) with N >= 1, got shape {c.shape}")
+    n = c.shape[0]
+    if n > MAX_PLAYERS:
+        raise ValueError(f"cost tensor has N={n} players; at most {MAX_PLAYERS} are supported")
+    if c.ndim != n + 1:
+        raise ValueError(
+            f"cost tensor for N={n} players must have {n + 1} dimensions (N, A, ..., A), "
+            f"got shape {c.shape}"
+        )
+    if min(c.shape[1:]) < 1:
+        raise ValueError(f"cost tensor has an empty action axis: shape {c.shape}")
+
+
+def _checked(costs: np.ndarray) -> tuple[np.ndarray, float]:
+    """`_check` and the tolerance from one pass for the extremes (NaN and ±inf show in them)."""
+    c = np.asarray(costs, dtype=float)
+    if c.ndim >= 2 and c.size:
+        hi, lo = float(c.max()), float(c.min())
+        if math.isfinite(hi) and math.isfinite(lo):
+            _check_shape(c)
+            return c, _tolerance(max(hi, -lo))
+    return _check(c), 0.0  # raises with the precise message
+
+
+def _check_players(players: object, n: int) -> tuple[int, ...]:
+    """Player indices: integers in [0, n − 1] (checked before they reach compiled code)."""
+    if isinstance(players, (str, bytes)) or not hasattr(players, "__iter__"):
+        raise ValueError(f"players must be a sequence of robot indices in [0, {n - 1}], got {players!r}")
+    out = tuple(players)
+    bad = [p for p in out if not is_integer(p) or not 0 <= p < n]
+    if bad:
+        raise ValueError(f"players must be robot indices (integers in [0, {n - 1}]), got {bad!r} in {players!r}")
+    return tuple(int(p) for p in out)
+
+
+# --- The rules, fast (what the policies call) -----------------------------------------------
+
+
+def regrets(costs: np.ndarray, players: list[int] | None = None) -> np.ndarray:
+    """`regret_reference` of every profile at once, shape (A, …, A).
+
+    Args:
+        costs: cost tensor (N, A, …, A).
+        players: the players whose deviations count (default all); others are held fixed.
+    """
+    c = _check(costs)
+    return _regrets(c, None if players is None else _check_players(players, c.shape[0]))
+
+
+def _regrets(c: np.ndarray, players: tuple[int, ...] | list[int] | None = None) -> np.ndarray:
+    """`regrets` on an already validated tensor and players (the decision rules validate once)."""
+    n = c.shape[0]
+    shape = c.shape[1:]
+    chosen = _int_array(tuple(range(n)) if players is None else tuple(players))
+    return _kernels.regrets(np.ascontiguousarray(c).reshape(n, -1), _int_array(shape), chosen).reshape(shape)
+
+
+@lru_cache(maxsize=256)
+def _int_array(values: tuple[int, ...]) -> np.ndarray:
+    out = np.array(values, dtype=np.int64)
+    out.flags.writeable = False
+    return out
+
+
+def _unravel(flat: np.ndarray, shape: tuple[int, ...]) -> list[Profile]:
+    if not shape:  # a game without players left (a lone Stackelberg leader)
+        return [() for _ in flat]
+    if math.prod(shape) <= 3**MAX_PLAYERS:
+        table = _profiles(tuple(shape))
+        return [table[i] for i in np.asarray(flat).tolist()]
+    return [tuple(int(x) for x in p) for p in zip(*np.unravel_index(flat, shape))]
+
+
+@lru_cache(maxsize=16)
+def _profiles(shape: tuple[int, ...]) -> list[Profile]:
+    """Every profile of a game in C (flat index) order, so that unravelling is a lookup."""
+    return list(itertools.product(*map(range, shape)))
+
+
+def pure_nash_equilibria(costs: np.ndarray) -> list[Profile]:
+    """All pure Nash equilibria (Eq. 19): profiles with ρ(d) <= tol, sorted."""
+    c, tol = _checked(costs)
+    rho = _regrets(c)
+    return _unravel(np.flatnonzero(rho <= tol), rho.shape)
+
+
+def _select_among(c: np.ndarray, flat: np.ndarray, tol: float, players: list[int] | None = None) -> int:
+    """`_select` with the Eq. 23 scores computed only for the candidates: `flat` holds their
+    flat indices (ascending) into the profiles of the cost tensor c (N, ...)."""
+    if len(flat) == 1 or (players is not None and not players):
+        return int(flat[0])  # a single candidate, or nobody to score: the smallest candidate
+    rows = c.reshape(c.shape[0], -1) if players is None else c.reshape(c.shape[0], -1)[players]
+    return int(flat[_kernels.best_scored(rows[:, flat], tol)])
+
+
+def _select(scores: np.ndarray, mask: np.ndarray, tol: float) -> int:
+    """Flat index of the selected profile: minimal score among `mask`; ties → smallest profile."""
+    masked = np.where(mask, scores, np.inf)
+    best = masked.min()
+    return int(np.flatnonzero(masked <= best + tol)[0])
+
+
 def _costs_at(c: np.ndarray, profile: Profile) -> np.ndarray:
     return c[(slice(None),) + profile].copy()
 
@@ -253,7 +286,7 @@ def nash_details(costs: np.ndarray) -> Decision:
     c, tol = _checked(costs)
     shape = c.shape[1:]
     flat_costs = np.ascontiguousarray(c).reshape(c.shape[0], -1)
-    flat, eps, candidates, rho = _nash_kernel(flat_costs, _int_array(shape), tol)
+    flat, eps, candidates, rho = _kernels.nash(flat_costs, _int_array(shape), tol)
     chosen = flat_costs[:, flat].copy()
     return Decision(
         profile=_unravel([flat], shape)[0], mode="nash", leader=None,
@@ -287,7 +320,7 @@ def stackelberg_details(costs: np.ndarray, leader: int) -> Decision:
     for d_l in range(c.shape[1 + leader]):
         index = (slice(None),) * leader + (d_l,)
         rho_l = np.atleast_1d(rho[index])  # 0-d when the leader plays alone
-        mask, eps = _candidates(rho_l, tol)
+        mask, eps = _kernels.candidates(rho_l, tol)
         cost_l = c[leader][index]
         min_cost = np.where(mask, cost_l, np.inf).min()
         keep = mask & (cost_l <= min_cost + tol)
@@ -322,6 +355,8 @@ def leader_of(nash: Decision) -> int:
 def switching_details(costs: np.ndarray, threshold: float) -> Decision:
     """Sec. 3.3: the Nash decision S_N unless I_MAX = max_i I_i(S_N) >= `threshold`, in
     which case the Stackelberg decision with leader argmax_i I_i(S_N)."""
+    if not is_real(threshold) or math.isnan(threshold):
+        raise ValueError(f"threshold must be a real number (±inf allowed), got {threshold!r}")
     nash = nash_details(costs)
     assert nash.i_max is not None
     if nash.i_max < threshold:

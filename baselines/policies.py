@@ -16,13 +16,11 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from gt_tracking_env.model import cost_tensor
+from gt_tracking_env.validation import check_real
 
 from . import equilibria
 from .equilibria import Decision
 from .learned import LearnedPolicy  # the adapter of saved PPO models (torch loads only with a model)
-
-#: The paper's switching threshold Ith (Table 1).
-PAPER_THRESHOLD = 7.96
 
 
 @runtime_checkable
@@ -46,8 +44,8 @@ def messages_for(mode: str, n_robots: int) -> int:
 class GamePolicy:
     """Base of the game-theoretic policies: cost tensor → decision rule → joint action.
 
-    Subclasses define `decide(C) -> Decision`. Counters since `reset`: `steps`,
-    `stackelberg_steps`, `messages`.
+    Subclasses define `decide(C, env) -> Decision` (the env gives access to its parameters).
+    Counters since `reset`: `steps`, `stackelberg_steps`, `messages`.
     """
 
     name = "game"
@@ -62,14 +60,14 @@ class GamePolicy:
         self.messages = 0
         self.info = {}
 
-    def decide(self, costs: np.ndarray) -> Decision:
+    def decide(self, costs: np.ndarray, env: Any) -> Decision:
         raise NotImplementedError
 
     def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
         start = time.perf_counter()
         base = env.unwrapped
         costs = cost_tensor(base.game_state())
-        decision = self.decide(costs)
+        decision = self.decide(costs, base)
         elapsed = time.perf_counter() - start
         n = costs.shape[0]
         messages = messages_for(decision.mode, n)
@@ -96,7 +94,7 @@ class NashPolicy(GamePolicy):
 
     name = "nash"
 
-    def decide(self, costs: np.ndarray) -> Decision:
+    def decide(self, costs: np.ndarray, env: Any) -> Decision:
         return equilibria.nash_details(costs)
 
 
@@ -105,24 +103,27 @@ class StackelbergPolicy(GamePolicy):
 
     name = "stackelberg"
 
-    def decide(self, costs: np.ndarray) -> Decision:
+    def decide(self, costs: np.ndarray, env: Any) -> Decision:
         return equilibria.always_stackelberg_details(costs)
 
 
 class SwitchingPolicy(GamePolicy):
-    """The paper's method (Sec. 3.3): Nash, or Stackelberg when I_MAX >= threshold."""
+    """The paper's method (Sec. 3.3): Nash, or Stackelberg when I_MAX >= threshold.
+
+    Args:
+        threshold: Ith; None (the default) reads the env's `params.Ith` at every step
+            (Table 1: 7.96), so `parallel_env(params={"Ith": ...})` sets it.
+    """
 
     name = "switching"
 
-    def __init__(self, threshold: float = PAPER_THRESHOLD) -> None:
-        if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.integer, np.floating)) \
-                or not np.isfinite(threshold):
-            raise ValueError(f"threshold must be a finite number, got {threshold!r}")
-        self.threshold = float(threshold)
+    def __init__(self, threshold: float | None = None) -> None:
+        self.threshold = None if threshold is None else check_real("threshold", threshold)
         super().__init__()
 
-    def decide(self, costs: np.ndarray) -> Decision:
-        return equilibria.switching_details(costs, self.threshold)
+    def decide(self, costs: np.ndarray, env: Any) -> Decision:
+        threshold = env.params.Ith if self.threshold is None else self.threshold
+        return equilibria.switching_details(costs, threshold)
 
 
 class TeamOptimumPolicy(GamePolicy):
@@ -130,7 +131,7 @@ class TeamOptimumPolicy(GamePolicy):
 
     name = "team_optimum"
 
-    def decide(self, costs: np.ndarray) -> Decision:
+    def decide(self, costs: np.ndarray, env: Any) -> Decision:
         return equilibria.team_optimum_details(costs)
 
 

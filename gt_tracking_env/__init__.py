@@ -9,7 +9,8 @@ Registered with PettingZoo as ``gt_tracking/TargetTracking-v0`` (parallel and AE
 
 from pettingzoo import register as _register
 
-from . import model
+from . import model, scenarios
+from .config import MAX_ROBOTS, EnvConfig
 from .env import TargetTrackingEnv, env, parallel_env
 from .model import GameState, cost_tensor
 from .observations import ObservationLayout, StateLayout
@@ -19,8 +20,8 @@ __version__ = "0.1.0"
 ENV_ID = "gt_tracking/TargetTracking-v0"
 
 __all__ = [
-    "ENV_ID", "GameState", "ObservationLayout", "Params", "StateLayout", "TargetTrackingEnv",
-    "cost_tensor", "env", "model", "parallel_env",
+    "ENV_ID", "MAX_ROBOTS", "EnvConfig", "GameState", "ObservationLayout", "Params", "StateLayout",
+    "TargetTrackingEnv", "cost_tensor", "env", "model", "parallel_env", "scenarios",
 ]
 
 _register("parallel", ENV_ID, entry_point="gt_tracking_env.env:parallel_env")

@@ -1,4 +1,4 @@
-"""The PettingZoo API: a thin `ParallelEnv` over scenario data, physics and the model."""
+"""The PettingZoo API: a thin `ParallelEnv` over the config record, scenario, physics and model."""
 
 from __future__ import annotations
 
@@ -14,28 +14,15 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
 from . import model
+from .config import RENDER_MODES, EnvConfig, check_init_noise
 from .model import GameState
 from .observations import ObservationLayout, StateLayout, build_observations, build_state
 from .params import Params
 from .physics import CONTACT_KINDS, World
-from .scenarios import ARENA_MARGIN, Scenario, initial_poses, paper_scenario, random_scenario
+from .scenarios import SCENARIOS, Scenario, initial_poses, scenario_family
 
-SCENARIOS = ("paper", "random")
-MAX_ROBOTS = 16
-#: Largest |coordinate| a random scenario can reach from its origin: 4 legs of at most 4 m,
-#: obstacles up to 1.2 m beside them, plus the arena margin [m].
-RANDOM_EXTENT = 4 * 4.0 + 1.2 + ARENA_MARGIN
 COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
 _OMEGAS = model.OMEGAS.tolist()
-
-
-def _check_int(key: str, value: Any, low: int, high: int | None = None) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{key} must be an integer, got {value!r}")
-    if value < low or (high is not None and value > high):
-        bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
-        raise ValueError(f"{key} must be {bound}, got {value!r}")
-    return int(value)
 
 
 def _check_action(agent: str, action: Any) -> int:
@@ -53,6 +40,17 @@ def _check_action(agent: str, action: Any) -> int:
     if not 0 <= value <= 2:
         raise ValueError(f"action for {agent!r} must be in {{0, 1, 2}}, got {action!r}")
     return int(value)
+
+
+def coordinate_bound(formation_offsets: np.ndarray, params: Params) -> float:
+    """Largest |coordinate| [m] anything the env reports can have, for finite space bounds.
+
+    One bound for every registered scenario family (so a policy trained on "random" runs on
+    "paper"): the largest family extent, plus the formation's reach, one period of target
+    motion and half a metre of margin. A family with a larger extent widens every space.
+    """
+    reach = float(np.max(np.linalg.norm(formation_offsets, axis=1))) + 2 * params.vg * params.dt + 0.5
+    return float(math.ceil(max(family.extent() for family in SCENARIOS.values()) + reach))
 
 
 class TargetTrackingEnv(ParallelEnv, EzPickle):
@@ -98,20 +96,22 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     command is (0, 0). `scenario="random"` draws a new route and obstacles at every reset.
 
     ## Episode end
-    Termination when the target reaches the end of its route (paper scenario: 5,501 steps);
+    Termination when the target reaches the end of its route (paper scenario: 5,502 steps);
     truncation after `max_cycles` steps. All agents finish together and leave `env.agents`.
 
     ## Arguments
-    `scenario` ("paper" | "random"), `n_robots` (1-16, default 3), `n_obstacles` (random
-    scenario only, default 2), `max_cycles` (default 6000), `render_mode` (None | "human" |
-    "rgb_array"), `init_noise` (m, >= 0, default 0), `params` (a `Params` or a dict of its
-    fields; defaults are Table 1), `formation` (None: regular N-gon of radius 0.78 m; a number:
-    N-gon of that radius; or an (N, 2) array of offsets in the target's frame), `substeps`
-    (physics substeps per dt, default 10), `obs_obstacles` (K, default 4).
+    The keys of `EnvConfig` (checked there; `env.config` holds the record): `scenario`
+    ("paper" | "random", or any registered family), `n_robots` (1-16, default 3),
+    `n_obstacles` (random scenario only, default 2), `max_cycles` (default 6000),
+    `render_mode` (None | "human" | "rgb_array"), `init_noise` (m, in [0, 1], default 0),
+    `params` (a `Params` or a dict of its fields; defaults are Table 1), `formation` (None:
+    regular N-gon of radius 0.78 m; a number: N-gon of that radius; or an (N, 2) array of
+    offsets in the target's frame), `substeps` (physics substeps per dt, default 10),
+    `obs_obstacles` (K, default 4).
     """
 
     metadata = {
-        "render_modes": ["human", "rgb_array"],
+        "render_modes": list(RENDER_MODES),
         "name": "target_tracking_v0",
         "is_parallelizable": True,
         "render_fps": 30,
@@ -135,55 +135,33 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
             max_cycles=max_cycles, render_mode=render_mode, init_noise=init_noise,
             params=params, formation=formation, substeps=substeps, obs_obstacles=obs_obstacles,
         )
-        if scenario not in SCENARIOS:
-            raise ValueError(f"scenario must be one of {SCENARIOS}, got {scenario!r}")
-        self.scenario_name = scenario
-        self.n_robots = _check_int("n_robots", n_robots, 1, MAX_ROBOTS)
-        if scenario == "paper":
-            if n_obstacles not in (None, 2):
-                raise ValueError(f"n_obstacles is fixed at 2 for the paper scenario, got {n_obstacles!r}")
-            self.n_obstacles = 2
-        else:
-            self.n_obstacles = _check_int("n_obstacles", 2 if n_obstacles is None else n_obstacles, 0, 32)
-        self.max_cycles = _check_int("max_cycles", max_cycles, 1)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
-        self.render_mode = render_mode
-        self.init_noise = self._check_noise(init_noise)
-        if params is None:
-            params = Params()
-        elif isinstance(params, Mapping):
-            unknown = set(params) - set(Params.__dataclass_fields__)
-            if unknown:
-                raise ValueError(
-                    f"params has unknown fields {sorted(unknown)}; expected some of "
-                    f"{list(Params.__dataclass_fields__)}"
-                )
-            params = Params(**params)
-        elif not isinstance(params, Params):
-            raise ValueError(f"params must be a Params, a dict of its fields or None, got {params!r}")
-        params.check_robots(self.n_robots)
-        self.params = params
-        self.formation_offsets = self._make_formation(formation)
-        self._check_formation()
-        self.substeps = _check_int("substeps", substeps, 2 if params.T0 > 0 else 1)
-        self.obs_obstacles = _check_int("obs_obstacles", obs_obstacles, 0, 32)
+        config = EnvConfig(
+            scenario=scenario, n_robots=n_robots, n_obstacles=n_obstacles, max_cycles=max_cycles,
+            render_mode=render_mode, init_noise=init_noise, params=params, formation=formation,
+            substeps=substeps, obs_obstacles=obs_obstacles,
+        )
+        self.config = config
+        self.scenario_family = scenario_family(config.scenario)
+        self.scenario_name = config.scenario
+        self.n_robots = config.n_robots
+        self.n_obstacles = config.n_obstacles
+        self.max_cycles = config.max_cycles
+        self.render_mode = config.render_mode
+        self.init_noise = config.init_noise  # may be changed between episodes
+        self.params = config.params
+        self.formation_offsets = config.formation_offsets
+        self.substeps = config.substeps
+        self.obs_obstacles = config.obs_obstacles
 
         self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self.iref3 = params.iref3(self.n_robots)
-        for constant in (self.iref3, self.formation_offsets):
-            constant.flags.writeable = False  # shared by every GameState without copies
-        self.weights = params.weights(self.n_robots)
+        self.iref3 = self.params.iref3(self.n_robots)
+        self.iref3.flags.writeable = False  # shared by every GameState without copies
+        self.weights = self.params.weights(self.n_robots)
 
         # Every point the env reports lies within this box, so the spaces' bounds are finite.
-        reach = float(np.max(np.linalg.norm(self.formation_offsets, axis=1))) + 2 * params.vg * params.dt + 0.5
-        # One bound for every scenario, so that a policy trained on "random" runs on "paper".
-        paper_extent = max(abs(c) for c in paper_scenario().arena)
-        self.coordinate_bound = float(math.ceil(max(paper_extent, RANDOM_EXTENT) + reach))
+        self.coordinate_bound = coordinate_bound(self.formation_offsets, self.params)
         self.distance_bound = 2.0 * self.coordinate_bound
         self.observation_layout = ObservationLayout(self.n_robots, self.obs_obstacles)
         self.state_layout = StateLayout(self.n_robots, self.n_obstacles)
@@ -198,50 +176,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self._scenario: Scenario | None = None
         self._renderer = None
         self._step_count = 0
-        self._prev_positions: np.ndarray | None = None
-        self._prev_target: np.ndarray | None = None
         self._state: GameState | None = None
-
-    # --- configuration checks -----------------------------------------------------------
-
-    @staticmethod
-    def _check_noise(value: Any) -> float:
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ValueError(f"init_noise must be a number of metres >= 0, got {value!r}")
-        if not math.isfinite(value) or value < 0 or value > 1.0:
-            raise ValueError(f"init_noise must be finite and in [0, 1] m, got {value!r}")
-        return float(value)
-
-    def _make_formation(self, formation: Any) -> np.ndarray:
-        if formation is None:
-            return model.polygon_formation(self.n_robots)
-        if isinstance(formation, (int, float, np.integer, np.floating)) and not isinstance(formation, bool):
-            if not math.isfinite(formation) or formation <= 0:
-                raise ValueError(f"formation radius must be finite and > 0, got {formation!r}")
-            return model.polygon_formation(self.n_robots, float(formation))
-        try:
-            offsets = np.array(formation, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"formation must be None, a radius or an (N, 2) array of offsets, got {formation!r}"
-            ) from None
-        if offsets.shape != (self.n_robots, 2) or not np.all(np.isfinite(offsets)):
-            raise ValueError(
-                f"formation offsets must be a finite array of shape ({self.n_robots}, 2), "
-                f"got shape {offsets.shape}"
-            )
-        return offsets
-
-    def _check_formation(self) -> None:
-        """Slots must leave the robots clear of each other and of the target."""
-        f = self.formation_offsets
-        gap = 2 * self.params.Dr + 1e-3
-        pair = np.linalg.norm(f[:, None] - f[None], axis=-1) + np.eye(len(f)) * 1e9
-        if pair.min() < gap or np.linalg.norm(f, axis=1).min() < gap:
-            raise ValueError(
-                f"formation offsets {np.round(f, 3).tolist()} put robots in contact with each other "
-                f"or the target; expected slots at least 2*Dr = {2 * self.params.Dr} m apart and from the target"
-            )
 
     # --- PettingZoo API -----------------------------------------------------------------
 
@@ -268,18 +203,13 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
             unknown = set(options) - {"init_noise"}
             if unknown:  # a warning, not an error: generic tools (PettingZoo's tests) pass extras
                 warnings.warn(f"reset() ignores unknown options {sorted(unknown)}; known: ['init_noise']", stacklevel=2)
-            init_noise = self._check_noise(options.get("init_noise", init_noise))
-        if self.scenario_name == "paper":
-            scenario = paper_scenario()
-        else:
-            scenario = random_scenario(self.np_random, self.n_obstacles, keep_clear=self.formation_offsets)
+            init_noise = check_init_noise(options.get("init_noise", init_noise))
+        scenario = self.scenario_family.build(self.np_random, self.n_obstacles, self.formation_offsets)
         positions, headings = initial_poses(
             scenario, self.formation_offsets, self.params, self.np_random, init_noise
         )
         self._scenario = scenario
         self._world = World(scenario, self.params, positions, headings, self.substeps)
-        self._prev_positions = positions.copy()
-        self._prev_target = self._world.target()
         self._step_count = 0
         self.agents = list(self.possible_agents)
         if self._renderer is not None:
@@ -307,10 +237,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
             raise ValueError(f"missing action(s) for {missing}; every agent in {self.agents} must act")
         omega = [_OMEGAS[_check_action(a, actions[a])] for a in self.possible_agents]
 
-        before = self._state
-        contacts = self._world.step(before.estimates.speed, omega)
-        self._prev_positions = before.positions
-        self._prev_target = before.target
+        contacts = self._world.step(self._state.estimates.speed, omega)
         self._step_count += 1
 
         state = self._snapshot()
@@ -357,19 +284,11 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         return self._state
 
     def _snapshot(self) -> GameState:
-        """Read the world into a new `GameState` (cached until the next step)."""
-        world = self._world
-        assert world is not None
+        """The world's kinematics with the episode's constants, as the next `GameState`."""
+        assert self._world is not None
         self._state = GameState(
-            positions=world.positions(),
-            prev_positions=self._prev_positions,
-            headings=world.headings,
-            prev_v=world.prev_v,
-            prev_omega=world.prev_omega,
-            target=world.target(),
-            prev_target=self._prev_target,
-            target_heading=world.target_heading(),
-            obstacles=world.obstacles,
+            *self._world.kinematics(),
+            obstacles=self._world.obstacles,
             params=self.params,
             formation_offsets=self.formation_offsets,
             iref3=self.iref3,
@@ -383,10 +302,6 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         assert self._scenario is not None
         return self._scenario
 
-    @property
-    def step_count(self) -> int:
-        return self._step_count
-
     def _require_reset(self, what: str) -> World:
         if self._world is None:
             raise RuntimeError(f"{what}() called before reset(); call env.reset() first")
@@ -398,19 +313,19 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
 
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        world = self._require_reset("render")
+        self._require_reset("render")
         from .rendering import Frame, Renderer
 
         if self._renderer is None:
             s = self.scenario
             self._renderer = Renderer(
-                s.route, s.obstacles, s.arena, self.params.Dr, self.params.obstacle_radius,
+                s.waypoints, s.obstacles, s.arena, self.params.Dr, self.params.obstacle_radius,
                 self.render_mode, self.metadata["render_fps"],
             )
         state = self.game_state()
         frame = Frame(
             positions=state.positions,
-            headings=world.headings,
+            headings=state.headings,
             target=state.target,
             slots=model.realised_slots(state),
             centre=model.team_centre(state.positions),

@@ -1,21 +1,28 @@
-"""The paper's estimation, prediction and cost model (Eqs. 4-18), in numpy.
+"""The paper's estimation, prediction and cost model (Eqs. 4-18): the definitions.
 
 This module is the single source of truth for the maths: the environment's reward and the
-game-theoretic baselines both call it. Every function cites the equation it implements, with
-the gaps the paper leaves resolved as in SPEC.md. Units: metres, seconds, radians. The loops
-over robots and joint actions (Eq. 11, Eqs. 15-18, the 3^N joint actions of the cost tensor)
-are compiled with numba: numpy would spend hundreds of small array operations on them.
+game-theoretic baselines both use it. Each function states one equation of Inujima et al.
+(2014), cited by number, with the gaps the paper leaves resolved as in SPEC.md ([resolved]).
+Units: metres, seconds, radians.
+
+Read it top to bottom: what a robot knows (`GameState`), what it estimates (Eqs. 5-10),
+where each action takes it (Eq. 11), the formation, the cost of one team configuration
+(`cost_elements`, Eqs. 12-18) and the cost tensor over every joint action
+(`cost_tensor_reference`). The env and the baselines call the compiled forms of the loops —
+`predict_positions`, `cost_terms`, `cost_tensor` (kernels in `_kernels`) — which are tested
+equal to these definitions.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from . import _kernels
 from .params import Params
 
 #: Angular-velocity choices of Eq. 8 [rad/s], indexed by the action d in {0, 1, 2}.
@@ -23,7 +30,7 @@ OMEGAS = np.array([-np.pi / 6, 0.0, np.pi / 6])
 #: Number of actions per robot.
 N_ACTIONS = 3
 #: Floor on distances inside I1 (Eq. 15), so that the inverse stays finite.
-EPS_DISTANCE = 1e-9
+EPS_DISTANCE = _kernels.EPS_DISTANCE
 #: Displacement below which Eq. 7's route direction falls back to the true heading [m].
 MIN_DISPLACEMENT = 1e-9
 #: Largest team for which the full cost tensor (3^N joint actions) is built.
@@ -32,22 +39,8 @@ _FLOAT64 = np.dtype(float)
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
-    """Euclidean norm over the last axis of length 2 (cheaper than np.linalg.norm)."""
+    """Euclidean norm over the last axis of length 2."""
     return np.hypot(v[..., 0], v[..., 1])
-
-
-@njit(cache=True, nogil=True)
-def _distance(ax: float, ay: float, bx: float, by: float) -> float:  # pragma: no cover
-    return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2)  # sqrt: hypot's overflow care is 5x slower
-
-
-@njit(cache=True, nogil=True)
-def _nearest_static(x: float, y: float, target: np.ndarray, obstacles: np.ndarray) -> float:  # pragma: no cover
-    """Distance from (x, y) to the nearest of the target and the obstacles (Eq. 15) [m]."""
-    nearest = _distance(x, y, target[0], target[1])
-    for o in range(obstacles.shape[0]):
-        nearest = min(nearest, _distance(x, y, obstacles[o, 0], obstacles[o, 1]))
-    return nearest
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,6 +109,11 @@ class GameState:
 # --- Estimation and prediction (Eqs. 4-12) -------------------------------------------------
 
 
+def team_centre(positions: np.ndarray) -> np.ndarray:
+    """Eqs. 4 and 12: the mean of robot positions over the robot axis (-2), shape (..., 2)."""
+    return positions.sum(axis=-2) / positions.shape[-2]
+
+
 def target_velocity(target: np.ndarray, prev_target: np.ndarray, dt: float) -> np.ndarray:
     """Eq. 5: the target's velocity estimated by a finite difference, shape (2,) [m/s]."""
     return (np.asarray(target) - np.asarray(prev_target)) / dt
@@ -151,9 +149,33 @@ def commanded_speed(
     """
     distance = _norm(np.asarray(predicted_target) - np.asarray(positions))
     p = params
-    gain = p.kp * p.vmax / (p.km * p.Dr)  # scalars folded first: two array operations, not five
+    gain = p.kp * p.vmax / (p.km * p.Dr)  # = kp·vmax/(km·Dr), folded so Eq. 9 is one line
     raw = distance * gain + (p.kf * target_speed - p.Dr * gain)
     return np.minimum(np.maximum(raw, 0.0), p.vmax)
+
+
+def slot_heading(anchor: np.ndarray, target: np.ndarray, fallback: float) -> float:
+    """[resolved] Direction of `anchor − target` [rad], or `fallback` when they coincide."""
+    dx, dy = (np.asarray(anchor) - np.asarray(target)).tolist()
+    if math.hypot(dx, dy) < MIN_DISPLACEMENT:
+        return float(fallback)
+    return math.atan2(dy, dx)
+
+
+def formation_slots(anchor: np.ndarray, heading: float, offsets: np.ndarray) -> np.ndarray:
+    """[resolved] Desired slots p'_i = anchor + R(heading)·f_i, shape (N, 2) [m]."""
+    # R(heading)·f as the complex product (f_x + i f_y)·e^{i·heading}
+    turned = np.ascontiguousarray(offsets, dtype=float).view(complex) * complex(math.cos(heading), math.sin(heading))
+    return np.asarray(anchor) + turned.view(float)
+
+
+def polygon_formation(n_robots: int, radius: float = 0.78) -> np.ndarray:
+    """[resolved] Default offsets: a regular N-gon around the target, robot 0 behind, (N, 2).
+
+    `f_i = r·(cos(π + 2πi/N), sin(π + 2πi/N))` in the target's frame (x forward) [m].
+    """
+    angles = np.pi + 2.0 * np.pi * np.arange(n_robots) / n_robots
+    return radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
 
 
 class Estimates(NamedTuple):
@@ -182,67 +204,86 @@ def estimate(state: GameState) -> Estimates:
     )
 
 
-def predict_positions(state: GameState, estimates: Estimates | None = None) -> np.ndarray:
+def predicted_positions_reference(state: GameState) -> np.ndarray:
     """Eq. 11: each robot's position after one period for each action, shape (N, 3, 2) [m].
 
-    The previous command (v_i(t_{n−1}), ω_i(t_{n−1})) acts for T0, then the new speed
-    (Eq. 9) with ω_d for dt − T0; headings follow Eq. 7's route direction.
+    With `a = Θ_i + ω_i(t_{n−1})·T0`, the previous command acts for T0 and then the new speed
+    v_i(t_n) (Eq. 9) with ω_d for dt − T0:
+    `p̂_{i,d} = p_i + v_i(t_{n−1})·T0·(cos a, sin a) + v_i(t_n)·(dt−T0)·(cos(a + ω_d(dt−T0)), sin(…))`.
     """
+    est, p = state.estimates, state.params
+    tail = p.dt - p.T0
+    a = est.route_direction + state.prev_omega * p.T0
+    after_delay = state.positions + (state.prev_v * p.T0)[:, None] * np.stack([np.cos(a), np.sin(a)], axis=-1)
+    b = a[:, None] + OMEGAS[None, :] * tail  # (N, 3)
+    return after_delay[:, None, :] + (est.speed * tail)[:, None, None] * np.stack([np.cos(b), np.sin(b)], axis=-1)
+
+
+def predict_positions(state: GameState, estimates: Estimates | None = None) -> np.ndarray:
+    """`predicted_positions_reference`, compiled (`_kernels.predict_positions`), (N, 3, 2)."""
     est = state.estimates if estimates is None else estimates
     p = state.params
-    return _predict_kernel(state.positions, est.route_direction, state.prev_v, state.prev_omega, est.speed,
-                           OMEGAS, p.T0, p.dt)
-
-
-@njit(cache=True, nogil=True)
-def _predict_kernel(
-    positions: np.ndarray, route_direction: np.ndarray, prev_v: np.ndarray, prev_omega: np.ndarray,
-    speed: np.ndarray, omegas: np.ndarray, t0: float, dt: float,
-) -> np.ndarray:  # pragma: no cover - compiled; checked against the closed form in the tests
-    """Eq. 11 for every robot and action, (N, A, 2)."""
-    n, tail = positions.shape[0], dt - t0
-    out = np.empty((n, omegas.shape[0], 2))
-    for i in range(n):
-        a = route_direction[i] + prev_omega[i] * t0  # heading after the delay phase
-        x = positions[i, 0] + prev_v[i] * t0 * math.cos(a)
-        y = positions[i, 1] + prev_v[i] * t0 * math.sin(a)
-        for d in range(omegas.shape[0]):
-            b = a + omegas[d] * tail
-            out[i, d, 0] = x + speed[i] * tail * math.cos(b)
-            out[i, d, 1] = y + speed[i] * tail * math.sin(b)
-    return out
-
-
-def team_centre(positions: np.ndarray) -> np.ndarray:
-    """Eqs. 4 and 12: the mean of robot positions over the robot axis (-2), shape (..., 2)."""
-    return positions.sum(axis=-2) / positions.shape[-2]  # sum/n: np.mean costs ~3 µs more
-
-
-def slot_heading(anchor: np.ndarray, target: np.ndarray, fallback: float) -> float:
-    """[resolved] Direction of `anchor − target` [rad], or `fallback` when they coincide."""
-    dx, dy = (np.asarray(anchor) - np.asarray(target)).tolist()
-    if math.hypot(dx, dy) < MIN_DISPLACEMENT:
-        return float(fallback)
-    return math.atan2(dy, dx)
-
-
-def formation_slots(anchor: np.ndarray, heading: float, offsets: np.ndarray) -> np.ndarray:
-    """[resolved] Desired slots p'_i = anchor + R(heading)·f_i, shape (N, 2) [m]."""
-    # rotation as a complex product: (f_x + i f_y)·e^{i·heading}
-    turned = np.ascontiguousarray(offsets, dtype=float).view(complex) * complex(math.cos(heading), math.sin(heading))
-    return np.asarray(anchor) + turned.view(float)
-
-
-def polygon_formation(n_robots: int, radius: float = 0.78) -> np.ndarray:
-    """[resolved] Default offsets: a regular N-gon around the target, robot 0 behind, (N, 2).
-
-    `f_i = r·(cos(π + 2πi/N), sin(π + 2πi/N))` in the target's frame (x forward) [m].
-    """
-    angles = np.pi + 2.0 * np.pi * np.arange(n_robots) / n_robots
-    return radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    return _kernels.predict_positions(
+        state.positions, est.route_direction, state.prev_v, state.prev_omega, est.speed, OMEGAS, p.T0, p.dt
+    )
 
 
 # --- Costs (Eqs. 13-18) ---------------------------------------------------------------------
+
+
+def cost_elements(
+    robots: np.ndarray, target: np.ndarray, obstacles: np.ndarray, slots: np.ndarray, iref3: np.ndarray
+) -> np.ndarray:
+    """Eqs. 15-18: the four cost elements of every robot for one team configuration, (N, 4).
+
+    Args:
+        robots: the robots' positions q_j, shape (N, 2) [m].
+        target: the target point the costs refer to (ĝ when predicting), shape (2,).
+        obstacles: obstacle centres, shape (M, 2) (M may be 0).
+        slots: desired formation slots p'_i, shape (N, 2).
+        iref3: Iref3_i, shape (N,).
+
+    Returns (I1, I2, I3, I4) per robot, with c the team centre (Eq. 12):
+    I1 = 1 / max(ε, min distance to another robot, an obstacle or the target) (Eq. 15),
+    I2 = |q_i − c| (Eq. 16), I3 = ||c − g| − Iref3_i| (Eq. 17), I4 = |q_i − p'_i| (Eq. 18).
+    """
+    q = np.asarray(robots, dtype=float)
+    n = q.shape[0]
+    c = team_centre(q)
+    to_robots = _norm(q[:, None, :] - q[None, :, :]) + np.where(np.eye(n, dtype=bool), np.inf, 0.0)
+    statics = np.vstack([np.reshape(target, (1, 2)), np.reshape(obstacles, (-1, 2))])
+    to_statics = _norm(q[:, None, :] - statics[None, :, :])
+    nearest = np.minimum(to_robots.min(axis=1), to_statics.min(axis=1))
+    return np.stack([
+        1.0 / np.maximum(EPS_DISTANCE, nearest),  # I1, Eq. 15
+        _norm(q - c),  # I2, Eq. 16
+        np.abs(_norm(c - target) - iref3),  # I3, Eq. 17
+        _norm(q - slots),  # I4, Eq. 18
+    ], axis=1)
+
+
+def weighted_cost(terms: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Eq. 14: I_i = Σ_k K_k,i · I_k,i, for terms (..., N, 4) and weights (N, 4) → (..., N)."""
+    return (terms * weights).sum(axis=-1)
+
+
+def cost_tensor_reference(state: GameState) -> np.ndarray:
+    """Eq. 13 over every joint action: C[i, d_1, …, d_N] = I_i(d), shape (N, 3, …, 3).
+
+    For each joint action d the robots are put at their predicted positions q_j = p̂_{j,d_j}
+    (Eq. 11) and each robot's cost is Eq. 14 of `cost_elements` about the predicted target ĝ
+    and the slots about ĝ. A plain loop over the 3^N joint actions: `cost_tensor` is its
+    compiled form."""
+    n = state.n_robots
+    est = state.estimates
+    q = predicted_positions_reference(state)
+    weights = state.params.weights(n)
+    out = np.empty((n,) + (N_ACTIONS,) * n)
+    for d in itertools.product(range(N_ACTIONS), repeat=n):
+        team = q[np.arange(n), list(d)]
+        terms = cost_elements(team, est.predicted_target, state.obstacles, est.slots, state.iref3)
+        out[(slice(None),) + d] = weighted_cost(terms, weights)
+    return out
 
 
 def cost_terms(
@@ -252,156 +293,28 @@ def cost_terms(
     slots: np.ndarray,
     iref3: np.ndarray,
 ) -> np.ndarray:
-    """Eqs. 15-18: the four cost elements of every robot, for a batch of team configurations.
-
-    Args:
-        robots: robot positions, shape (K, N, 2): K configurations (joint actions) of N robots.
-        target: the target point the costs refer to, shape (2,).
-        obstacles: obstacle centres, shape (M, 2) (M may be 0).
-        slots: desired formation slots p'_i, shape (N, 2).
-        iref3: Iref3_i, shape (N,).
-
-    Returns:
-        Array of shape (K, N, 4) holding (I1, I2, I3, I4) for each configuration and robot:
-        I1 = 1 / max(ε, min distance to other robots, obstacles and the target) (Eq. 15),
-        I2 = |q_i − c| (Eq. 16), I3 = ||c − g| − Iref3_i| (Eq. 17), I4 = |q_i − p'_i| (Eq. 18).
-    """
+    """`cost_elements` for a batch of K team configurations, compiled: robots (K, N, 2) →
+    (K, N, 4) holding (I1, I2, I3, I4) per configuration and robot."""
     robots = np.ascontiguousarray(robots, dtype=float)
     obstacles = np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 2)
     terms = np.empty(robots.shape[:2] + (4,))
-    _cost_terms_kernel(robots, np.asarray(target, dtype=float), obstacles, np.asarray(slots, dtype=float),
-                       np.asarray(iref3, dtype=float), terms)
+    _kernels.cost_terms(robots, np.asarray(target, dtype=float), obstacles, np.asarray(slots, dtype=float),
+                        np.asarray(iref3, dtype=float), terms)
     return terms
 
 
-@njit(cache=True, nogil=True)
-def _cost_terms_kernel(
-    robots: np.ndarray, target: np.ndarray, obstacles: np.ndarray, slots: np.ndarray, iref3: np.ndarray,
-    terms: np.ndarray,
-) -> None:  # pragma: no cover - compiled; checked against hand-computed values in the tests
-    """`cost_terms` written into `terms` (K, N, 4), one configuration and robot at a time."""
-    k, n = robots.shape[0], robots.shape[1]
-    for c in range(k):
-        cx, cy = 0.0, 0.0
-        for i in range(n):
-            cx += robots[c, i, 0]
-            cy += robots[c, i, 1]
-        cx, cy = cx / n, cy / n  # Eq. 12
-        centre_to_target = _distance(cx, cy, target[0], target[1])
-        for i in range(n):
-            x, y = robots[c, i, 0], robots[c, i, 1]
-            nearest = _nearest_static(x, y, target, obstacles)
-            for j in range(n):
-                if j != i:
-                    nearest = min(nearest, _distance(x, y, robots[c, j, 0], robots[c, j, 1]))
-            terms[c, i, 0] = 1.0 / max(EPS_DISTANCE, nearest)  # Eq. 15
-            terms[c, i, 1] = _distance(x, y, cx, cy)  # Eq. 16
-            terms[c, i, 2] = abs(centre_to_target - iref3[i])  # Eq. 17
-            terms[c, i, 3] = _distance(x, y, slots[i, 0], slots[i, 1])  # Eq. 18
-
-
-def weighted_cost(terms: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Eq. 14: I_i = Σ_k K_k,i · I_k,i, for terms (..., N, 4) and weights (N, 4) → (..., N)."""
-    return (terms * weights).sum(axis=-1)
-
-
 def cost_tensor(state: GameState) -> np.ndarray:
-    """Eqs. 13-18 over every joint action: C[i, d_1, …, d_N] = I_i(d), shape (N, 3, …, 3).
-
-    The predicted positions (Eq. 11) give per-(robot, action) tables: nearest obstacle or
-    target (Eq. 15), distance to the slot (Eq. 18), robot-robot distances; the compiled loop
-    over the 3^N joint actions (`_joint_costs`) adds the team centre (Eq. 12) of each.
-    `cost_terms` states the same equations per configuration; the tests check both against
-    plain loops.
-    """
+    """`cost_tensor_reference`, compiled (`_kernels.joint_costs`): C of shape (N, 3, …, 3)."""
     n = state.n_robots
     if not 1 <= n <= MAX_TENSOR_ROBOTS:
         raise ValueError(
             f"cost_tensor supports 1..{MAX_TENSOR_ROBOTS} robots (3^N joint actions), got N={n}"
         )
     est = state.estimates
-    q = predict_positions(state, est)  # (N, 3, 2), Eq. 11
-    costs = _joint_costs(q, state.obstacles, est.predicted_target, est.slots, state.iref3, state.params.weights(n))
+    q = predict_positions(state, est)
+    costs = _kernels.joint_costs(q, state.obstacles, est.predicted_target, est.slots, state.iref3,
+                                 state.params.weights(n))
     return costs.reshape((n,) + (N_ACTIONS,) * n)
-
-
-@njit(cache=True, nogil=True)
-def _joint_costs(
-    q: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
-    iref3: np.ndarray, weights: np.ndarray,
-) -> np.ndarray:  # pragma: no cover - compiled; checked against loops in the tests
-    """I_i(d) for every joint action d in C order, shape (N, A^N) (Eqs. 12, 14-18).
-
-    Args: q (N, A, 2) predicted positions (Eq. 11); obstacles (M, 2); g_hat (2,) the
-    predicted target; slots (N, 2); iref3 (N,); weights (N, 4) [m, -].
-    """
-    n, a = q.shape[0], N_ACTIONS  # a compile-time constant: the short loops unroll
-    na = n * a
-    # tables over r = i·A + d_i: position, the inverse distance to the nearest of target and
-    # obstacles (Eq. 15: I1 = 1/max(ε, nearest) is the largest inverse, so the loop needs no
-    # division), the weighted slot distance (Eq. 18), and robot-robot inverses per (r, s)
-    qx, qy, inv_static, slot_term = np.empty(na), np.empty(na), np.empty(na), np.empty(na)
-    for i in range(n):
-        for di in range(a):
-            x, y = q[i, di, 0], q[i, di, 1]
-            r = i * a + di
-            qx[r], qy[r] = x, y
-            inv_static[r] = 1.0 / max(EPS_DISTANCE, _nearest_static(x, y, g_hat, obstacles))
-            slot_term[r] = weights[i, 3] * _distance(x, y, slots[i, 0], slots[i, 1])
-    inv_pair = np.empty((na, na))
-    for r in range(na):
-        for s in range(na):
-            inv_pair[r, s] = 1.0 / max(EPS_DISTANCE, _distance(qx[r], qy[r], qx[s], qy[s]))
-    total = a ** n
-    out = np.empty((n, total))
-    last = n - 1
-    d = np.zeros(n, dtype=np.int64)  # robots 0..N-2 advance like an odometer (C order)
-    rows = np.empty(n, dtype=np.int64)  # r = i·A + d_i of robots 0..N-2 in this prefix
-    inv_near = np.empty(n)
-    cx, cy, tt, inv_last = np.empty(a), np.empty(a), np.empty(a), np.empty(a)
-    w0, w1, w2 = weights[:, 0].copy(), weights[:, 1].copy(), weights[:, 2].copy()
-    for prefix in range(a ** last):
-        # what does not depend on the last robot's action: partial centre, inverses among the others
-        px, py = 0.0, 0.0
-        for i in range(last):
-            r = i * a + d[i]
-            rows[i] = r
-            px += qx[r]
-            py += qy[r]
-            inv_near[i] = inv_static[r]
-        for i in range(last):
-            ri = rows[i]
-            for j in range(i + 1, last):
-                v = inv_pair[ri, rows[j]]
-                inv_near[i] = max(inv_near[i], v)
-                inv_near[j] = max(inv_near[j], v)
-        lb = last * a  # then the last robot's A actions: centre (Eq. 12) and its distance to ĝ
-        for b in range(a):
-            cx[b] = (px + qx[lb + b]) / n
-            cy[b] = (py + qy[lb + b]) / n
-            tt[b] = _distance(cx[b], cy[b], g_hat[0], g_hat[1])
-            inv_last[b] = inv_static[lb + b]
-        base = prefix * a
-        for i in range(last):
-            ri = rows[i]
-            x, y, st, ni = qx[ri], qy[ri], slot_term[ri], inv_near[i]
-            for b in range(a):
-                v = inv_pair[ri, lb + b]
-                inv_last[b] = max(inv_last[b], v)
-                out[i, base + b] = (w0[i] * max(ni, v) + w1[i] * _distance(x, y, cx[b], cy[b])  # Eqs. 14-16
-                                    + w2[i] * abs(tt[b] - iref3[i]) + st)  # Eqs. 17-18
-        for b in range(a):
-            r = lb + b
-            out[last, base + b] = (w0[last] * inv_last[b] + w1[last] * _distance(qx[r], qy[r], cx[b], cy[b])
-                                   + w2[last] * abs(tt[b] - iref3[last]) + slot_term[r])
-        k = last - 1
-        while k >= 0:
-            d[k] += 1
-            if d[k] < a:
-                break
-            d[k] = 0
-            k -= 1
-    return out
 
 
 def realised_slots(state: GameState) -> np.ndarray:

@@ -12,9 +12,8 @@ from functools import cached_property
 
 import numpy as np
 from gymnasium import spaces
-from numba import njit
 
-from . import model
+from . import _kernels, model
 from .model import GameState
 
 OMEGA_MAX = float(model.OMEGAS.max())
@@ -91,63 +90,43 @@ class ObservationLayout(_Layout):
 def build_observations(
     state: GameState, layout: ObservationLayout, estimates: model.Estimates | None = None
 ) -> np.ndarray:
-    """All robots' observations at once, shape (N, layout.size), float32."""
+    """All robots' observations at once, shape (N, layout.size), float32: the compiled form
+    (`_kernels.fill_observations`) of `observations_reference`."""
     p = state.params
     est = state.estimates if estimates is None else estimates
     out = np.zeros((state.n_robots, layout.size), dtype=np.float32)
-    _fill_observations(
+    _kernels.fill_observations(
         out, state.positions, state.headings, state.prev_v / p.vmax, state.prev_omega / OMEGA_MAX,
         est.speed / p.vmax, state.target, est.predicted_target, est.slots, state.obstacles, layout.n_obstacles,
     )
     return out
 
 
-@njit(cache=True, nogil=True)
-def _fill_observations(
-    out: np.ndarray, positions: np.ndarray, headings: np.ndarray, prev_v: np.ndarray, prev_omega: np.ndarray,
-    speed: np.ndarray, target: np.ndarray, g_hat: np.ndarray, slots: np.ndarray, obstacles: np.ndarray,
-    k_obstacles: int,
-) -> None:  # pragma: no cover - compiled; checked against plain loops in the tests
-    """Writes `ObservationLayout`'s fields row by row (compiled: with numpy, this small
-    gather-and-rotate costs ~30 array operations per step). Speeds come normalised."""
-    n = positions.shape[0]
-    m = obstacles.shape[0]
-    k = min(k_obstacles, m)
-    cx, cy = 0.0, 0.0
-    for j in range(n):
-        cx += positions[j, 0]
-        cy += positions[j, 1]
-    cx, cy = cx / n, cy / n  # team centre, Eq. 4
-    taken = np.zeros(m, dtype=np.bool_)
-    for i in range(n):
-        px, py = positions[i, 0], positions[i, 1]
-        c, s = math.cos(headings[i]), math.sin(headings[i])
-        row = out[i]
-        row[0], row[1], row[2], row[3], row[4] = c, s, prev_v[i], prev_omega[i], speed[i]
-        col = 5
-
-        def put(x: float, y: float, col: int) -> int:  # rotation by −θ_i into the robot's frame
-            row[col] = c * (x - px) + s * (y - py)
-            row[col + 1] = c * (y - py) - s * (x - px)
-            return col + 2
-
-        col = put(target[0], target[1], col)
-        col = put(g_hat[0], g_hat[1], col)
-        col = put(slots[i, 0], slots[i, 1], col)
-        col = put(cx, cy, col)
-        for j in range(n):
-            if j != i:
-                col = put(positions[j, 0], positions[j, 1], col)
-        taken[:] = False
-        for t in range(k):  # the k nearest obstacles, nearest first (ties: lower index)
-            best, best_d = -1, math.inf
-            for o in range(m):
-                d = (obstacles[o, 0] - px) ** 2 + (obstacles[o, 1] - py) ** 2
-                if not taken[o] and d < best_d:
-                    best, best_d = o, d
-            taken[best] = True
-            put(obstacles[best, 0], obstacles[best, 1], col + 2 * t)
-            row[col + 2 * k_obstacles + t] = 1.0  # obstacle_mask
+def observations_reference(state: GameState, layout: ObservationLayout) -> np.ndarray:
+    """The definition of every robot's observation (the fields of `ObservationLayout`), as a
+    plain loop, shape (N, layout.size), float32; `build_observations` is its compiled form."""
+    p, est = state.params, state.estimates
+    centre = model.team_centre(state.positions)
+    out = np.zeros((state.n_robots, layout.size), dtype=np.float32)
+    n_obstacles = len(state.obstacles)
+    for i, own in enumerate(state.positions):
+        th = state.headings[i]
+        to_own_frame = np.array([[math.cos(th), math.sin(th)], [-math.sin(th), math.cos(th)]])  # R(−θ_i)
+        nearest = sorted(range(n_obstacles), key=lambda o: (np.sum((state.obstacles[o] - own) ** 2), o))
+        nearest = nearest[:layout.n_obstacles]
+        points = [state.target, est.predicted_target, est.slots[i], centre]
+        points += [state.positions[j] for j in range(state.n_robots) if j != i]
+        points += [state.obstacles[o] for o in nearest]
+        relative = [to_own_frame @ (point - own) for point in points]
+        padding = layout.n_obstacles - len(nearest)
+        out[i] = np.concatenate([
+            [math.cos(th), math.sin(th)],  # heading
+            [state.prev_v[i] / p.vmax, state.prev_omega[i] / OMEGA_MAX],  # prev_command
+            [est.speed[i] / p.vmax],  # speed
+            *relative, np.zeros(2 * padding),  # target ... obstacles
+            np.ones(len(nearest)), np.zeros(padding),  # obstacle_mask
+        ])
+    return out
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,8 @@ from typing import Union
 
 import numpy as np
 
+from .validation import check_real, is_real
+
 Weight = Union[float, tuple[float, ...]]
 
 #: Default `Iref3` spacing for robots other than robot 0 ([resolved] in SPEC for N != 3).
@@ -23,7 +25,7 @@ def _as_weight(name: str, value: object) -> Weight:
     """A scalar or a per-robot sequence of non-negative finite floats (hashable)."""
     if isinstance(value, (bool, np.bool_)):
         raise ValueError(f"Params.{name} must be a number or a sequence of numbers, got {value!r}")
-    if isinstance(value, (int, float, np.integer, np.floating)):
+    if is_real(value):
         items: tuple[float, ...] = (float(value),)
         scalar = True
     elif isinstance(value, (Sequence, np.ndarray)) and not isinstance(value, str):
@@ -59,7 +61,8 @@ class Params:
         K2: Weight of the team-cohesion term I2 (Eq. 16); scalar or per robot (>= 0).
         K3: Weight of the target-following term I3 (Eq. 17); scalar or per robot (>= 0).
         K4: Weight of the formation term I4 (Eq. 18); scalar or per robot (>= 0).
-        Ith: Switching threshold on the team's maximum cost I_MAX (Sec. 3.3).
+        Ith: Switching threshold on the team's maximum cost I_MAX (Sec. 3.3); the
+            switching controller's default threshold.
         Iref3: Desired team-centre-to-target distance per robot [m] (Eq. 17); `None` means
             the paper's (0, 0.04, 0.04) generalised to `[0] + [0.04] * (N - 1)`.
         obstacle_radius: Radius of the static obstacles [m] (> 0); [resolved] 0.10 m.
@@ -93,17 +96,10 @@ class Params:
                 if value is not None:
                     object.__setattr__(self, name, _as_iref3(value))
                 continue
-            if isinstance(value, (bool, np.bool_)) or not isinstance(
-                value, (int, float, np.integer, np.floating)
-            ):
-                raise ValueError(f"Params.{name} must be a real number, got {value!r}")
-            value = float(value)
-            if not math.isfinite(value):
-                raise ValueError(f"Params.{name} must be finite, got {value!r}")
-            if name in positive and value <= 0:
-                raise ValueError(f"Params.{name} must be > 0, got {value!r}")
-            if name in non_negative and value < 0:
-                raise ValueError(f"Params.{name} must be >= 0, got {value!r}")
+            value = check_real(
+                f"Params.{name}", value,
+                gt=0 if name in positive else None, ge=0 if name in non_negative else None,
+            )
             object.__setattr__(self, name, value)
         if not self.T0 < self.dt:
             raise ValueError(

@@ -1,30 +1,28 @@
 """Rigid-body physics of the robots, the target and the obstacles (pymunk 7).
 
-Robots are dynamic discs driven as unicycles: within each substep the body's velocity is set
-to the chord of the exact unicycle arc, so that in free space the trajectory matches the
-closed form, while pymunk resolves contacts. The command delay T0 of the paper is applied
-here: the previous command acts for T0, the new one for dt − T0. The target is a kinematic
-disc moving at `vg` along its polyline; obstacles and arena walls are static.
+Robots are dynamic discs driven as unicycles: within each phase of a control period the
+body's velocity is the chord of the exact unicycle arc, so that in free space the trajectory
+matches the closed form, while pymunk resolves contacts. The command delay T0 of the paper
+is applied here: the previous command acts for T0, the new one for dt − T0. The target is a
+kinematic disc moving at `vg` along its route; obstacles and arena walls are static.
+
+`World` owns the robots' whole kinematic state (current and previous positions, headings,
+previous commands, target and previous target) and hands it out as one `Kinematics`
+snapshot. Its `step` reads as named stages, as mpe2's `World.step` does:
+`command_velocities` → `target_velocities` → `integrate` → `record`.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import pymunk
-from pymunk._chipmunk import lib as _chipmunk
 
+from . import _chipmunk
 from .params import Params
-from .scenarios import Scenario
-
-# Body.velocity's setter costs ~1.5 µs through pymunk's typing mixin; these are the same C
-# calls. Space.step adds ~0.8 µs of bookkeeping for objects added or removed inside callbacks,
-# which ours never do, so after one checked step(0) the world steps chipmunk directly.
-_set_velocity = _chipmunk.cpBodySetVelocity
-_set_position = _chipmunk.cpBodySetPosition
-_space_step = _chipmunk.cpSpaceStep
-_get_position = _chipmunk.cpBodyGetPosition
+from .scenarios import Route, Scenario
 
 
 def _frozen(values) -> np.ndarray:
@@ -42,33 +40,21 @@ ROBOT_MASS = 1.0
 WALL_RADIUS = 0.01
 
 
-class Route:
-    """Arc-length parametrisation of the target's polyline route."""
+class Kinematics(NamedTuple):
+    """The world's kinematic state at t_n, as read-only arrays (SPEC's camera model)."""
 
-    def __init__(self, waypoints: np.ndarray) -> None:
-        self.waypoints = np.asarray(waypoints, dtype=float)
-        self.segment_lengths = np.linalg.norm(np.diff(self.waypoints, axis=0), axis=1)
-        if np.any(self.segment_lengths <= 0):
-            raise ValueError("route waypoints must be distinct consecutive points")
-        self.cumulative = np.concatenate([[0.0], np.cumsum(self.segment_lengths)])
-        self.length = float(self.cumulative[-1])
-        d = np.diff(self.waypoints, axis=0)
-        self.headings = np.arctan2(d[:, 1], d[:, 0])
-
-    def _segment(self, s: float) -> int:
-        j = int(np.searchsorted(self.cumulative, s, side="right")) - 1
-        return min(max(j, 0), len(self.segment_lengths) - 1)
-
-    def point(self, s: float) -> np.ndarray:
-        """Position at arc length s (clamped to the route), shape (2,) [m]."""
-        s = min(max(s, 0.0), self.length)
-        j = self._segment(s)
-        t = (s - self.cumulative[j]) / self.segment_lengths[j]
-        return self.waypoints[j] + t * (self.waypoints[j + 1] - self.waypoints[j])
+    positions: np.ndarray  #: p_i(t_n), (N, 2) [m]
+    prev_positions: np.ndarray  #: p_i(t_{n−1}), (N, 2) [m]
+    headings: np.ndarray  #: θ_i(t_n), (N,) [rad]
+    prev_v: np.ndarray  #: v_i(t_{n−1}), (N,) [m/s]
+    prev_omega: np.ndarray  #: ω_i(t_{n−1}), (N,) [rad/s]
+    target: np.ndarray  #: g(t_n), (2,) [m]
+    prev_target: np.ndarray  #: g(t_{n−1}), (2,) [m]
+    target_heading: float  #: direction of the target's current leg [rad]
 
 
 class World:
-    """The physical world of one episode: pymunk space plus the robots' unicycle state.
+    """The physical world of one episode: a pymunk space plus the robots' unicycle state.
 
     Args:
         scenario: route, obstacles and arena.
@@ -87,9 +73,8 @@ class World:
         substeps: int = 10,
     ) -> None:
         self.params = params
-        self.route = Route(scenario.route)
-        self.obstacles = np.array(scenario.obstacles, dtype=float).reshape(-1, 2)
-        self.obstacles.flags.writeable = False
+        self.route: Route = scenario.route
+        self.obstacles = scenario.obstacles
         self.n_robots = len(positions)
         self.substeps = substeps
         k1 = round(substeps * params.T0 / params.dt) if params.T0 > 0 else 0
@@ -100,7 +85,34 @@ class World:
             (params.T0 / k1 if k1 else 0.0, k1),
             ((params.dt - params.T0) / (substeps - k1), substeps - k1),
         )
+        self.space = self._build_space(scenario, positions)
+        durations = [self.phases[0][0]] * self.phases[0][1] + [self.phases[1][0]] * self.phases[1][1]
+        self._substep_durations = np.array(durations)
+        self._substep_ends = np.concatenate([[0.0], np.cumsum(durations)])
+        self.space.step(0.0)  # pymunk's checks of the bodies (a zero step moves nothing)
+        self._robot_handles = [_chipmunk.body_handle(b) for b in self.bodies]
+        self._target_handle = _chipmunk.body_handle(self.target_body)
+        self._space_handle = _chipmunk.space_handle(self.space)
 
+        # the target: arc length travelled, current leg, and where this period ends
+        self.target_s = 0.0
+        self._leg = 0
+        self._leg_unit = [tuple(u) for u in self.route.units.tolist()]
+        self._last_target_v: tuple[float, float] | None = None
+        self._target_end = tuple(self.route.point(0.0).tolist())
+        # the robots' state at t_n; at the start previous = current, previous command (0, 0)
+        self.positions = self._read_positions()
+        self.prev_positions = self.positions
+        self.target = self._read_target()
+        self.prev_target = self.target
+        self.headings = _frozen(headings)
+        self.prev_v = _frozen(np.zeros(self.n_robots))
+        self.prev_omega = _frozen(np.zeros(self.n_robots))
+
+    def _build_space(self, scenario: Scenario, positions: np.ndarray) -> pymunk.Space:
+        """Robots (dynamic discs), target (kinematic disc), obstacles and walls (static), and
+        the contact counters."""
+        params = self.params
         space = pymunk.Space()
         space.gravity = (0.0, 0.0)
         space.collision_slop = 1e-4  # metres: pymunk's default (0.1) is meant for pixels
@@ -108,7 +120,6 @@ class World:
         # Overlap left after 1 s (default 0.0018): stronger, so that the v·h a pushing robot
         # gains at each phase start is worked off within the phase (penetration << 1 mm).
         space.collision_bias = 1e-12
-        self.space = space
 
         self.bodies: list[pymunk.Body] = []
         shape_robot: dict[pymunk.Shape, int] = {}
@@ -153,33 +164,16 @@ class World:
 
         for column, other in enumerate((_ROBOT, _TARGET, _OBSTACLE, _WALL)):
             space.on_collision(_ROBOT, other, begin=count(column))
-
-        durations = [self.phases[0][0]] * self.phases[0][1] + [self.phases[1][0]] * self.phases[1][1]
-        self._substep_durations = np.array(durations)
-        self._substep_ends = np.concatenate([[0.0], np.cumsum(durations)])
-        self._body_handles = [b._body for b in self.bodies]
-        space.step(0.0)  # pymunk's checks of the bodies (a zero step moves nothing)
-
-        self.headings = _frozen(headings)
-        self.prev_v = _frozen(np.zeros(self.n_robots))
-        self.prev_omega = _frozen(np.zeros(self.n_robots))
-        self.target_s = 0.0
-        self._leg = 0
-        unit = np.diff(self.route.waypoints, axis=0) / self.route.segment_lengths[:, None]
-        self._leg_unit = [tuple(u) for u in unit.tolist()]
-        self._last_target_v: tuple[float, float] | None = None
-        self._target_end = tuple(self.route.point(0.0).tolist())
+        return space
 
     # --- reading ------------------------------------------------------------------------
 
-    def positions(self) -> np.ndarray:
-        """Robot positions, shape (N, 2) [m], read-only."""
-        return _frozen([(q.x, q.y) for q in map(_get_position, self._body_handles)])
-
-    def target(self) -> np.ndarray:
-        """Target position, shape (2,) [m], read-only."""
-        q = _get_position(self.target_body._body)
-        return _frozen((q.x, q.y))
+    def kinematics(self) -> Kinematics:
+        """The whole kinematic state at t_n (read-only arrays, shared, not copied)."""
+        return Kinematics(
+            self.positions, self.prev_positions, self.headings, self.prev_v, self.prev_omega,
+            self.target, self.prev_target, self.target_heading(),
+        )
 
     def target_heading(self) -> float:
         """Direction of the target's current leg (the last leg once it has arrived) [rad]."""
@@ -188,6 +182,13 @@ class World:
     @property
     def target_finished(self) -> bool:
         return self.target_s >= self.route.length - 1e-12
+
+    def _read_positions(self) -> np.ndarray:
+        return _frozen(_chipmunk.positions(self._robot_handles))
+
+    def _read_target(self) -> np.ndarray:
+        q = _chipmunk.get_position(self._target_handle)
+        return _frozen((q.x, q.y))
 
     # --- stepping -----------------------------------------------------------------------
 
@@ -203,14 +204,24 @@ class World:
         self.contacts[:] = 0
         v = np.asarray(v, dtype=float)
         omega = np.asarray(omega, dtype=float)
+        robot_velocities, headings = self.command_velocities(v, omega)
+        target_velocities = self.target_velocities()
+        self.integrate(robot_velocities, target_velocities)
+        self.record(headings, v, omega)
+        return self.contacts.copy()
+
+    def command_velocities(self, v: np.ndarray, omega: np.ndarray) -> tuple[tuple[list, list], list[float]]:
+        """Each robot's body velocity in the delay phase and in the new-command phase, and
+        its heading at the period's end.
+
+        Within each phase the command is constant, so the robot follows one arc; its body is
+        given the arc's chord velocity (length v·T·sinc(ωT/2), along the mid-phase heading),
+        which lands exactly on the closed-form arc at the phase's end. The velocity is set once
+        per phase, not per substep: chipmunk integrates positions before solving contacts, so a
+        velocity re-imposed every substep would drive a robot into an obstacle by v·h each
+        substep. (Scalar maths: with a handful of robots it beats numpy's per-call cost.)
+        """
         p = self.params
-        # Within each phase the command is constant, so the robot follows one arc; its body is
-        # given the arc's chord velocity (length v·T·sinc(ωT/2), along the mid-phase heading),
-        # which lands exactly on the closed-form arc at the phase's end. Pymunk resolves the
-        # contacts substep by substep. The velocity is set once per phase, not per substep:
-        # chipmunk integrates positions before solving contacts, so a velocity re-imposed every
-        # substep would drive a robot into an obstacle by v·h each substep.
-        # Plain floats: with a handful of robots, math on scalars beats numpy's per-call cost.
         t0, tail = p.T0, p.dt - p.T0
         phase_v: tuple[list, list] = ([], [])
         headings = []
@@ -223,28 +234,9 @@ class World:
                 chord = speed * math.sin(half) / half if half else speed  # v·sinc(ωT/2)
                 out.append((chord * math.cos(start + half), chord * math.sin(start + half)))
             headings.append((h1 + w1 * tail + math.pi) % (2 * math.pi) - math.pi)
+        return phase_v, headings
 
-        target_v = self._target_velocities()
-        handles = self._body_handles
-        target = self.target_body._body
-        space = self.space._space
-        k = 0
-        for velocities, (h, count) in zip(phase_v, self.phases):
-            for handle, vel in zip(handles, velocities):
-                _set_velocity(handle, vel)
-            for _ in range(count):
-                if target_v[k] != self._last_target_v:
-                    self._last_target_v = target_v[k]
-                    _set_velocity(target, target_v[k])
-                _space_step(space, h)
-                k += 1
-        _set_position(target, self._target_end)  # pin exactly on the route
-        self.headings = _frozen(headings)
-        self.prev_v = _frozen(v)
-        self.prev_omega = _frozen(omega)
-        return self.contacts.copy()
-
-    def _target_velocities(self) -> list[tuple[float, float]]:
+    def target_velocities(self) -> list[tuple[float, float]]:
         """The target's velocity in each substep of this period; advances `target_s`.
 
         On a leg the velocity is constant (vg along the leg); a period that reaches a corner
@@ -264,10 +256,33 @@ class World:
         tx = np.interp(s, route.cumulative, route.waypoints[:, 0])
         ty = np.interp(s, route.cumulative, route.waypoints[:, 1])
         self.target_s = float(s[-1])
-        self._leg = route._segment(min(self.target_s, route.length - 1e-12))
+        self._leg = route.segment(min(self.target_s, route.length - 1e-12))
         self._target_end = (float(tx[-1]), float(ty[-1]))
         return list(zip(
             ((tx[1:] - tx[:-1]) / self._substep_durations).tolist(),
             ((ty[1:] - ty[:-1]) / self._substep_durations).tolist(),
         ))
 
+    def integrate(self, robot_velocities: tuple[list, list], target_velocities: list[tuple[float, float]]) -> None:
+        """Step the space through both phases' substeps; pymunk resolves and counts contacts."""
+        space, target = self._space_handle, self._target_handle
+        k = 0
+        for velocities, (h, count) in zip(robot_velocities, self.phases):
+            for handle, vel in zip(self._robot_handles, velocities):
+                _chipmunk.set_velocity(handle, vel)
+            for _ in range(count):
+                if target_velocities[k] != self._last_target_v:
+                    self._last_target_v = target_velocities[k]
+                    _chipmunk.set_velocity(target, target_velocities[k])
+                _chipmunk.space_step(space, h)
+                k += 1
+        _chipmunk.set_position(target, self._target_end)  # pin exactly on the route
+
+    def record(self, headings: list[float], v: np.ndarray, omega: np.ndarray) -> None:
+        """t_n becomes t_{n−1}; read the new positions and keep the command just applied."""
+        self.prev_positions, self.prev_target = self.positions, self.target
+        self.positions = self._read_positions()
+        self.target = self._read_target()
+        self.headings = _frozen(headings)
+        self.prev_v = _frozen(v)
+        self.prev_omega = _frozen(omega)

@@ -3,7 +3,7 @@
 
 Writes DIR/metrics.csv (one row per policy x episode), DIR/summary.md, DIR/summary.json and
 the figures (trajectories, I_MAX over time, switching mode, communication). All logic lives in
-`baselines.evaluation`; this file only parses arguments.
+`experiments.evaluation`; this file only parses arguments.
 
     python scripts/evaluate_baselines.py --out results/paper
     python scripts/evaluate_baselines.py --policies nash,switching --episodes 3 --max-cycles 500
@@ -20,23 +20,25 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 def main(argv: list[str] | None = None) -> int:
-    from baselines.cli import OneLineParser, positive_int, seed_list
-    from baselines.evaluation import EvaluationConfig, check_policy_name, console_summary, run_evaluation
+    from baselines.equilibria import MAX_PLAYERS
+    from baselines.policies import POLICIES
+    from experiments.cli import OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list
+    from experiments.episodes import check_policy_name
+    from experiments.evaluation import EvaluationConfig, run_evaluation
+    from experiments.summaries import console_summary
 
     defaults = EvaluationConfig(out=Path("results/paper"))
     ap = OneLineParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--policies", default=",".join(defaults.policies),
-                    help="comma-separated names (nash, stackelberg, switching, team_optimum, straight, random)")
+                    help=f"comma-separated names ({', '.join(POLICIES)})")
     ap.add_argument("--ppo", action="append", default=[], metavar="PATH",
                     help="a saved SB3 PPO model (.zip) to evaluate beside the baselines (repeatable)")
-    ap.add_argument("--scenario", default="paper", choices=["paper", "random"])
+    add_env_arguments(ap, defaults.env, skip=("init_noise",))
     ap.add_argument("--episodes", type=positive_int, default=len(defaults.seeds),
                     help="seeded episodes with init_noise (seeds 0..N-1), besides the canonical one")
     ap.add_argument("--seeds", type=seed_list, help="explicit seeds, e.g. 0,1,2 (overrides --episodes)")
     ap.add_argument("--init-noise", type=float, default=defaults.init_noise, help="start jitter [m]")
     ap.add_argument("--no-canonical", action="store_true", help="skip the noise-free episode")
-    ap.add_argument("--n-robots", type=positive_int, default=3)
-    ap.add_argument("--max-cycles", type=positive_int, default=defaults.max_cycles)
     ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--out", type=Path, default=defaults.out)
     ap.add_argument("--no-figures", action="store_true")
@@ -50,10 +52,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if not policies:
             raise ValueError("--policies is empty")
-        if args.n_robots > 10:
-            raise ValueError(f"--n-robots must be in 1..10 for the game-theoretic policies, got {args.n_robots}")
+        env = env_config(defaults.env, env_overrides(vars(args)))
+        if env.n_robots > MAX_PLAYERS:
+            raise ValueError(f"--n-robots must be in 1..{MAX_PLAYERS} for the game-theoretic policies, got {env.n_robots}")
         for name in policies:
-            check_policy_name(name, {"scenario": args.scenario, "n_robots": args.n_robots})
+            check_policy_name(name, env)
         if not 0 <= args.init_noise <= 1:
             raise ValueError(f"--init-noise must be in [0, 1] m, got {args.init_noise}")
         args.out.mkdir(parents=True, exist_ok=True)
@@ -66,8 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--seeds is empty")
     seeds = args.seeds if args.seeds is not None else tuple(range(args.episodes))
     cfg = EvaluationConfig(
-        out=args.out, policies=policies, scenario=args.scenario, n_robots=args.n_robots,
-        max_cycles=args.max_cycles, seeds=seeds, init_noise=args.init_noise,
+        out=args.out, policies=policies, env=env, seeds=seeds, init_noise=args.init_noise,
         canonical=not args.no_canonical, workers=args.workers, figures=not args.no_figures,
         gif=args.gif, resume=args.resume, progress=not args.quiet,
     )

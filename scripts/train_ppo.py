@@ -29,7 +29,13 @@ from pathlib import Path
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from baselines.cli import OneLineParser, positive_int, seed_list  # noqa: E402
+from experiments.cli import (  # noqa: E402
+    OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list,
+)
+from gt_tracking_env import EnvConfig  # noqa: E402
+
+#: The training env's defaults: random scenarios, shorter episodes, jittered starts.
+TRAIN_ENV = EnvConfig(scenario="random", max_cycles=1000, init_noise=0.05)
 
 
 def arg(default, help: str, **kw):
@@ -43,12 +49,8 @@ class Args:
     seed: int = arg(0, "seeds the envs, PPO and torch: the same seed gives the same run")
     resume: bool = arg(False, "continue from the newest checkpoint in --out (its args.json, "
                               "updated by the arguments given now)")
-    # env
-    scenario: str = arg("random", "training scenario", choices=("random", "paper"))
-    n_robots: int = arg(3, "robots N (evaluation on the paper scenario uses the same N)")
-    n_obstacles: int = arg(2, "obstacles of each random scenario")
-    max_cycles: int = arg(1000, "steps before truncation (truncation is bootstrapped)")
-    init_noise: float = arg(0.05, "start jitter [m]")
+    env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --scenario, --n-robots, --params, ...; "
+                                    "the paper-scenario evaluation uses the same N, params and formation)")
     n_envs: int = arg(8, "env copies (slots = n_envs x n_robots)")
     n_workers: int = arg(0, "0: step the copies in this process; k: in k worker processes")
     # PPO
@@ -66,7 +68,7 @@ class Args:
     # bookkeeping
     checkpoint_every: int = arg(250_000, "timesteps between checkpoints (an interruption loses at most this many)")
     eval_every: int = arg(500_000, "timesteps between evaluations on the paper scenario")
-    eval_max_cycles: int = arg(6000, "step limit of evaluation episodes (the paper route takes 5,501)")
+    eval_max_cycles: int = arg(6000, "step limit of evaluation episodes (the paper route takes 5,502)")
     eval_seeds: tuple[int, ...] = arg((), "jittered paper episodes per evaluation besides the canonical one, e.g. 0,1")
     references: str = arg("results/paper/summary.json", "baseline summary drawn on the learning curve (if it exists)")
     tensorboard: bool = arg(True, "log to --out/tensorboard when tensorboard is installed")
@@ -75,7 +77,10 @@ class Args:
 
 def parser() -> OneLineParser:
     ap = OneLineParser(description=__doc__.split("\n\n")[0], argument_default=argparse.SUPPRESS)
+    add_env_arguments(ap, TRAIN_ENV)
     for f in dataclasses.fields(Args):
+        if f.name == "env":
+            continue
         flag = "--" + f.name.replace("_", "-")
         help_ = f"{f.metadata['help']} (default: {f.default})"
         if f.type == "bool":
@@ -83,7 +88,7 @@ def parser() -> OneLineParser:
         elif f.name == "eval_seeds":
             ap.add_argument(flag, type=seed_list, help=help_)
         elif f.type == "int":
-            kind = positive_int if f.name not in ("seed", "n_obstacles", "n_workers") else int
+            kind = positive_int if f.name not in ("seed", "n_workers") else int
             ap.add_argument(flag, type=kind, help=help_)
         else:
             ap.add_argument(flag, type=float if f.type == "float" else str, choices=f.metadata.get("choices"), help=help_)
@@ -94,28 +99,34 @@ def parse(argv: list[str] | None) -> Args:
     """Defaults, or the run's saved args.json with --resume, updated by the arguments given."""
     ap = parser()
     given = vars(ap.parse_args(argv))
+    env_given = env_overrides(given)
+    given = {k: v for k, v in given.items() if not k.startswith("env_")}
     args = Args()
-    if given.get("resume"):
-        saved = Path(given.get("out", args.out)) / "args.json"
-        if not saved.is_file():
-            ap.error(f"--resume: {str(saved)!r} does not exist (no run to resume in --out)")
-        stored = json.loads(saved.read_text())
-        args = Args(**{**stored, "eval_seeds": tuple(stored["eval_seeds"])})
-    args = dataclasses.replace(args, **given)
     try:
+        if given.get("resume"):
+            saved = Path(given.get("out", args.out)) / "args.json"
+            if not saved.is_file():
+                ap.error(f"--resume: {str(saved)!r} does not exist (no run to resume in --out)")
+            stored = json.loads(saved.read_text())
+            args = Args(**{**stored, "eval_seeds": tuple(stored["eval_seeds"]), "env": EnvConfig.from_dict(stored["env"])})
+        args = dataclasses.replace(args, **given, env=env_config(args.env, env_given))
         check(args)
     except ValueError as err:
         ap.error(str(err))
     return args
 
 
+def args_json(args: Args) -> str:
+    """args.json: the arguments, the env as `EnvConfig.to_dict`."""
+    data = {f.name: getattr(args, f.name) for f in dataclasses.fields(args)}
+    return json.dumps({**data, "env": args.env.to_dict()}, indent=2) + "\n"
+
+
 def check(a: Args) -> None:
-    if a.seed < 0 or a.n_obstacles < 0 or a.n_workers < 0:
-        raise ValueError(f"--seed, --n-obstacles and --n-workers must be >= 0, got {a.seed}, {a.n_obstacles}, {a.n_workers}")
+    if a.seed < 0 or a.n_workers < 0:
+        raise ValueError(f"--seed and --n-workers must be >= 0, got {a.seed}, {a.n_workers}")
     if a.n_workers > a.n_envs:
         raise ValueError(f"--n-workers must be at most --n-envs ({a.n_envs}), got {a.n_workers}")
-    if a.n_robots > 16:
-        raise ValueError(f"--n-robots must be in 1..16, got {a.n_robots}")
     for name in ("reward_scale", "learning_rate", "clip_range"):
         if not getattr(a, name) > 0:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(a, name)}")
@@ -124,11 +135,9 @@ def check(a: Args) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be in (0, 1], got {getattr(a, name)}")
     if not a.ent_coef >= 0:
         raise ValueError(f"--ent-coef must be >= 0, got {a.ent_coef}")
-    if not 0 <= a.init_noise <= 1:
-        raise ValueError(f"--init-noise must be in [0, 1] m, got {a.init_noise}")
-    if a.batch_size > a.n_steps * a.n_envs * a.n_robots:
-        raise ValueError(f"--batch-size {a.batch_size} exceeds a rollout (n_steps x n_envs x n_robots = "
-                         f"{a.n_steps * a.n_envs * a.n_robots})")
+    rollout = a.n_steps * a.n_envs * a.env.n_robots
+    if a.batch_size > rollout:
+        raise ValueError(f"--batch-size {a.batch_size} exceeds a rollout (n_steps x n_envs x n_robots = {rollout})")
     try:
         layers = [int(x) for x in a.net_arch.split(",")]
     except ValueError:
@@ -144,17 +153,10 @@ def main(argv: list[str] | None = None) -> int:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.utils import set_random_seed
 
-    import gt_tracking_env
-    from baselines import training
+    from experiments import training
 
     out = Path(args.out)
-    env_config = {"scenario": args.scenario, "n_robots": args.n_robots, "n_obstacles": args.n_obstacles,
-                  "max_cycles": args.max_cycles, "init_noise": args.init_noise}
     fail = parser().error
-    try:
-        gt_tracking_env.parallel_env(**env_config)  # bad env values fail here, in one line
-    except ValueError as err:
-        fail(str(err))
     checkpoint = training.latest_checkpoint(out) if args.resume else None
     if args.resume and checkpoint is None:
         fail(f"--resume: no checkpoint in {str(out / training.CHECKPOINTS)!r}")
@@ -162,10 +164,10 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     (out / training.CHECKPOINTS).mkdir(exist_ok=True)
-    (out / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2) + "\n")
+    (out / "args.json").write_text(args_json(args))
 
     torch.set_num_threads(args.torch_threads)
-    venv = training.make_vec_env(env_config, args.n_envs, args.n_workers, args.reward_scale)
+    venv = training.make_vec_env(args.env, args.n_envs, args.n_workers, args.reward_scale)
     tensorboard_log = None
     if args.tensorboard:
         try:
@@ -195,8 +197,9 @@ def main(argv: list[str] | None = None) -> int:
             tensorboard_log=tensorboard_log, seed=args.seed, device="cpu", verbose=0,
         )
     start_steps = model.num_timesteps
+    paper = args.env.replace(scenario="paper", n_obstacles=None, max_cycles=args.eval_max_cycles, init_noise=0.0)
     evaluation = training.PaperEvaluation(
-        out, args.eval_every, args.n_robots, args.eval_seeds, args.init_noise, args.eval_max_cycles,
+        out, args.eval_every, paper, args.eval_seeds, args.env.init_noise,
         references=training.references_from_summary(Path(args.references)), verbose=int(args.progress),
     )
     callbacks = CallbackList([training.ProgressBar(args.progress), training.CheckpointEvery(out, args.checkpoint_every),

@@ -126,18 +126,6 @@ def test_params_accept_per_robot_weights_and_are_frozen():
     assert hash(Params()) == hash(Params())
 
 
-def test_formation_in_contact_and_noise_too_large_are_explained():
-    with pytest.raises(ValueError, match=r"formation offsets.*2\*Dr"):
-        gt_tracking_env.parallel_env(formation=0.15)
-    from gt_tracking_env.model import polygon_formation
-    from gt_tracking_env.scenarios import Scenario, initial_poses
-
-    offsets = polygon_formation(3)
-    blocked = Scenario("test", np.array([[0.0, 0.0], [1.0, 0.0]]), offsets[:1] + [0.05, 0.0], (-5, -5, 5, 5))
-    with pytest.raises(ValueError, match=r"init_noise=0.01.*obstacle"):
-        initial_poses(blocked, offsets, Params(), np.random.default_rng(0), 0.01)
-
-
 def test_unknown_reset_option_warns(env):
     with pytest.warns(UserWarning, match="colour"):
         env.reset(seed=0, options={"colour": 1})

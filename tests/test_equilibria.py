@@ -1,7 +1,5 @@
 """Equilibria: vectorised code against brute force, classic games, and properties."""
 
-import itertools
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -10,64 +8,7 @@ from hypothesis import strategies as st
 from baselines import equilibria as eq
 
 
-# --- brute force, plain loops over profiles --------------------------------------------------
-
-
-def bf_regret(c, d, players=None):
-    n = c.shape[0]
-    players = range(n) if players is None else players
-    r = 0.0
-    for i in players:
-        best = min(c[(i,) + d[:i] + (b,) + d[i + 1 :]] for b in range(c.shape[1 + i]))
-        r = max(r, c[(i,) + d] - best)
-    return r
-
-
-def bf_profiles(c):
-    return list(itertools.product(*[range(a) for a in c.shape[1:]]))
-
-
-def bf_tol(c):
-    return 1e-12 * max(1.0, np.abs(c).max())
-
-
-def bf_select(c, cands, players=None):
-    players = list(range(c.shape[0])) if players is None else players
-
-    def score(d):
-        costs = [c[(i,) + d] for i in players]
-        m = sum(costs) / len(costs)
-        return sum(x + abs(x - m) for x in costs)
-
-    best = min(score(d) for d in cands)
-    return min(d for d in cands if score(d) <= best + bf_tol(c))
-
-
-def bf_nash(c):
-    tol = bf_tol(c)
-    profiles = bf_profiles(c)
-    rho = {d: bf_regret(c, d) for d in profiles}
-    pure = [d for d in profiles if rho[d] <= tol]
-    cands = pure or [d for d in profiles if rho[d] <= min(rho.values()) + tol]
-    return sorted(pure), bf_select(c, cands)
-
-
-def bf_stackelberg(c, leader):
-    n = c.shape[0]
-    tol = bf_tol(c)
-    followers = [i for i in range(n) if i != leader]
-    best = None
-    for dl in range(c.shape[1 + leader]):
-        profiles = [d for d in bf_profiles(c) if d[leader] == dl]
-        rho = {d: bf_regret(c, d, followers) for d in profiles}
-        m = min(rho.values())
-        cands = [d for d in profiles if rho[d] <= (0 if m <= tol else m) + tol]
-        cl = min(c[(leader,) + d] for d in cands)
-        keep = [d for d in cands if c[(leader,) + d] <= cl + tol]
-        choice = bf_select(c, keep, followers) if followers else min(keep)
-        if best is None or cl < best[0] - tol:
-            best = (cl, choice)
-    return best[1]
+# --- the fast rules against their brute-force definitions (baselines.equilibria.*_reference) -----
 
 
 def random_game(rng, n, integer=False):
@@ -81,13 +22,17 @@ def test_vectorised_equals_brute_force(n, integer):
     rng = np.random.default_rng(100 * n + integer)
     for _ in range(12 if n < 5 else 4):
         c = random_game(rng, n, integer)
-        pure, nash = bf_nash(c)
+        pure, nash = eq.nash_reference(c)
         assert eq.pure_nash_equilibria(c) == pure
         assert eq.nash_decision(c) == nash
-        for d in bf_profiles(c)[:20]:
-            assert eq.regrets(c)[d] == pytest.approx(bf_regret(c, d), abs=1e-12)
+        for d in eq.all_profiles(c)[:20]:
+            assert eq.regrets(c)[d] == pytest.approx(eq.regret_reference(c, d), abs=1e-12)
         for leader in range(n):
-            assert eq.stackelberg_decision(c, leader) == bf_stackelberg(c, leader)
+            assert eq.stackelberg_decision(c, leader) == eq.stackelberg_reference(c, leader)
+        assert eq.team_optimum_details(c).profile == eq.team_optimum_reference(c)
+        for threshold in (-np.inf, 0.0, 1.0, np.inf):
+            fast = eq.switching_details(c, threshold)
+            assert (fast.mode, fast.profile) == eq.switching_reference(c, threshold)
 
 
 def cost_game(*player_matrices):
@@ -159,6 +104,14 @@ def test_bad_cost_tensors(bad, match):
 def test_bad_leader():
     with pytest.raises(ValueError, match=r"leader.*\[0, 1\].*5"):
         eq.stackelberg_decision(np.zeros((2, 3, 3)), 5)
+
+
+def test_reference_rules_on_a_classic_game():
+    p1 = [[1, 3], [0, 2]]  # prisoner's dilemma
+    c = cost_game(p1, np.transpose(p1))
+    assert eq.nash_reference(c) == ([(1, 1)], (1, 1))
+    assert eq.regret_reference(c, (0, 0)) == 1.0
+    assert eq.selection_score_reference(c, (0, 0)) == 2.0
 
 
 games = st.integers(1, 4).flatmap(

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from baselines import evaluation as ev
+from experiments import metrics as ev
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "evaluate_baselines.py"
@@ -115,3 +115,24 @@ def test_bad_arguments_one_line_exit_2(args, message):
     assert res.returncode == 2
     assert message in res.stderr
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_evaluation_script_with_ppo_model(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    import gt_tracking_env
+    from experiments.vector import ParallelEnvVec
+
+    root = ROOT
+    venv = ParallelEnvVec([lambda: gt_tracking_env.parallel_env(scenario="random", max_cycles=40)])
+    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=48, n_epochs=1, verbose=0, device="cpu")
+    model.learn(total_timesteps=64)
+    model.save(tmp_path / "m.zip")
+    script = [sys.executable, str(root / "scripts" / "evaluate_baselines.py"), "--ppo", str(tmp_path / "m.zip")]
+    subprocess.run(script + ["--policies", "nash", "--seeds", "0", "--max-cycles", "40", "--workers", "2",
+                             "--no-figures", "--quiet", "--out", str(tmp_path / "out")], check=True, timeout=300)
+    rows = list(csv.DictReader(open(tmp_path / "out" / "metrics.csv")))
+    assert {r["policy"] for r in rows} == {"nash", f"ppo:{tmp_path / 'm.zip'}"}
+    res = subprocess.run(script + ["--n-robots", "4", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "does not match" in res.stderr and len(res.stderr.strip().splitlines()) == 1

@@ -1,6 +1,5 @@
 """The model, equation by equation, against values worked out with plain scalar arithmetic."""
 
-import itertools
 import math
 
 import numpy as np
@@ -75,6 +74,7 @@ def test_eq11_predicted_positions_by_hand():
             x = s.positions[i][0] + s.prev_v[i] * p.T0 * math.cos(a) + v * (p.dt - p.T0) * math.cos(a + w * (p.dt - p.T0))
             y = s.positions[i][1] + s.prev_v[i] * p.T0 * math.sin(a) + v * (p.dt - p.T0) * math.sin(a + w * (p.dt - p.T0))
             assert q[i, d] == pytest.approx([x, y], abs=1e-15)
+    np.testing.assert_allclose(model.predicted_positions_reference(s), q, rtol=0, atol=1e-15)
 
 
 def test_formation_polygon_robot0_behind():
@@ -104,6 +104,23 @@ def test_cost_terms_by_hand():
     assert t[1] == pytest.approx([1 / 1.0, 0.5, abs(l_cg - 0.04), 1.0])
     w = Params().weights(2)
     assert model.weighted_cost(t, w)[0] == pytest.approx(1.8 * 2 + 7 * 0.5 + 11 * l_cg + 2 * 1.0)
+    np.testing.assert_allclose(model.cost_elements(robots[0], target, obstacles, slots, iref3), t, rtol=1e-15)
+
+
+@pytest.mark.parametrize("n,seed", [(1, 0), (3, 1), (6, 2)])
+def test_compiled_cost_terms_equal_the_definition(n, seed):
+    rng = np.random.default_rng(seed)
+    robots = rng.uniform(-2, 2, size=(20, n, 2))
+    target, obstacles, slots = rng.uniform(-2, 2, 2), rng.uniform(-2, 2, (3, 2)), rng.uniform(-2, 2, (n, 2))
+    iref3 = rng.uniform(0, 0.1, n)
+    fast = model.cost_terms(robots, target, obstacles, slots, iref3)
+    for k in range(len(robots)):
+        np.testing.assert_allclose(fast[k], model.cost_elements(robots[k], target, obstacles, slots, iref3), rtol=1e-13)
+
+
+def test_team_centre_is_the_mean():
+    points = np.array([[0.0, 0.0], [2.0, 0.0], [1.0, 3.0]])
+    assert model.team_centre(points) == pytest.approx([1.0, 1.0])
 
 
 def test_i1_finite_when_points_coincide():
@@ -112,45 +129,18 @@ def test_i1_finite_when_points_coincide():
     assert np.all(np.isfinite(t)) and t[0, 0, 0] == pytest.approx(1e9)
 
 
-def loop_cost_tensor(s: GameState) -> np.ndarray:
-    """Plain loops over joint actions, scalar maths only."""
-    n = s.n_robots
-    q = model.predict_positions(s)
-    g_hat = 2 * s.target - s.prev_target
-    dx, dy = g_hat - s.target
-    phi = math.atan2(dy, dx) if math.hypot(dx, dy) >= 1e-9 else s.target_heading
-    slots = [
-        g_hat + np.array([math.cos(phi) * f[0] - math.sin(phi) * f[1], math.sin(phi) * f[0] + math.cos(phi) * f[1]])
-        for f in s.formation_offsets
-    ]
-    w = s.params.weights(n)
-    out = np.zeros((n,) + (3,) * n)
-    for d in itertools.product(range(3), repeat=n):
-        pts = [q[j, d[j]] for j in range(n)]
-        c = sum(pts) / n
-        for i in range(n):
-            near = [math.dist(pts[i], pts[j]) for j in range(n) if j != i]
-            near += [math.dist(pts[i], o) for o in s.obstacles] + [math.dist(pts[i], g_hat)]
-            i1 = 1 / max(1e-9, min(near))
-            i2 = math.dist(pts[i], c)
-            i3 = abs(math.dist(c, g_hat) - s.iref3[i])
-            i4 = math.dist(pts[i], slots[i])
-            out[(i,) + d] = w[i] @ [i1, i2, i3, i4]
-    return out
-
-
 @pytest.mark.parametrize("n,seed", [(1, 0), (2, 1), (3, 2), (3, 7), (4, 3), (5, 4)])
 def test_cost_tensor_matches_loops(n, seed):
     s = make_state(n=n, seed=seed)
     c = model.cost_tensor(s)
     assert c.shape == (n,) + (3,) * n
-    np.testing.assert_allclose(c, loop_cost_tensor(s), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(c, model.cost_tensor_reference(s), rtol=1e-12, atol=1e-12)
 
 
 def test_cost_tensor_per_robot_weights():
     p = Params(K1=(1.0, 2.0, 3.0), K4=(0.0, 2.0, 5.0))
     s = make_state(n=3, seed=5, params=p)
-    np.testing.assert_allclose(model.cost_tensor(s), loop_cost_tensor(s), rtol=1e-12)
+    np.testing.assert_allclose(model.cost_tensor(s), model.cost_tensor_reference(s), rtol=1e-12)
 
 
 def test_cost_tensor_rejects_too_many_robots():

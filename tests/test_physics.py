@@ -41,8 +41,8 @@ def test_free_space_matches_closed_form_arc(substeps):
         pos, theta = arc(pos, theta, v, om, p.dt - p.T0)
         w.step(np.array([v]), np.array([om]))
         prev_v, prev_w = v, om
-        assert np.linalg.norm(w.positions()[0] - pos) < 1e-4
-    assert np.linalg.norm(w.positions()[0] - pos) < 1e-9  # in fact exact to rounding
+        assert np.linalg.norm(w.positions[0] - pos) < 1e-4
+    assert np.linalg.norm(w.positions[0] - pos) < 1e-9  # in fact exact to rounding
     assert math.isclose(math.remainder(w.headings[0] - theta, 2 * math.pi), 0.0, abs_tol=1e-9)
 
 
@@ -50,12 +50,12 @@ def test_delay_T0_visible_in_trajectory():
     p = Params()
     w = world([[0.0, 0.0]], [0.0], params=p)
     w.step(np.array([0.02]), np.array([0.0]))  # previous command (0, 0) acts for T0
-    assert w.positions()[0, 0] == pytest.approx(0.02 * (p.dt - p.T0), abs=1e-12)
+    assert w.positions[0, 0] == pytest.approx(0.02 * (p.dt - p.T0), abs=1e-12)
     w.step(np.array([0.0]), np.array([0.0]))  # the 0.02 m/s command still acts for T0
-    assert w.positions()[0, 0] == pytest.approx(0.02 * p.dt, abs=1e-12)
+    assert w.positions[0, 0] == pytest.approx(0.02 * p.dt, abs=1e-12)
     no_delay = world([[0.0, 0.0]], [0.0], params=Params(T0=0.0), substeps=10)
     no_delay.step(np.array([0.02]), np.array([0.0]))
-    assert no_delay.positions()[0, 0] == pytest.approx(0.02 * 0.1, abs=1e-12)
+    assert no_delay.positions[0, 0] == pytest.approx(0.02 * 0.1, abs=1e-12)
 
 
 def test_no_penetration_into_obstacle_and_contact_counted():
@@ -65,10 +65,10 @@ def test_no_penetration_into_obstacle_and_contact_counted():
     counts = np.zeros(len(CONTACT_KINDS), int)
     for _ in range(300):  # 0.69 m at vmax: far past the obstacle if it did not stop us
         counts += w.step(np.array([p.vmax]), np.array([0.0]))[0]
-        gap = np.linalg.norm(w.positions()[0] - [0.5, 0.0]) - contact
+        gap = np.linalg.norm(w.positions[0] - [0.5, 0.0]) - contact
         assert gap > -1e-3
     assert counts[CONTACT_KINDS.index("obstacle")] >= 1
-    assert w.positions()[0, 0] < 0.5 - contact + 1e-3
+    assert w.positions[0, 0] < 0.5 - contact + 1e-3
 
 
 def test_robot_robot_contacts_counted_for_both():
@@ -77,7 +77,7 @@ def test_robot_robot_contacts_counted_for_both():
     counts = np.zeros((2, len(CONTACT_KINDS)), int)
     for _ in range(200):
         counts += w.step(np.array([p.vmax, p.vmax]), np.zeros(2))
-        assert np.linalg.norm(np.diff(w.positions(), axis=0)) > 2 * p.Dr - 1e-3
+        assert np.linalg.norm(np.diff(w.positions, axis=0)) > 2 * p.Dr - 1e-3
     assert counts[0, 0] >= 1 and counts[1, 0] >= 1
     assert counts[:, 1:].sum() == 0
 
@@ -89,7 +89,7 @@ def test_walls_keep_robots_inside():
     hits = 0
     for _ in range(300):
         hits += w.step(np.array([p.vmax]), np.array([0.0]))[0, CONTACT_KINDS.index("wall")]
-    assert hits >= 1 and w.positions()[0, 0] < 10.0 - p.Dr + 1e-3
+    assert hits >= 1 and w.positions[0, 0] < 10.0 - p.Dr + 1e-3
 
 
 def test_target_follows_route_at_vg():
@@ -97,10 +97,10 @@ def test_target_follows_route_at_vg():
     scenario = Scenario("test", np.array([[0.0, 0.0], [0.01, 0.0], [0.01, 1.0]]), np.zeros((0, 2)), ARENA)
     w = World(scenario, p, np.array([[-3.0, -3.0]]), np.array([0.0]))
     w.step(np.zeros(1), np.zeros(1))  # 0.0017 m: still on the first leg
-    assert w.target() == pytest.approx([p.vg * p.dt, 0.0], abs=1e-12)
+    assert w.target == pytest.approx([p.vg * p.dt, 0.0], abs=1e-12)
     for _ in range(9):
         w.step(np.zeros(1), np.zeros(1))
     # 0.017 m travelled: 0.01 along x, then 0.007 along y, round the corner exactly
-    assert w.target() == pytest.approx([0.01, 0.007], abs=1e-12)
+    assert w.target == pytest.approx([0.01, 0.007], abs=1e-12)
     assert w.target_heading() == pytest.approx(math.pi / 2)
     assert not w.target_finished

@@ -1,4 +1,4 @@
-"""scripts/train_ppo.py and baselines.training, at tiny budgets (skipped without the train extra)."""
+"""scripts/train_ppo.py and experiments.training, at tiny budgets (skipped without the train extra)."""
 
 import csv
 import importlib.util
@@ -13,9 +13,8 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import gt_tracking_env  # noqa: E402
-from baselines import training  # noqa: E402
 from baselines.learned import LearnedPolicy  # noqa: E402
-from gt_tracking_env.vector import ParallelEnvVec, SubprocParallelEnvVec  # noqa: E402
+from experiments import training  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "train_ppo.py"
@@ -113,7 +112,7 @@ def test_truncation_reaches_sb3_as_truncation(tmp_path):
                     self.done_infos.append(info)
             return True
 
-    venv = training.make_vec_env({"max_cycles": 25}, n_envs=2, n_workers=2)
+    venv = training.make_vec_env(gt_tracking_env.EnvConfig(max_cycles=25), n_envs=2, n_workers=2)
     model = PPO("MlpPolicy", venv, n_steps=50, batch_size=100, n_epochs=1, device="cpu", seed=0)
     spy = Spy()
     model.learn(300, callback=spy)
@@ -121,31 +120,6 @@ def test_truncation_reaches_sb3_as_truncation(tmp_path):
     assert len(spy.done_infos) == 2 * 6  # truncated at steps 25 and 50, all 6 slots
     assert all(i["TimeLimit.truncated"] is True and i["terminal_observation"].shape == (29,) for i in spy.done_infos)
     assert all("episode" in i for i in spy.done_infos)  # VecMonitor saw the episodes
-
-
-def test_subprocess_vec_env_matches_in_process():
-    fns = [lambda: gt_tracking_env.parallel_env(scenario="random", max_cycles=7, init_noise=0.05) for _ in range(3)]
-    a, b = ParallelEnvVec(fns, reward_scale=0.1), SubprocParallelEnvVec(fns, n_workers=2, reward_scale=0.1)
-    a.seed(5)
-    b.seed(5)
-    np.testing.assert_array_equal(a.reset(), b.reset())
-    rng = np.random.default_rng(0)
-    for _ in range(10):
-        act = rng.integers(0, 3, size=9)
-        ra, rb = a.step(act), b.step(act)
-        for x, y in zip(ra[:3], rb[:3]):
-            np.testing.assert_array_equal(x, y)
-        assert [i.get("TimeLimit.truncated") for i in ra[3]] == [i.get("TimeLimit.truncated") for i in rb[3]]
-    assert b.get_attr("n_robots") == [3] * 9 and b.get_attr("max_cycles", [4]) == [7]
-    b.set_attr("init_noise", 0.0, [8])
-    assert b.get_attr("init_noise", [0, 8]) == [0.05, 0.0]
-    assert b.env_method("game_state", indices=[3])[0].positions.shape == (3, 2)
-    b.close()
-    a.close()
-    with pytest.raises(ValueError, match="n_workers"):
-        SubprocParallelEnvVec(fns, n_workers=4)
-    with pytest.raises(ValueError, match="reward_scale"):
-        ParallelEnvVec(fns, reward_scale=float("nan"))
 
 
 @pytest.mark.parametrize("argv, message", [

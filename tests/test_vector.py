@@ -6,7 +6,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import gt_tracking_env  # noqa: E402
-from gt_tracking_env.vector import ParallelEnvVec  # noqa: E402
+from experiments.vector import ParallelEnvVec, SubprocParallelEnvVec  # noqa: E402
 
 
 def make(max_cycles=5):
@@ -37,52 +37,26 @@ def test_seeding_reproducible_and_copies_differ():
     assert not np.array_equal(oa[:3], oa[3:])  # copy 1 seeded 7, copy 2 seeded 10
 
 
-def test_ppo_runs_and_learned_policy_acts(tmp_path):
-    from stable_baselines3 import PPO
-
-    from baselines.learned import LearnedPolicy
-
-    venv = ParallelEnvVec([make(50)])
-    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=48, n_epochs=1, verbose=0, device="cpu")
-    model.learn(total_timesteps=96)
-    path = tmp_path / "m.zip"
-    model.save(path)
-    policy = LearnedPolicy.load(path)
-    env = gt_tracking_env.parallel_env(max_cycles=20)
-    obs, _ = env.reset(seed=0)
-    while env.agents:
-        act = policy.act(obs, env)
-        assert set(act.values()) <= {0, 1, 2}
-        obs, *_ = env.step(act)
-    with pytest.raises(ValueError, match="does not match"):
-        bigger = gt_tracking_env.parallel_env(n_robots=4)
-        o, _ = bigger.reset(seed=0)
-        policy.act(o, bigger)
-    bad = tmp_path / "bad.zip"
-    bad.write_text("not a zip")
-    with pytest.raises(ValueError, match="not a Stable-Baselines3 PPO zip"):
-        LearnedPolicy.load(bad)
-    with pytest.raises(ValueError, match="does not exist"):
-        LearnedPolicy.load(tmp_path / "missing.zip")
-
-
-def test_evaluation_script_with_ppo_model(tmp_path):
-    import csv
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    from stable_baselines3 import PPO
-
-    root = Path(__file__).resolve().parents[1]
-    venv = ParallelEnvVec([lambda: gt_tracking_env.parallel_env(scenario="random", max_cycles=40)])
-    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=48, n_epochs=1, verbose=0, device="cpu")
-    model.learn(total_timesteps=64)
-    model.save(tmp_path / "m.zip")
-    script = [sys.executable, str(root / "scripts" / "evaluate_baselines.py"), "--ppo", str(tmp_path / "m.zip")]
-    subprocess.run(script + ["--policies", "nash", "--seeds", "0", "--max-cycles", "40", "--workers", "2",
-                             "--no-figures", "--quiet", "--out", str(tmp_path / "out")], check=True, timeout=300)
-    rows = list(csv.DictReader(open(tmp_path / "out" / "metrics.csv")))
-    assert {r["policy"] for r in rows} == {"nash", f"ppo:{tmp_path / 'm.zip'}"}
-    res = subprocess.run(script + ["--n-robots", "4", "--quiet"], capture_output=True, text=True, timeout=300)
-    assert res.returncode == 2 and "does not match" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+def test_subprocess_vec_env_matches_in_process():
+    fns = [lambda: gt_tracking_env.parallel_env(scenario="random", max_cycles=7, init_noise=0.05) for _ in range(3)]
+    a, b = ParallelEnvVec(fns, reward_scale=0.1), SubprocParallelEnvVec(fns, n_workers=2, reward_scale=0.1)
+    a.seed(5)
+    b.seed(5)
+    np.testing.assert_array_equal(a.reset(), b.reset())
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        act = rng.integers(0, 3, size=9)
+        ra, rb = a.step(act), b.step(act)
+        for x, y in zip(ra[:3], rb[:3]):
+            np.testing.assert_array_equal(x, y)
+        assert [i.get("TimeLimit.truncated") for i in ra[3]] == [i.get("TimeLimit.truncated") for i in rb[3]]
+    assert b.get_attr("n_robots") == [3] * 9 and b.get_attr("max_cycles", [4]) == [7]
+    b.set_attr("init_noise", 0.0, [8])
+    assert b.get_attr("init_noise", [0, 8]) == [0.05, 0.0]
+    assert b.env_method("game_state", indices=[3])[0].positions.shape == (3, 2)
+    b.close()
+    a.close()
+    with pytest.raises(ValueError, match="n_workers"):
+        SubprocParallelEnvVec(fns, n_workers=4)
+    with pytest.raises(ValueError, match="reward_scale"):
+        ParallelEnvVec(fns, reward_scale=float("nan"))

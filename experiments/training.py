@@ -22,32 +22,30 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from tqdm.auto import tqdm
 
 import gt_tracking_env
-from gt_tracking_env.vector import ParallelEnvVec, SubprocParallelEnvVec
+from baselines.learned import LearnedPolicy
+from gt_tracking_env import EnvConfig
 
 from . import figures
-from .evaluation import CANONICAL, EpisodeSpec, atomic_write, collisions_total, run_episode
-from .learned import LearnedPolicy
+from .episodes import CANONICAL, EpisodeSpec, run_episode
+from .files import atomic_write
+from .metrics import TRAINING_METRICS, value
+from .vector import ParallelEnvVec, SubprocParallelEnvVec
 
 CHECKPOINTS = "checkpoints"
 EVALUATIONS = "evaluations.csv"
 CURVE = "learning_curve.png"
-#: Metrics of the evaluation script recorded at each evaluation during training.
-EVAL_METRICS = (
-    "i_max_mean", "i_max_p95", "mean_cost", "formation_error_mean", "formation_error_final",
-    "reversal_steps", "collisions_total", "min_clearance", "lost_steps", "completed",
-)
 
 
-def make_vec_env(env_config: dict[str, Any], n_envs: int, n_workers: int = 0, reward_scale: float = 1.0) -> VecEnv:
+def make_vec_env(env_config: EnvConfig, n_envs: int, n_workers: int = 0, reward_scale: float = 1.0) -> VecEnv:
     """`n_envs` copies of the env, each robot one slot, wrapped in SB3's `VecMonitor`.
 
     Args:
-        env_config: keyword arguments of `gt_tracking_env.parallel_env`.
+        env_config: the env's configuration.
         n_envs: env copies (slots = n_envs × n_robots).
         n_workers: 0 steps all copies in this process; k > 0 spreads them over k processes.
         reward_scale: factor on the rewards PPO sees.
     """
-    fns = [functools.partial(gt_tracking_env.parallel_env, **env_config) for _ in range(n_envs)]
+    fns = [functools.partial(gt_tracking_env.parallel_env, **env_config.kwargs()) for _ in range(n_envs)]
     if n_workers:
         venv: VecEnv = SubprocParallelEnvVec(fns, n_workers=n_workers, reward_scale=reward_scale)
     else:
@@ -129,19 +127,15 @@ def write_evaluations(path: Path, rows: Sequence[dict[str, float]]) -> None:
 
 
 def evaluate_model(
-    model: Any, n_robots: int, seeds: Sequence[int] = (), init_noise: float = 0.05, max_cycles: int = 6000
+    model: Any, env: EnvConfig, seeds: Sequence[int] = (), init_noise: float = 0.05
 ) -> dict[str, float]:
-    """The evaluation script's metrics for a model on the paper scenario, averaged over the
+    """The evaluation script's training metrics for a model on the env `env`, averaged over the
     canonical episode and one jittered episode per seed (deterministic actions)."""
     policy = LearnedPolicy(model, deterministic=True)
-    specs = [EpisodeSpec("ppo", CANONICAL, 0, 0.0, n_robots=n_robots, max_cycles=max_cycles)]
-    specs += [EpisodeSpec("ppo", f"seed-{k}", int(k), init_noise, n_robots=n_robots, max_cycles=max_cycles) for k in seeds]
-    rows = []
-    for spec in specs:
-        m = run_episode(spec, policy=policy).metrics
-        m["collisions_total"] = collisions_total(m)
-        rows.append(m)
-    return {key: float(np.mean([float(r[key]) for r in rows])) for key in EVAL_METRICS}
+    specs = [EpisodeSpec("ppo", CANONICAL, 0, 0.0, env)]
+    specs += [EpisodeSpec("ppo", f"seed-{k}", int(k), init_noise, env) for k in seeds]
+    rows = [run_episode(spec, policy=policy).metrics for spec in specs]
+    return {key: float(np.mean([float(value(r, key)) for r in rows])) for key in TRAINING_METRICS}
 
 
 class PaperEvaluation(BaseCallback):
@@ -152,18 +146,18 @@ class PaperEvaluation(BaseCallback):
     Args:
         out: the run folder.
         every: timesteps between evaluations.
-        n_robots: N of the evaluation env (the model's N).
+        env: the evaluation env (the paper scenario with the model's N, parameters and formation).
         seeds: jittered episodes besides the canonical one.
         references: baseline metrics drawn as horizontal lines (policy → metric → value).
     """
 
     def __init__(
-        self, out: Path, every: int, n_robots: int, seeds: Sequence[int] = (), init_noise: float = 0.05,
-        max_cycles: int = 6000, references: dict[str, dict[str, float]] | None = None, verbose: int = 0,
+        self, out: Path, every: int, env: EnvConfig, seeds: Sequence[int] = (), init_noise: float = 0.05,
+        references: dict[str, dict[str, float]] | None = None, verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
         self.out, self.every = Path(out), int(every)
-        self.kwargs = {"n_robots": n_robots, "seeds": tuple(seeds), "init_noise": init_noise, "max_cycles": max_cycles}
+        self.kwargs = {"env": env, "seeds": tuple(seeds), "init_noise": init_noise}
         self.references = references or {}
         self.rows: list[dict[str, float]] = []
         self.last = -1
@@ -189,7 +183,7 @@ class PaperEvaluation(BaseCallback):
         row["eval_seconds"] = time.perf_counter() - start
         self.rows.append(row)
         self.last = self.model.num_timesteps
-        for key in EVAL_METRICS:
+        for key in TRAINING_METRICS:
             self.logger.record(f"eval/{key}", row[key])
         write_evaluations(self.out / EVALUATIONS, self.rows)
         figures.learning_curve(self.rows, self.out / CURVE, self.references)

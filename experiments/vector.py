@@ -1,11 +1,13 @@
-"""A small Stable-Baselines3 `VecEnv` over copies of a PettingZoo `ParallelEnv`.
+"""A small Stable-Baselines3 `VecEnv` over copies of a PettingZoo `ParallelEnv` (harness: it
+knows nothing of this env beyond the PettingZoo API).
 
 Each agent of each copy is one slot of the vector env, so one policy is shared by all robots
-(parameter sharing). Compared with SuperSuit's `pettingzoo_env_to_vec_env_v1` +
-`concat_vec_envs_v1`, it passes truncation to SB3 as truncation (`infos[i]
+(parameter sharing). It passes truncation to SB3 as truncation (`infos[i]
 ["TimeLimit.truncated"]`, so SB3 bootstraps the value of the final observation), stores the
-`terminal_observation`, seeds each copy from `VecEnv.seed` reproducibly, and needs no
-pickling. It requires every agent to act at every step and all agents to finish together —
+`terminal_observation`, and seeds copy k with seed + N·k from `VecEnv.seed`, which SB3's
+`PPO(seed=...)` calls — SuperSuit's `pettingzoo_env_to_vec_env_v1` + `concat_vec_envs_v1`
+also pass this env's truncation through, but its `ConcatVecEnv` has no `seed`, so
+`PPO(seed=...)` fails on it. It needs no pickling. It requires every agent to act at every step and all agents to finish together —
 true of this env and of MPE's simple_spread. `SubprocParallelEnvVec` runs the copies in worker
 processes (one `ParallelEnvVec` each) with the same slots, seeds and results. Needs the
 `train` extra.

@@ -17,15 +17,15 @@ from typing import Any
 import numpy as np
 
 import gt_tracking_env
+from baselines import equilibria
+from baselines.policies import make_policy
+from gt_tracking_env import Params
 from gt_tracking_env.model import cost_tensor
-
-from . import equilibria
-from .policies import make_policy
 
 DECISION_RULES: dict[str, Callable[[np.ndarray], Any]] = {
     "nash": equilibria.nash_details,
     "stackelberg": equilibria.always_stackelberg_details,
-    "switching": lambda c: equilibria.switching_details(c, 7.96),
+    "switching": lambda c: equilibria.switching_details(c, Params().Ith),
     "team_optimum": equilibria.team_optimum_details,
 }
 
@@ -242,7 +242,7 @@ def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
         import torch
         from stable_baselines3 import PPO
 
-        from gt_tracking_env.vector import ParallelEnvVec
+        from .vector import ParallelEnvVec
     except ImportError:
         return []
     torch.set_num_threads(1)

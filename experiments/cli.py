@@ -1,0 +1,110 @@
+"""Argument parsing shared by the scripts: one-line errors (exit status 2) and checked types."""
+
+from __future__ import annotations
+
+import argparse
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line on stderr, exit status 2, no usage dump."""
+
+    def error(self, message: str) -> None:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer > 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def seed_list(text: str) -> tuple[int, ...]:
+    """argparse type: comma-separated integers >= 0, e.g. "0,1,2"."""
+    try:
+        seeds = tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
+    return seeds
+
+
+def params_overrides(text: str) -> dict[str, float | tuple[float, ...]]:
+    """argparse type: Table 1 overrides "Ith=8.4,K4=2" (a per-robot value as "K1=1:2:3")."""
+    from gt_tracking_env import Params
+
+    out: dict[str, float | tuple[float, ...]] = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or name not in Params.__dataclass_fields__:
+            raise argparse.ArgumentTypeError(
+                f"expected NAME=VALUE pairs with NAME one of {list(Params.__dataclass_fields__)}, got {item!r}"
+            )
+        try:
+            numbers = tuple(float(v) for v in value.split(":"))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number (or numbers joined by ':') in {item!r}") from None
+        out[name] = numbers[0] if len(numbers) == 1 and name != "Iref3" else numbers
+    return out
+
+
+#: Env keys the scripts expose, with their flags' help; `add_env_arguments` adds them.
+ENV_FLAGS = {
+    "scenario": "scenario family",
+    "n_robots": "robots N",
+    "n_obstacles": "obstacles per scenario (random scenario; default: the family's)",
+    "max_cycles": "steps before truncation",
+    "init_noise": "start jitter [m]",
+    "params": "Table 1 overrides, e.g. Ith=8.4,K4=2 (per robot: K1=1:2:3)",
+    "formation": "formation radius [m] (default: the N-gon of radius 0.78 m)",
+    "substeps": "physics substeps per control period",
+    "obs_obstacles": "obstacles in each observation (K)",
+}
+
+
+def add_env_arguments(ap: argparse.ArgumentParser, defaults, skip: tuple[str, ...] = ()) -> None:
+    """Flags for the keys of `gt_tracking_env.EnvConfig` (`--n-robots`, `--params`, ...), with
+    `defaults` (an EnvConfig) shown in the help; parsed values stay absent unless given, so
+    `env_config` can apply them to any base config."""
+    from gt_tracking_env.scenarios import SCENARIOS
+
+    kinds = {"scenario": str, "n_robots": positive_int, "n_obstacles": int, "max_cycles": positive_int,
+             "init_noise": float, "params": params_overrides, "formation": float, "substeps": positive_int,
+             "obs_obstacles": int}
+    for key, help_ in ENV_FLAGS.items():
+        if key in skip:
+            continue
+        default = getattr(defaults, key)
+        shown = "Table 1" if key == "params" else default
+        ap.add_argument("--" + key.replace("_", "-"), dest=f"env_{key}", type=kinds[key], default=argparse.SUPPRESS,
+                        choices=list(SCENARIOS) if key == "scenario" else None, help=f"{help_} (default: {shown})")
+
+
+def env_overrides(namespace: dict) -> dict:
+    """The env keys given on the command line (from `add_env_arguments`' flags)."""
+    return {k[4:]: v for k, v in namespace.items() if k.startswith("env_")}
+
+
+def env_config(base, overrides: dict):
+    """`base` (an EnvConfig) with the command line's env keys applied; `--params` updates
+    the base's parameters field by field. Raises ValueError naming a bad value."""
+    import dataclasses
+
+    changes = dict(overrides)
+    if "scenario" in changes and "n_obstacles" not in changes and changes["scenario"] != base.scenario:
+        changes["n_obstacles"] = None  # the new family's default
+    try:
+        if "params" in changes:
+            changes["params"] = dataclasses.replace(base.params, **changes["params"])
+        return base.replace(**changes)
+    except ValueError as err:  # name the flag, not the config key
+        message = str(err)
+        for key in ENV_FLAGS:
+            if message.startswith(key + " ") and key in changes:
+                message = "--" + key.replace("_", "-") + message[len(key):]
+        raise ValueError(message) from None

@@ -1,0 +1,67 @@
+"""The files of a result set: atomic writes, metrics.csv, per-policy traces (.npz)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .metrics import CSV_COLUMNS, parse_row
+
+
+def atomic_write(path: Path, data: bytes | str) -> None:
+    """Write to a temporary file in the same folder, then rename over `path`."""
+    path = Path(path)
+    raw = data.encode() if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(raw)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_metrics_csv(path: Path, rows: Iterable[dict[str, Any]]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=CSV_COLUMNS)
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({k: r[k] for k in CSV_COLUMNS})
+    atomic_write(path, buf.getvalue())
+
+
+def read_metrics_csv(path: Path) -> list[dict[str, Any]]:
+    """Rows of an existing metrics.csv, typed as `run_episode` makes them (for `--resume`)."""
+    rows = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            missing = set(CSV_COLUMNS) - set(r)
+            if missing:
+                raise ValueError(f"{path} lacks columns {sorted(missing)}; not a metrics.csv of this version")
+            rows.append(parse_row(r))
+    return rows
+
+
+def save_traces(path: Path, traces: dict[str, np.ndarray]) -> None:
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **traces)
+    atomic_write(path, buf.getvalue())
+
+
+def load_traces(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}
+
+
+def trace_file(out: Path, policy: str) -> Path:
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in policy)
+    return out / "traces" / f"{safe}.npz"

@@ -1,0 +1,230 @@
+"""Compiled (numba) forms of the model's loops: Eq. 11, Eqs. 12-18 per configuration and over
+all joint actions, and the observation vector.
+
+Each kernel computes exactly what a readable definition states — `model.predicted_positions_reference`,
+`model.cost_elements`, `model.cost_tensor_reference`, `observations.observations_reference` — and
+is tested equal to it (tests/test_model.py, tests/test_observations.py). Read the definitions to
+learn the model; read this module to see how it is made fast. Speed notes sit in each kernel's
+docstring: with a handful of robots, numpy would spend hundreds of small array operations per
+step on these loops, while compiled scalar loops take microseconds.
+
+All kernels are `cache=True`: they compile on first use (a few seconds) and are then loaded from
+numba's on-disk cache.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: Floor on distances inside I1 (Eq. 15); the same constant as `model.EPS_DISTANCE`.
+EPS_DISTANCE = 1e-9
+#: Actions per robot; a compile-time constant, so the short loops over actions unroll.
+N_ACTIONS = 3
+
+
+@njit(cache=True, nogil=True)
+def distance(ax: float, ay: float, bx: float, by: float) -> float:  # pragma: no cover - compiled
+    """Euclidean distance; `sqrt` rather than `hypot`, whose overflow care is ~5x slower."""
+    return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2)
+
+
+@njit(cache=True, nogil=True)
+def centre(points: np.ndarray) -> tuple[float, float]:  # pragma: no cover - compiled
+    """Eqs. 4 and 12: the mean of the (N, 2) points."""
+    n = points.shape[0]
+    cx, cy = 0.0, 0.0
+    for j in range(n):
+        cx += points[j, 0]
+        cy += points[j, 1]
+    return cx / n, cy / n
+
+
+@njit(cache=True, nogil=True)
+def nearest_static(x: float, y: float, target: np.ndarray, obstacles: np.ndarray) -> float:  # pragma: no cover
+    """Distance from (x, y) to the nearest of the target and the obstacles (Eq. 15) [m]."""
+    nearest = distance(x, y, target[0], target[1])
+    for o in range(obstacles.shape[0]):
+        nearest = min(nearest, distance(x, y, obstacles[o, 0], obstacles[o, 1]))
+    return nearest
+
+
+@njit(cache=True, nogil=True)
+def weighted_cost(weights: np.ndarray, i: int, i1: float, i2: float, i3: float, i4: float) -> float:  # pragma: no cover
+    """Eq. 14 for robot i: K1·I1 + K2·I2 + K3·I3 + K4·I4, summed in that order (as numpy's
+    `(terms * weights).sum(-1)` does, so both give the same bits)."""
+    return weights[i, 0] * i1 + weights[i, 1] * i2 + weights[i, 2] * i3 + weights[i, 3] * i4
+
+
+@njit(cache=True, nogil=True)
+def predict_positions(
+    positions: np.ndarray, route_direction: np.ndarray, prev_v: np.ndarray, prev_omega: np.ndarray,
+    speed: np.ndarray, omegas: np.ndarray, t0: float, dt: float,
+) -> np.ndarray:  # pragma: no cover - compiled; tested against model.predicted_positions_reference
+    """Eq. 11 for every robot and action, shape (N, A, 2)."""
+    n, tail = positions.shape[0], dt - t0
+    out = np.empty((n, omegas.shape[0], 2))
+    for i in range(n):
+        a = route_direction[i] + prev_omega[i] * t0  # heading after the delay phase
+        x = positions[i, 0] + prev_v[i] * t0 * math.cos(a)
+        y = positions[i, 1] + prev_v[i] * t0 * math.sin(a)
+        for d in range(omegas.shape[0]):
+            b = a + omegas[d] * tail
+            out[i, d, 0] = x + speed[i] * tail * math.cos(b)
+            out[i, d, 1] = y + speed[i] * tail * math.sin(b)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def cost_terms(
+    robots: np.ndarray, target: np.ndarray, obstacles: np.ndarray, slots: np.ndarray, iref3: np.ndarray,
+    terms: np.ndarray,
+) -> None:  # pragma: no cover - compiled; tested against model.cost_elements
+    """`model.cost_elements` for K configurations: robots (K, N, 2) → terms (K, N, 4), in place."""
+    k, n = robots.shape[0], robots.shape[1]
+    for c in range(k):
+        cx, cy = centre(robots[c])
+        centre_to_target = distance(cx, cy, target[0], target[1])
+        for i in range(n):
+            x, y = robots[c, i, 0], robots[c, i, 1]
+            nearest = nearest_static(x, y, target, obstacles)
+            for j in range(n):
+                if j != i:
+                    nearest = min(nearest, distance(x, y, robots[c, j, 0], robots[c, j, 1]))
+            terms[c, i, 0] = 1.0 / max(EPS_DISTANCE, nearest)
+            terms[c, i, 1] = distance(x, y, cx, cy)
+            terms[c, i, 2] = abs(centre_to_target - iref3[i])
+            terms[c, i, 3] = distance(x, y, slots[i, 0], slots[i, 1])
+
+
+@njit(cache=True, nogil=True)
+def joint_costs(
+    q: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+    iref3: np.ndarray, weights: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - compiled; tested against model.cost_tensor_reference
+    """I_i(d) for every joint action d in C order, shape (N, A^N): `model.cost_tensor_reference`.
+
+    Args: q (N, A, 2) predicted positions (Eq. 11); obstacles (M, 2); g_hat (2,) the
+    predicted target; slots (N, 2); iref3 (N,); weights (N, 4).
+
+    How it is fast (17 µs for 729 joint actions × 6 robots; a structure-of-arrays variant was
+    slower): everything that depends on one robot's action alone is tabulated once over
+    r = i·A + d_i — the position, the inverse distance to the nearest of target and obstacles
+    (I1 = 1/max(ε, nearest) is the largest inverse, so the inner loop needs no division), the
+    slot distance — and the robot-robot inverses once per pair (r, s). The joint actions are
+    walked as an odometer over robots 0..N-2, with the last robot's A actions innermost: what
+    does not depend on the last robot (the partial team centre, the inverses among the others)
+    is computed once per prefix, so the team centre (Eq. 12) is a running sum, not `centre`.
+    """
+    n, a = q.shape[0], N_ACTIONS
+    na = n * a
+    qx, qy, inv_static, slot_distance = np.empty(na), np.empty(na), np.empty(na), np.empty(na)
+    for i in range(n):
+        for di in range(a):
+            x, y = q[i, di, 0], q[i, di, 1]
+            r = i * a + di
+            qx[r], qy[r] = x, y
+            inv_static[r] = 1.0 / max(EPS_DISTANCE, nearest_static(x, y, g_hat, obstacles))
+            slot_distance[r] = distance(x, y, slots[i, 0], slots[i, 1])
+    inv_pair = np.empty((na, na))
+    for r in range(na):
+        for s in range(na):
+            inv_pair[r, s] = 1.0 / max(EPS_DISTANCE, distance(qx[r], qy[r], qx[s], qy[s]))
+    out = np.empty((n, a ** n))
+    last = n - 1
+    d = np.zeros(n, dtype=np.int64)  # actions of robots 0..N-2 (odometer, C order)
+    rows = np.empty(n, dtype=np.int64)  # r = i·A + d_i of robots 0..N-2 in this prefix
+    inv_near = np.empty(n)
+    cx, cy, tt, inv_last = np.empty(a), np.empty(a), np.empty(a), np.empty(a)
+    for prefix in range(a ** last):
+        px, py = 0.0, 0.0
+        for i in range(last):
+            r = i * a + d[i]
+            rows[i] = r
+            px += qx[r]
+            py += qy[r]
+            inv_near[i] = inv_static[r]
+        for i in range(last):
+            ri = rows[i]
+            for j in range(i + 1, last):
+                v = inv_pair[ri, rows[j]]
+                inv_near[i] = max(inv_near[i], v)
+                inv_near[j] = max(inv_near[j], v)
+        lb = last * a
+        for b in range(a):  # the last robot's actions: team centre and its distance to ĝ
+            cx[b] = (px + qx[lb + b]) / n
+            cy[b] = (py + qy[lb + b]) / n
+            tt[b] = distance(cx[b], cy[b], g_hat[0], g_hat[1])
+            inv_last[b] = inv_static[lb + b]
+        base = prefix * a
+        for i in range(last):
+            ri = rows[i]
+            x, y, sd, ni = qx[ri], qy[ri], slot_distance[ri], inv_near[i]
+            for b in range(a):
+                v = inv_pair[ri, lb + b]
+                inv_last[b] = max(inv_last[b], v)
+                out[i, base + b] = weighted_cost(
+                    weights, i, max(ni, v), distance(x, y, cx[b], cy[b]), abs(tt[b] - iref3[i]), sd
+                )
+        for b in range(a):
+            r = lb + b
+            out[last, base + b] = weighted_cost(
+                weights, last, inv_last[b], distance(qx[r], qy[r], cx[b], cy[b]), abs(tt[b] - iref3[last]),
+                slot_distance[r],
+            )
+        k = last - 1
+        while k >= 0:
+            d[k] += 1
+            if d[k] < a:
+                break
+            d[k] = 0
+            k -= 1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def fill_observations(
+    out: np.ndarray, positions: np.ndarray, headings: np.ndarray, prev_v: np.ndarray, prev_omega: np.ndarray,
+    speed: np.ndarray, target: np.ndarray, g_hat: np.ndarray, slots: np.ndarray, obstacles: np.ndarray,
+    k_obstacles: int,
+) -> None:  # pragma: no cover - compiled; tested against observations.observations_reference
+    """Writes `ObservationLayout`'s fields row by row; speeds and turn rates come normalised.
+
+    Compiled because with numpy this small gather-and-rotate costs ~30 array operations per
+    step; the K nearest obstacles are found by K passes of selection (K and M are small)."""
+    n = positions.shape[0]
+    m = obstacles.shape[0]
+    k = min(k_obstacles, m)
+    cx, cy = centre(positions)
+    taken = np.zeros(m, dtype=np.bool_)
+    for i in range(n):
+        px, py = positions[i, 0], positions[i, 1]
+        c, s = math.cos(headings[i]), math.sin(headings[i])
+        row = out[i]
+        row[0], row[1], row[2], row[3], row[4] = c, s, prev_v[i], prev_omega[i], speed[i]
+        col = 5
+
+        def put(x: float, y: float, col: int) -> int:  # rotation by −θ_i into the robot's frame
+            row[col] = c * (x - px) + s * (y - py)
+            row[col + 1] = c * (y - py) - s * (x - px)
+            return col + 2
+
+        col = put(target[0], target[1], col)
+        col = put(g_hat[0], g_hat[1], col)
+        col = put(slots[i, 0], slots[i, 1], col)
+        col = put(cx, cy, col)
+        for j in range(n):
+            if j != i:
+                col = put(positions[j, 0], positions[j, 1], col)
+        taken[:] = False
+        for t in range(k):  # the k nearest obstacles, nearest first (ties: lower index)
+            best, best_d = -1, math.inf
+            for o in range(m):
+                d = (obstacles[o, 0] - px) ** 2 + (obstacles[o, 1] - py) ** 2
+                if not taken[o] and d < best_d:
+                    best, best_d = o, d
+            taken[best] = True
+            put(obstacles[best, 0], obstacles[best, 1], col + 2 * t)
+            row[col + 2 * k_obstacles + t] = 1.0  # obstacle_mask

@@ -1,0 +1,180 @@
+"""`EnvConfig`: the one record of an environment's configuration, checked once.
+
+The env is built from it (`parallel_env(**config)` makes one), and the harness uses the same
+record for evaluation episodes and training runs, so every key — `params` and `formation`
+included — reaches them all. `to_dict` / `from_dict` give its JSON form.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from . import model
+from .params import Params
+from .scenarios import scenario_family
+from .validation import check_choice, check_int, check_real, is_real
+
+#: Largest team the env accepts.
+MAX_ROBOTS = 16
+#: Largest number of obstacles an observation can hold (`obs_obstacles`).
+MAX_OBS_OBSTACLES = 32
+RENDER_MODES = ("human", "rgb_array")
+#: Smallest gap between formation slots, and between a slot and the target, beyond 2·Dr [m].
+SLOT_CLEARANCE = 1e-3
+
+
+def _as_params(value: Any) -> Params:
+    if value is None:
+        return Params()
+    if isinstance(value, Params):
+        return value
+    if isinstance(value, Mapping):
+        unknown = set(value) - set(Params.__dataclass_fields__)
+        if unknown:
+            raise ValueError(
+                f"params has unknown fields {sorted(unknown)}; expected some of {list(Params.__dataclass_fields__)}"
+            )
+        return Params(**value)
+    raise ValueError(f"params must be a Params, a dict of its fields or None, got {value!r}")
+
+
+def _as_formation(value: Any, n_robots: int) -> float | tuple[tuple[float, float], ...] | None:
+    """None, a radius, or the offsets as a tuple of (x, y) pairs (hashable, JSON-friendly)."""
+    if value is None:
+        return None
+    if is_real(value):
+        return check_real("formation radius", value, gt=0, unit="m")
+    if np.iscomplexobj(value):
+        raise ValueError(f"formation offsets must be real numbers, got {value!r}")
+    try:
+        offsets = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"formation must be None, a radius or an (N, 2) array of offsets, got {value!r}"
+        ) from None
+    if offsets.shape != (n_robots, 2) or not np.all(np.isfinite(offsets)):
+        raise ValueError(
+            f"formation offsets must be a finite array of shape ({n_robots}, 2), got shape {offsets.shape}"
+        )
+    return tuple((float(x), float(y)) for x, y in offsets)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Every configuration key of the env, validated on construction (a `ValueError` names
+    the bad value and what was expected).
+
+    Attributes:
+        scenario: a registered scenario family (`gt_tracking_env.scenarios.SCENARIOS`):
+            "paper" (SPEC's reconstruction) or "random" (a new seeded route at every reset).
+        n_robots: N, 1 to `MAX_ROBOTS`.
+        n_obstacles: obstacles per scenario; None means the family's default (the paper
+            scenario's is fixed at 2). Stored resolved.
+        max_cycles: steps before truncation.
+        render_mode: None, "human" or "rgb_array".
+        init_noise: uniform start jitter, ± metres per coordinate, in [0, 1].
+        params: the Table 1 parameters (a `Params`, or a dict of its fields).
+        formation: None (regular N-gon of radius 0.78 m), a radius [m], or N (x, y) slot
+            offsets in the target's frame [m]; slots must keep the robots 2·Dr + 1 mm apart and
+            from the target.
+        substeps: physics substeps per control period (>= 2 when T0 > 0).
+        obs_obstacles: K, the nearest obstacles in each observation, 0 to `MAX_OBS_OBSTACLES`.
+    """
+
+    scenario: str = "paper"
+    n_robots: int = 3
+    n_obstacles: int | None = None
+    max_cycles: int = 6000
+    render_mode: str | None = None
+    init_noise: float = 0.0
+    params: Params = field(default_factory=Params)
+    formation: float | tuple[tuple[float, float], ...] | None = None
+    substeps: int = 10
+    obs_obstacles: int = 4
+
+    def __post_init__(self) -> None:
+        family = scenario_family(self.scenario) if isinstance(self.scenario, str) else None
+        if family is None:
+            raise ValueError(f"scenario must be a scenario name (str), got {self.scenario!r}")
+        n = check_int("n_robots", self.n_robots, 1, MAX_ROBOTS)
+        lo, hi = family.obstacle_range
+        n_obstacles = family.default_obstacles if self.n_obstacles is None else self.n_obstacles
+        if lo == hi and n_obstacles != lo:
+            raise ValueError(f"n_obstacles is fixed at {lo} for the {family.name} scenario, got {n_obstacles!r}")
+        n_obstacles = check_int("n_obstacles", n_obstacles, lo, hi)
+        if self.render_mode is not None:
+            check_choice("render_mode", self.render_mode, (None, *RENDER_MODES))
+        params = _as_params(self.params)
+        params.check_robots(n)
+        values = {
+            "n_robots": n,
+            "n_obstacles": n_obstacles,
+            "max_cycles": check_int("max_cycles", self.max_cycles, 1),
+            "init_noise": check_init_noise(self.init_noise),
+            "params": params,
+            "formation": _as_formation(self.formation, n),
+            "substeps": check_int("substeps", self.substeps, 2 if params.T0 > 0 else 1),
+            "obs_obstacles": check_int("obs_obstacles", self.obs_obstacles, 0, MAX_OBS_OBSTACLES),
+        }
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
+        self._check_slots()
+
+    @cached_property
+    def formation_offsets(self) -> np.ndarray:
+        """The slot offsets f_i in the target's frame, shape (N, 2) [m], read-only."""
+        if self.formation is None:
+            offsets = model.polygon_formation(self.n_robots)
+        elif isinstance(self.formation, float):
+            offsets = model.polygon_formation(self.n_robots, self.formation)
+        else:
+            offsets = np.array(self.formation, dtype=float)
+        offsets.flags.writeable = False
+        return offsets
+
+    def _check_slots(self) -> None:
+        """Slots must leave the robots clear of each other and of the target."""
+        f = self.formation_offsets
+        gap = 2 * self.params.Dr + SLOT_CLEARANCE
+        pair = np.linalg.norm(f[:, None] - f[None], axis=-1) + np.eye(len(f)) * 1e9
+        if pair.min() < gap or np.linalg.norm(f, axis=1).min() < gap:
+            raise ValueError(
+                f"formation offsets {np.round(f, 3).tolist()} put robots in contact with each other "
+                f"or the target; expected slots at least 2*Dr = {2 * self.params.Dr} m apart and from the target"
+            )
+
+    def replace(self, **changes: Any) -> EnvConfig:
+        """A copy with some keys changed (checked again)."""
+        return dataclasses.replace(self, **changes)
+
+    def kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of `parallel_env` that rebuild this config."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-friendly dict (params as a dict of their fields); `from_dict` inverts it."""
+        out = self.kwargs()
+        out["params"] = dataclasses.asdict(self.params)
+        if isinstance(self.formation, tuple):
+            out["formation"] = [list(xy) for xy in self.formation]
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> EnvConfig:
+        """An `EnvConfig` from `to_dict`'s form (unknown keys are an error, naming them)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise ValueError(f"env config has unknown keys {sorted(unknown)}; expected some of {sorted(names)}")
+        return cls(**data)
+
+
+def check_init_noise(value: Any) -> float:
+    """The start jitter [m], finite, in [0, 1]."""
+    return check_real("init_noise", value, ge=0, le=1, unit="m")
