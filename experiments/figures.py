@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .summaries import PAPER_COMM_SHARE  # noqa: E402
+
 COLOURS = ["tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:cyan", "tab:brown", "tab:pink", "tab:olive"]
 SNAPSHOTS = 6  # formation snapshots per trajectory plot
 
@@ -85,7 +87,7 @@ def communication(summary: dict, path: Path) -> Path:
     stds = [summary[n]["comm_ratio"]["std"] for n in names]
     fig, ax = plt.subplots(figsize=(1.3 * len(names) + 2, 3.5))
     ax.bar(names, means, yerr=stds, color="tab:blue", capsize=3)
-    ax.axhline(0.771, color="tab:red", ls="--", lw=1, label="paper: switching 77.1%")
+    ax.axhline(PAPER_COMM_SHARE, color="tab:red", ls="--", lw=1, label=f"paper: switching {PAPER_COMM_SHARE:.1%}")
     ax.set_ylabel("messages / always-Stackelberg's")
     ax.set_title("Communication")
     ax.legend(fontsize=8)

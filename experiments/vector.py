@@ -15,7 +15,6 @@ processes (one `ParallelEnvVec` each) with the same slots, seeds and results. Ne
 
 from __future__ import annotations
 
-import math
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Sequence
@@ -27,6 +26,8 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     CloudpickleWrapper,
     VecEnvIndices,
 )
+
+from gt_tracking_env.validation import check_int, check_real
 
 
 class ParallelEnvVec(VecEnv):
@@ -41,7 +42,7 @@ class ParallelEnvVec(VecEnv):
     def __init__(self, env_fns: Sequence[Callable[[], Any]], reward_scale: float = 1.0) -> None:
         if not env_fns:
             raise ValueError("ParallelEnvVec needs at least one env constructor")
-        self.reward_scale = _check_reward_scale(reward_scale)
+        self.reward_scale = check_real("reward_scale", reward_scale, gt=0)
         self.envs = [fn() for fn in env_fns]
         self.agents = list(self.envs[0].possible_agents)
         first = self.agents[0]
@@ -131,14 +132,6 @@ class ParallelEnvVec(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
 
-def _check_reward_scale(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not (
-        math.isfinite(value) and value > 0
-    ):
-        raise ValueError(f"reward_scale must be a finite number > 0, got {value!r}")
-    return float(value)
-
-
 def _subproc_worker(remote: Any, parent_remote: Any, env_fns: CloudpickleWrapper, reward_scale: float) -> None:
     parent_remote.close()
     vec = ParallelEnvVec(env_fns.var, reward_scale)
@@ -195,11 +188,10 @@ class SubprocParallelEnvVec(VecEnv):
     ) -> None:
         if not env_fns:
             raise ValueError("SubprocParallelEnvVec needs at least one env constructor")
-        reward_scale = _check_reward_scale(reward_scale)
+        reward_scale = check_real("reward_scale", reward_scale, gt=0)
         if n_workers is None:
             n_workers = min(len(env_fns), os.cpu_count() or 1)
-        if isinstance(n_workers, bool) or not isinstance(n_workers, int) or not 1 <= n_workers <= len(env_fns):
-            raise ValueError(f"n_workers must be an integer in [1, {len(env_fns)}] (the number of copies), got {n_workers!r}")
+        n_workers = check_int("n_workers (at most one per env copy)", n_workers, 1, len(env_fns))
         if start_method is None:
             start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         ctx = mp.get_context(start_method)

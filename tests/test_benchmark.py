@@ -5,7 +5,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow  # the benchmark script in a subprocess
 
 
 def test_benchmark_quick_smoke(tmp_path):

@@ -96,6 +96,7 @@ def test_game_state_fields_match_spec():
     assert isinstance(s1.params, Params) and isinstance(s1.target_heading, float)
 
 
+@pytest.mark.slow
 def test_paper_scenario_terminates_at_route_end_with_finite_values():
     env = gt_tracking_env.parallel_env()
     obs, _ = env.reset(seed=0)

@@ -161,3 +161,16 @@ def test_switching_is_nash_below_and_stackelberg_at_or_above(game, threshold):
     else:
         assert sw.mode == "stackelberg"
         assert sw.profile == eq.stackelberg_decision(c, int(np.argmax(nash.costs)))
+
+
+@pytest.mark.parametrize("players", [[3], [-1], [0.5], [True], "01", 2])
+def test_bad_players_are_refused_before_compiled_code(players):
+    c = random_game(np.random.default_rng(0), 3)
+    with pytest.raises(ValueError, match="players"):
+        eq.regrets(c, players=players)
+    np.testing.assert_array_equal(eq.regrets(c, players=[np.int64(1)]), eq.regrets(c, players=[1]))
+
+
+def test_switching_threshold_nan_is_refused():
+    with pytest.raises(ValueError, match=r"threshold.*nan"):
+        eq.switching_details(np.zeros((2, 3, 3)), float("nan"))

@@ -59,6 +59,7 @@ def short_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_short_run_writes_every_file(short_run):
     for name in ("metrics.csv", "summary.md", "summary.json", "trajectories.png", "max_cost.png",
                  "switching_mode.png", "communication.png", "episode_switching.gif"):
@@ -79,6 +80,7 @@ def test_short_run_writes_every_file(short_run):
     assert "| switching |" in md and "± " in md
 
 
+@pytest.mark.slow
 def test_results_identical_for_one_and_two_workers(short_run, tmp_path):
     run_script("--policies", "nash,stackelberg,switching,straight", "--seeds", "0,1", "--max-cycles", "300",
                "--workers", "1", "--no-figures", "--out", str(tmp_path), "--quiet")
@@ -87,6 +89,7 @@ def test_results_identical_for_one_and_two_workers(short_run, tmp_path):
     assert one == two
 
 
+@pytest.mark.slow
 def test_resume_skips_finished_episodes(tmp_path):
     args = ["--policies", "nash,straight", "--max-cycles", "50", "--no-figures", "--out", str(tmp_path), "--quiet"]
     run_script(*args, "--seeds", "0")
@@ -98,6 +101,7 @@ def test_resume_skips_finished_episodes(tmp_path):
     assert kept in (tmp_path / "metrics.csv").read_text()  # finished rows kept verbatim, not re-run
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "args,message",
     [
@@ -117,6 +121,7 @@ def test_bad_arguments_one_line_exit_2(args, message):
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_evaluation_script_with_ppo_model(tmp_path):
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
@@ -136,3 +141,26 @@ def test_evaluation_script_with_ppo_model(tmp_path):
     assert {r["policy"] for r in rows} == {"nash", f"ppo:{tmp_path / 'm.zip'}"}
     res = subprocess.run(script + ["--n-robots", "4", "--quiet"], capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "does not match" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_metric_record_matches_what_an_episode_measures():
+    from experiments.episodes import EpisodeSpec, run_episode
+    from gt_tracking_env import EnvConfig
+
+    row = run_episode(EpisodeSpec("straight", "seed-0", 0, 0.05, EnvConfig(max_cycles=20))).metrics
+    assert list(row) == ev.CSV_COLUMNS
+    assert ev.parse_row({k: str(v) for k, v in row.items()}) == row
+    assert ev.value(row, "collisions_total") == sum(row[f"collisions_{k}"] for k in ("robot", "target", "obstacle", "wall"))
+
+
+@pytest.mark.slow
+def test_env_config_reaches_the_evaluation(tmp_path):
+    run_script("--policies", "switching", "--seeds", "0", "--no-canonical", "--max-cycles", "30",
+               "--params", "Ith=1e9", "--formation", "0.9", "--workers", "1", "--no-figures", "--quiet",
+               "--out", str(tmp_path))
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    env = summary["config"]["env"]
+    assert env["params"]["Ith"] == 1e9 and env["formation"] == 0.9
+    assert summary["policies"]["switching"]["comm_ratio"]["mean"] == 0.0  # never above Ith
+    res = run_script("--params", "Ith=x", "--quiet", check=False)
+    assert res.returncode == 2 and "Ith=x" in res.stderr and len(res.stderr.strip().splitlines()) == 1

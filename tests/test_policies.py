@@ -110,3 +110,19 @@ def test_game_policies_work_for_other_team_sizes(n):
         act = policy.act(obs, env)
         assert sorted(act) == env.possible_agents
         assert len(policy.info["costs"]) == n
+
+
+def test_switching_threshold_defaults_to_the_env_params():
+    assert SwitchingPolicy().threshold is None
+    for ith, mode in ((1e9, "nash"), (-1e9, "stackelberg")):
+        env = gt_tracking_env.parallel_env(init_noise=0.03, params={"Ith": ith})
+        obs, _ = env.reset(seed=0)
+        policy = SwitchingPolicy()
+        for _ in range(20):
+            obs, *_ = env.step(policy.act(obs, env))
+            assert policy.info["mode"] == mode
+    env = gt_tracking_env.parallel_env(params={"Ith": 1e9})
+    obs, _ = env.reset(seed=0)
+    explicit = SwitchingPolicy(threshold=-1e9)
+    explicit.act(obs, env)
+    assert explicit.info["mode"] == "stackelberg"  # an explicit threshold wins

@@ -53,3 +53,35 @@ def test_formation_in_contact_and_noise_too_large_are_explained():
         initial_poses(blocked, offsets, Params(), np.random.default_rng(0), 0.01)
 
 
+
+
+def test_a_new_family_is_one_class_and_one_registry_line():
+    # the README's "Extending" example, verbatim in substance
+    from gt_tracking_env.scenarios import ScenarioFamily, arena_around, register
+
+    class CircleScenario(ScenarioFamily):
+        name, default_obstacles, obstacle_range = "circle", 0, (0, 0)
+
+        def build(self, rng, n_obstacles, keep_clear):
+            angles = np.linspace(0, 2 * np.pi, 13)
+            route = 3.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+            return Scenario(self.name, route, np.zeros((0, 2)), arena_around(route))
+
+        def extent(self):
+            return 3.0 + 2.0
+
+    bound = gt_tracking_env.parallel_env().coordinate_bound
+    register(CircleScenario())
+    try:
+        env = gt_tracking_env.parallel_env(scenario="circle", n_robots=4)
+        assert env.coordinate_bound == bound  # within the existing families' extent
+        obs, _ = env.reset(seed=0)
+        steps = 0
+        while env.agents and steps < 200:
+            obs, *_ = env.step({a: 1 for a in env.agents})
+            steps += 1
+        assert env.scenario.name == "circle" and env.n_obstacles == 0
+        with pytest.raises(ValueError, match="already registered"):
+            register(CircleScenario())
+    finally:
+        del SCENARIOS["circle"]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
+pytestmark = pytest.mark.slow  # training runs and script subprocesses
 
 import gt_tracking_env  # noqa: E402
 from baselines.learned import LearnedPolicy  # noqa: E402

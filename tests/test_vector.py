@@ -37,6 +37,7 @@ def test_seeding_reproducible_and_copies_differ():
     assert not np.array_equal(oa[:3], oa[3:])  # copy 1 seeded 7, copy 2 seeded 10
 
 
+@pytest.mark.slow
 def test_subprocess_vec_env_matches_in_process():
     fns = [lambda: gt_tracking_env.parallel_env(scenario="random", max_cycles=7, init_noise=0.05) for _ in range(3)]
     a, b = ParallelEnvVec(fns, reward_scale=0.1), SubprocParallelEnvVec(fns, n_workers=2, reward_scale=0.1)
