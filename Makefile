@@ -25,7 +25,7 @@ test: $(STAMP)
 
 # the shipped PPO model gets its own row beside the baselines (same seeds)
 demo: $(STAMP)
-	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo models/ppo_n3.zip --out results/paper
+	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo models/ppo_n3.zip --out results/paper --overwrite
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -e ".[bench]"

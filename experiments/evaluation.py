@@ -8,7 +8,7 @@ the parts live beside it: `episodes` (running), `metrics` (the metric record), `
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,12 +36,68 @@ class EvaluationConfig:
     figures: bool = True
     gif: bool = False
     resume: bool = False
+    overwrite: bool = False
     progress: bool = True
 
 
+#: The file that records what a result set's rows were made with.
+RESULT_SET = "result_set.json"
+
+
+class ResultSetError(ValueError):
+    """The folder holds a result set the evaluation must not mix with or replace."""
+
+
+def result_set_config(cfg: EvaluationConfig) -> dict[str, Any]:
+    """What every row of a result set shares: the env config and the seeded episodes' jitter.
+    Policies, seeds and the canonical episode only add rows."""
+    return {"env": cfg.env.to_dict(), "init_noise": cfg.init_noise}
+
+
+def open_result_set(cfg: EvaluationConfig) -> list[dict[str, Any]]:
+    """The finished rows `cfg.out` holds, checked against `cfg` (`ResultSetError` when the
+    folder holds another result set or rows it cannot vouch for).
+
+    With `resume`, the folder's rows are kept and added to (its config must be the same);
+    with `overwrite`, the folder's result set is replaced; with neither, a folder that holds
+    rows is refused, so nothing finished is lost."""
+    out = Path(cfg.out)
+    metrics_path, config_path = out / "metrics.csv", out / RESULT_SET
+    has_rows = metrics_path.exists()
+    if cfg.overwrite or not (has_rows or config_path.exists()):
+        for stale in (metrics_path, config_path, *(out / "traces").glob("*.npz")):
+            stale.unlink(missing_ok=True)
+        return []
+    if not cfg.resume:
+        raise ResultSetError(f"{str(out)!r} already holds a result set: pass --resume to add to it, "
+                         f"--overwrite to replace it, or choose another --out")
+    if not config_path.exists():
+        raise ResultSetError(f"{str(metrics_path)!r} has no {RESULT_SET} beside it (an older version's, or "
+                         f"not ours), so its config is unknown: pass --overwrite or choose another --out")
+    saved = json.loads(config_path.read_text())
+    now = json.loads(json.dumps(result_set_config(cfg)))  # the same JSON form as the saved one
+    changed = sorted({**_flat(saved), **_flat(now)}.keys() - {k for k, v in _flat(saved).items() if _flat(now).get(k) == v})
+    if changed:
+        detail = ", ".join(f"{k}={_flat(saved).get(k)!r} (now {_flat(now).get(k)!r})" for k in changed)
+        raise ResultSetError(f"--resume: {str(out)!r} was made with {detail}; resume with the same settings "
+                         f"or choose another --out")
+    return read_metrics_csv(metrics_path) if has_rows else []
+
+
+def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in config.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
 def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
-    """Run every episode (skipping those in an existing metrics.csv with `resume`), then write
-    metrics.csv, summary.md, summary.json, the figures and optionally GIFs into `cfg.out`.
+    """Run every episode of `cfg` not yet in the result set at `cfg.out` (see
+    `open_result_set`), then write metrics.csv, summary.md, summary.json, the figures and
+    optionally GIFs. The summaries cover every row of the result set.
 
     Returns the summary (mean ± std per policy and metric) and the paper-claims rows.
     """
@@ -49,12 +105,12 @@ def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
 
     out = Path(cfg.out)
     (out / "traces").mkdir(parents=True, exist_ok=True)
+    done = open_result_set(cfg)
+    atomic_write(out / RESULT_SET, json.dumps(result_set_config(cfg), indent=2) + "\n")
     metrics_path = out / "metrics.csv"
-    done: list[dict[str, Any]] = read_metrics_csv(metrics_path) if cfg.resume and metrics_path.exists() else []
-    finished = {(r["policy"], r["episode"]) for r in done}
-    specs = episode_specs(cfg.policies, cfg.seeds, cfg.init_noise, cfg.canonical, cfg.env)
-    todo = [s for s in specs if (s.policy, s.episode) not in finished]
     rows = {(r["policy"], r["episode"]): r for r in done}
+    specs = episode_specs(cfg.policies, cfg.seeds, cfg.init_noise, cfg.canonical, cfg.env)
+    todo = [s for s in specs if (s.policy, s.episode) not in rows]
     bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc="episodes", disable=not cfg.progress)
 
     def on_done(spec: EpisodeSpec, result: EpisodeResult) -> None:
@@ -62,24 +118,27 @@ def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
         if result.traces:
             save_traces(trace_file(out, spec.policy), result.traces)
         # rewrite after every episode: an interrupted run keeps what it finished
-        write_metrics_csv(metrics_path, [rows[k] for k in _ordered(specs, rows)])
+        write_metrics_csv(metrics_path, list(rows.values()))
         bar.update(1)
 
     run_many(todo, workers=cfg.workers, on_done=on_done)
     bar.close()
-    ordered = [rows[k] for k in _ordered(specs, rows)]
-    write_metrics_csv(metrics_path, ordered)
-    summary = summarise(ordered)
+    # episodes finish in any order across workers: the file lists the rows this run did not ask
+    # for first (as the result set held them), then this run's in spec order
+    asked = [(s.policy, s.episode) for s in specs]
+    all_rows = [r for k, r in rows.items() if k not in set(asked)] + [rows[k] for k in asked]
+    write_metrics_csv(metrics_path, all_rows)
+    summary = summarise(all_rows)
     claims = paper_claims(summary)
     config = {k: (str(v) if isinstance(v, Path) else v.to_dict() if isinstance(v, EnvConfig) else v)
               for k, v in cfg.__dict__.items()}
+    seeds = sorted({r["seed"] for r in all_rows if r["episode"] != CANONICAL})
     header = (
         f"# Baseline evaluation: {cfg.env.scenario} scenario, N = {cfg.env.n_robots}\n\n"
-        f"Mean ± std over {len(cfg.seeds) + int(cfg.canonical)} episodes per policy "
-        f"(canonical noise-free episode{'' if cfg.canonical else ' not'} included; seeds "
-        f"{list(cfg.seeds)} with init_noise = {cfg.init_noise} m). I_MAX is the team's maximum "
-        f"realised cost per step; 'target lost' means a robot farther than {LOST_DISTANCE} m "
-        f"from the target."
+        f"Mean ± std over the episodes of each policy (the episodes column): the canonical "
+        f"noise-free episode where run, and seeds {seeds} with init_noise = {cfg.init_noise} m. "
+        f"I_MAX is the team's maximum realised cost per step; 'target lost' means a robot farther "
+        f"than {LOST_DISTANCE} m from the target."
     )
     atomic_write(out / "summary.md", summary_markdown(summary, claims, header))
     atomic_write(out / "summary.json", summary_json(summary, claims, config))
@@ -87,7 +146,8 @@ def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
     if cfg.figures or cfg.gif:
         from . import figures
 
-        traces = {p: load_traces(trace_file(out, p)) for p in cfg.policies if trace_file(out, p).exists()}
+        policies = list(dict.fromkeys(r["policy"] for r in all_rows))
+        traces = {p: load_traces(trace_file(out, p)) for p in policies if trace_file(out, p).exists()}
         params = cfg.env.params
         if cfg.figures and traces:
             figures.trajectories(traces, out / "trajectories.png", params.obstacle_radius)
@@ -102,7 +162,3 @@ def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
                 frames = run_episode(spec, frame_every=max(1, cfg.env.max_cycles // 150)).traces["frames"]
                 figures.write_gif(frames, out / f"episode_{trace_file(out, name).stem}.gif")
     return {"summary": summary, "claims": claims}
-
-
-def _ordered(specs: Sequence[EpisodeSpec], rows: dict) -> list[tuple[str, str]]:
-    return [(s.policy, s.episode) for s in specs if (s.policy, s.episode) in rows]

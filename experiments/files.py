@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import os
 import tempfile
@@ -63,5 +64,9 @@ def load_traces(path: Path) -> dict[str, np.ndarray]:
 
 
 def trace_file(out: Path, policy: str) -> Path:
+    """The trace file of a policy: its name where that is a safe file name, else the name made
+    safe plus a digest of it, so two policies never share a file."""
     safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in policy)
+    if safe != policy:
+        safe += "-" + hashlib.sha1(policy.encode()).hexdigest()[:8]
     return out / "traces" / f"{safe}.npz"

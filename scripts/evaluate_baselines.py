@@ -24,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.policies import POLICIES
     from experiments.cli import OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list
     from experiments.episodes import check_policy_name
-    from experiments.evaluation import EvaluationConfig, run_evaluation
+    from experiments.evaluation import EvaluationConfig, ResultSetError, run_evaluation
     from experiments.summaries import console_summary
 
     defaults = EvaluationConfig(out=Path("results/paper"))
@@ -43,7 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=defaults.out)
     ap.add_argument("--no-figures", action="store_true")
     ap.add_argument("--gif", action="store_true", help="also write an animation of one episode per policy")
-    ap.add_argument("--resume", action="store_true", help="skip episodes already in DIR/metrics.csv")
+    ap.add_argument("--resume", action="store_true",
+                    help="add to the result set in --out: keep its rows, run only the episodes it lacks "
+                         "(its env settings must be the same)")
+    ap.add_argument("--overwrite", action="store_true", help="replace the result set --out holds")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
 
@@ -52,6 +55,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if not policies:
             raise ValueError("--policies is empty")
+        repeated = sorted({p for p in policies if policies.count(p) > 1})
+        if repeated:
+            raise ValueError(f"--policies/--ppo name {repeated} more than once")
+        if args.resume and args.overwrite:
+            raise ValueError("--resume and --overwrite exclude each other")
         env = env_config(defaults.env, env_overrides(vars(args)))
         if env.n_robots > MAX_PLAYERS:
             raise ValueError(f"--n-robots must be in 1..{MAX_PLAYERS} for the game-theoretic policies, got {env.n_robots}")
@@ -71,9 +79,12 @@ def main(argv: list[str] | None = None) -> int:
     cfg = EvaluationConfig(
         out=args.out, policies=policies, env=env, seeds=seeds, init_noise=args.init_noise,
         canonical=not args.no_canonical, workers=args.workers, figures=not args.no_figures,
-        gif=args.gif, resume=args.resume, progress=not args.quiet,
+        gif=args.gif, resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
     )
-    result = run_evaluation(cfg)
+    try:
+        result = run_evaluation(cfg)
+    except ResultSetError as err:  # the result set in --out does not fit: nothing was run
+        ap.error(str(err))
     print(console_summary(result))
     print(f"wrote {args.out}/metrics.csv, summary.md, summary.json" + ("" if args.no_figures else " and figures"))
     return 0

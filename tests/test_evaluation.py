@@ -164,3 +164,39 @@ def test_env_config_reaches_the_evaluation(tmp_path):
     assert summary["policies"]["switching"]["comm_ratio"]["mean"] == 0.0  # never above Ith
     res = run_script("--params", "Ith=x", "--quiet", check=False)
     assert res.returncode == 2 and "Ith=x" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_resume_never_drops_or_mixes_results(tmp_path):
+    base = ["--max-cycles", "40", "--no-figures", "--workers", "1", "--out", str(tmp_path), "--quiet"]
+    run_script("--policies", "nash,straight", "--seeds", "0,1", *base)
+    first = list(csv.DictReader(open(tmp_path / "metrics.csv")))
+    assert len(first) == 6
+    # fewer policies and seeds: every earlier row stays, verbatim, and the summary counts them all
+    run_script("--policies", "straight", "--seeds", "0,2", "--resume", *base)
+    rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
+    assert [r for r in first if r in rows] == first and len(rows) == 7
+    summary = json.loads((tmp_path / "summary.json").read_text())["policies"]
+    assert summary["nash"]["episodes"]["mean"] == 3 and summary["straight"]["episodes"]["mean"] == 4
+    # another config: refused in one line, nothing touched
+    before = (tmp_path / "metrics.csv").read_text()
+    for changed in (["--max-cycles", "41"], ["--init-noise", "0.02"], ["--params", "K4=3"], ["--n-robots", "4"]):
+        args = [a for a in base if a not in ("--max-cycles", "40")] if changed[0] == "--max-cycles" else base
+        res = run_script("--policies", "straight", "--seeds", "0", "--resume", *changed, *args, check=False)
+        assert res.returncode == 2 and "--resume" in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+        assert (tmp_path / "metrics.csv").read_text() == before
+    # a new run into a folder holding results: refused unless --overwrite
+    res = run_script("--policies", "straight", "--seeds", "0", *base, check=False)
+    assert res.returncode == 2 and "--overwrite" in res.stderr
+    run_script("--policies", "straight", "--seeds", "0", "--overwrite", *base)
+    assert len(list(csv.DictReader(open(tmp_path / "metrics.csv")))) == 2
+
+
+@pytest.mark.slow
+def test_repeated_policies_refused_and_trace_names_unique(tmp_path):
+    res = run_script("--policies", "nash,nash", "--out", str(tmp_path), "--quiet", check=False)
+    assert res.returncode == 2 and "more than once" in res.stderr
+    from experiments.files import trace_file
+
+    a, b = trace_file(tmp_path, "ppo:runs/a_b.zip"), trace_file(tmp_path, "ppo:runs/a/b.zip")
+    assert a != b and trace_file(tmp_path, "nash").name == "nash.npz"
