@@ -16,12 +16,23 @@ import numpy as np
 from .metrics import CSV_COLUMNS, parse_row
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(path: Path, data: bytes | str) -> None:
-    """Write to a temporary file in the same folder, then rename over `path`."""
+    """Write to a new temporary file in the same folder, then rename it over `path`.
+
+    Nothing is written through a link: the temporary file is created exclusively, and the
+    rename replaces a symlink at `path` rather than its target. The file gets the mode a
+    plain `open` would (0666 less the umask), not mkstemp's 0600."""
     path = Path(path)
     raw = data.encode() if isinstance(data, str) else data
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             f.write(raw)
         os.replace(tmp, path)
@@ -29,6 +40,18 @@ def atomic_write(path: Path, data: bytes | str) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def check_writable_folder(folder: Path) -> None:
+    """Create `folder` if needed and prove it writable with an exclusively created probe
+    (never through a link); OSError (or ValueError for a file in the way) otherwise."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"--out {str(folder)!r} is a file, not a folder")
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, probe = tempfile.mkstemp(dir=folder, prefix=".write-test.")
+    os.close(fd)
+    os.unlink(probe)
 
 
 def write_metrics_csv(path: Path, rows: Iterable[dict[str, Any]]) -> None:

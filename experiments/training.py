@@ -22,7 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from tqdm.auto import tqdm
 
 import gt_tracking_env
-from baselines.learned import LearnedPolicy
+from baselines.learned import LearnedPolicy, SavedModel, read_ppo_zip
 from gt_tracking_env import EnvConfig
 
 from . import figures
@@ -64,6 +64,35 @@ def latest_checkpoint(out: Path) -> Path | None:
     """The checkpoint with the most timesteps in a run folder, or None."""
     found = sorted((Path(out) / CHECKPOINTS).glob("ppo_*.zip"))
     return found[-1] if found else None
+
+
+def intact_checkpoint(out: Path) -> tuple[Path, SavedModel, list[tuple[Path, str]]] | None:
+    """The newest checkpoint that reads back whole (as `read_ppo_zip` reads it: no pickle), with
+    the damaged newer ones and why; None when no checkpoint is intact."""
+    damaged = []
+    for path in sorted((Path(out) / CHECKPOINTS).glob("ppo_*.zip"), reverse=True):
+        try:
+            saved = read_ppo_zip(path)
+            if saved.optimizer is None:
+                raise ValueError("it lacks the optimizer state")
+            return path, saved, damaged
+        except ValueError as err:
+            damaged.append((path, str(err)))
+    return None
+
+
+#: Files of a run that describe its training so far (kept on resume, cleared for a new run).
+RUN_RECORDS = (EVALUATIONS, CURVE, "run.json")
+
+
+def prepare_run_folder(out: Path, fresh: bool) -> None:
+    """Create the run folder; for a new run, clear records a run killed before its first
+    checkpoint left behind (they describe no model that exists)."""
+    out = Path(out)
+    (out / CHECKPOINTS).mkdir(parents=True, exist_ok=True)
+    if fresh:
+        for name in RUN_RECORDS:
+            (out / name).unlink(missing_ok=True)
 
 
 def save_model(model: Any, path: Path) -> Path:
@@ -149,22 +178,24 @@ class PaperEvaluation(BaseCallback):
         env: the evaluation env (the paper scenario with the model's N, parameters and formation).
         seeds: jittered episodes besides the canonical one.
         references: baseline metrics drawn as horizontal lines (policy → metric → value).
+        resume: keep the evaluations.csv rows up to the model's timesteps (else start anew).
     """
 
     def __init__(
         self, out: Path, every: int, env: EnvConfig, seeds: Sequence[int] = (), init_noise: float = 0.05,
-        references: dict[str, dict[str, float]] | None = None, verbose: int = 0,
+        references: dict[str, dict[str, float]] | None = None, verbose: int = 0, resume: bool = False,
     ) -> None:
         super().__init__(verbose)
-        self.out, self.every = Path(out), int(every)
+        self.out, self.every, self.resume = Path(out), int(every), resume
         self.kwargs = {"env": env, "seeds": tuple(seeds), "init_noise": init_noise}
         self.references = references or {}
         self.rows: list[dict[str, float]] = []
         self.last = -1
 
     def _on_training_start(self) -> None:
-        # a resumed run keeps the rows up to its checkpoint
-        self.rows = [r for r in read_evaluations(self.out / EVALUATIONS) if r["timesteps"] <= self.model.num_timesteps]
+        # a resumed run keeps the rows up to its checkpoint; a new run starts a new record
+        rows = read_evaluations(self.out / EVALUATIONS) if self.resume else []
+        self.rows = [r for r in rows if r["timesteps"] <= self.model.num_timesteps]
         self.last = int(self.rows[-1]["timesteps"]) if self.rows else -1
         if not self.rows:
             self.evaluate()

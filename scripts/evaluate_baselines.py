@@ -24,6 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.policies import POLICIES
     from experiments.cli import OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list
     from experiments.episodes import check_policy_name
+    from experiments.files import check_writable_folder
     from experiments.evaluation import EvaluationConfig, ResultSetError, run_evaluation
     from experiments.summaries import console_summary
 
@@ -67,10 +68,7 @@ def main(argv: list[str] | None = None) -> int:
             check_policy_name(name, env)
         if not 0 <= args.init_noise <= 1:
             raise ValueError(f"--init-noise must be in [0, 1] m, got {args.init_noise}")
-        args.out.mkdir(parents=True, exist_ok=True)
-        probe = args.out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
+        check_writable_folder(args.out)
     except (ValueError, OSError) as err:
         ap.error(str(err))
     if args.seeds == ():

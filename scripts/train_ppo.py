@@ -95,25 +95,71 @@ def parser() -> OneLineParser:
     return ap
 
 
-def parse(argv: list[str] | None) -> Args:
-    """Defaults, or the run's saved args.json with --resume, updated by the arguments given."""
+#: Arguments a resumed run cannot change: they fix the rollout buffer, the network or the spaces.
+FIXED_ON_RESUME = ("n_steps", "n_envs", "net_arch")
+FIXED_ENV_ON_RESUME = ("n_robots", "obs_obstacles")
+
+
+def parse(argv: list[str] | None) -> tuple[Args, dict[str, tuple]]:
+    """Defaults, or the run's saved args.json with --resume, updated by the arguments given.
+
+    Returns the arguments and, when resuming, what the given ones change ({name: (old, new)});
+    a change to `FIXED_ON_RESUME` or `FIXED_ENV_ON_RESUME` is refused, naming it."""
     ap = parser()
     given = vars(ap.parse_args(argv))
     env_given = env_overrides(given)
     given = {k: v for k, v in given.items() if not k.startswith("env_")}
     args = Args()
+    changes: dict[str, tuple] = {}
     try:
         if given.get("resume"):
-            saved = Path(given.get("out", args.out)) / "args.json"
-            if not saved.is_file():
-                ap.error(f"--resume: {str(saved)!r} does not exist (no run to resume in --out)")
-            stored = json.loads(saved.read_text())
-            args = Args(**{**stored, "eval_seeds": tuple(stored["eval_seeds"]), "env": EnvConfig.from_dict(stored["env"])})
-        args = dataclasses.replace(args, **given, env=env_config(args.env, env_given))
+            stored = read_args_json(Path(given.get("out", args.out)) / "args.json")
+            new = dataclasses.replace(stored, **given, env=env_config(stored.env, env_given))
+            changes = changed_arguments(stored, new)
+            fixed = [k for k in changes if k in FIXED_ON_RESUME or k.removeprefix("env.") in FIXED_ENV_ON_RESUME
+                     and k.startswith("env.")]
+            if fixed:
+                detail = ", ".join(f"{k} {changes[k][1]!r} (the run's: {changes[k][0]!r})" for k in fixed)
+                raise ValueError(f"cannot resume with another {detail}: it fixes the run's rollout buffer, "
+                                 f"network or spaces; start a new run in another --out")
+            args = new
+        else:
+            args = dataclasses.replace(args, **given, env=env_config(args.env, env_given))
         check(args)
     except ValueError as err:
         ap.error(str(err))
-    return args
+    return args, changes
+
+
+def read_args_json(path: Path) -> Args:
+    """A run's saved arguments; ValueError (one line) when the file is missing or damaged."""
+    if not path.is_file():
+        raise ValueError(f"--resume: {str(path)!r} does not exist (no run to resume in --out)")
+    try:
+        stored = json.loads(path.read_text())
+        known = {f.name for f in dataclasses.fields(Args)}
+        unknown = sorted(set(stored) - known)
+        if unknown:
+            raise ValueError(f"unknown keys {unknown}")
+        missing = sorted(known - set(stored))
+        if missing:
+            raise ValueError(f"missing keys {missing}")
+        return Args(**{**stored, "eval_seeds": tuple(stored["eval_seeds"]), "env": EnvConfig.from_dict(stored["env"])})
+    except (ValueError, TypeError, AttributeError) as err:
+        raise ValueError(f"--resume: {str(path)!r} is not a readable args.json of this script: {err}") from None
+
+
+def changed_arguments(old: Args, new: Args) -> dict[str, tuple]:
+    """{name: (old, new)} for every argument (env keys as "env.<key>") that differs."""
+    out = {}
+    for f in dataclasses.fields(Args):
+        a, b = getattr(old, f.name), getattr(new, f.name)
+        if f.name == "env":
+            a_env, b_env = a.to_dict(), b.to_dict()
+            out.update({f"env.{k}": (a_env[k], b_env[k]) for k in a_env if a_env[k] != b_env[k]})
+        elif a != b and f.name != "resume":
+            out[f.name] = (a, b)
+    return out
 
 
 def args_json(args: Args) -> str:
@@ -147,24 +193,34 @@ def check(a: Args) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse(argv)
+    args, changes = parse(argv)
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.utils import set_random_seed
 
     from experiments import training
+    from experiments.files import atomic_write
 
     out = Path(args.out)
     fail = parser().error
-    checkpoint = training.latest_checkpoint(out) if args.resume else None
-    if args.resume and checkpoint is None:
-        fail(f"--resume: no checkpoint in {str(out / training.CHECKPOINTS)!r}")
-    if not args.resume and (training.latest_checkpoint(out) or (out / "model.zip").exists()):
+    checkpoint, saved = None, None
+    if args.resume:
+        found = training.intact_checkpoint(out)
+        if found is None:
+            fail(f"--resume: no intact checkpoint in {str(out / training.CHECKPOINTS)!r}")
+        checkpoint, saved, damaged = found
+        for path, reason in damaged:
+            print(f"checkpoint {path} is damaged ({reason}); resuming from the older {checkpoint.name}", file=sys.stderr)
+        if saved.num_timesteps >= args.total_timesteps:
+            fail(f"the run already has {saved.num_timesteps} timesteps >= --total-timesteps {args.total_timesteps}")
+    elif training.latest_checkpoint(out) or (out / "model.zip").exists():
         fail(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / training.CHECKPOINTS).mkdir(exist_ok=True)
-    (out / "args.json").write_text(args_json(args))
+    try:
+        training.prepare_run_folder(out, fresh=not args.resume)
+        atomic_write(out / "args.json", args_json(args))
+    except OSError as err:
+        fail(f"cannot write the run folder {str(out)!r}: {err}")
 
     torch.set_num_threads(args.torch_threads)
     venv = training.make_vec_env(args.env, args.n_envs, args.n_workers, args.reward_scale)
@@ -176,30 +232,28 @@ def main(argv: list[str] | None = None) -> int:
             tensorboard_log = str(out / "tensorboard")
         except ImportError:
             print("tensorboard is not installed: no TensorBoard logs", file=sys.stderr)
+    model = PPO(
+        "MlpPolicy", venv, learning_rate=args.learning_rate, n_steps=args.n_steps, batch_size=args.batch_size,
+        n_epochs=args.n_epochs, gamma=args.gamma, gae_lambda=args.gae_lambda, clip_range=args.clip_range,
+        ent_coef=args.ent_coef, policy_kwargs={"net_arch": [int(x) for x in args.net_arch.split(",")]},
+        tensorboard_log=tensorboard_log, seed=args.seed, device="cpu", verbose=0,
+    )
     if checkpoint is not None:
-        try:
-            model = PPO.load(checkpoint, env=venv, device="cpu", tensorboard_log=tensorboard_log)
-        except ValueError as err:  # e.g. spaces of a different N
-            venv.close()
-            fail(f"cannot resume from {str(checkpoint)!r}: {err}".replace("\n", " "))
-        if model.num_timesteps >= args.total_timesteps:
-            venv.close()
-            fail(f"the run already has {model.num_timesteps} timesteps >= --total-timesteps {args.total_timesteps}")
+        # the weights and optimizer state only (no pickled object is loaded); the
+        # hyperparameters are this command's, so changes the run allows take effect
+        model.set_parameters(str(checkpoint), exact_match=True, device="cpu")
+        model.num_timesteps = saved.num_timesteps
+        model._n_updates = int(saved.data.get("_n_updates", 0))
         # a resumed run is reproducible too: seed from the step it resumes at
         set_random_seed(args.seed + model.num_timesteps)
         venv.seed(args.seed + model.num_timesteps)
         print(f"resuming from {checkpoint} at {model.num_timesteps:,} timesteps")
-    else:
-        model = PPO(
-            "MlpPolicy", venv, learning_rate=args.learning_rate, n_steps=args.n_steps, batch_size=args.batch_size,
-            n_epochs=args.n_epochs, gamma=args.gamma, gae_lambda=args.gae_lambda, clip_range=args.clip_range,
-            ent_coef=args.ent_coef, policy_kwargs={"net_arch": [int(x) for x in args.net_arch.split(",")]},
-            tensorboard_log=tensorboard_log, seed=args.seed, device="cpu", verbose=0,
-        )
+        if changes:
+            print("applying changed arguments: " + ", ".join(f"{k} {a!r} -> {b!r}" for k, (a, b) in changes.items()))
     start_steps = model.num_timesteps
     paper = args.env.replace(scenario="paper", n_obstacles=None, max_cycles=args.eval_max_cycles, init_noise=0.0)
     evaluation = training.PaperEvaluation(
-        out, args.eval_every, paper, args.eval_seeds, args.env.init_noise,
+        out, args.eval_every, paper, args.eval_seeds, args.env.init_noise, resume=args.resume,
         references=training.references_from_summary(Path(args.references)), verbose=int(args.progress),
     )
     callbacks = CallbackList([training.ProgressBar(args.progress), training.CheckpointEvery(out, args.checkpoint_every),
@@ -215,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
            "agent_steps_per_s": (model.num_timesteps - start_steps) / wall,
            "eval_seconds": sum(r["eval_seconds"] for r in evaluation.rows if r["timesteps"] > start_steps),
            "final_evaluation": final, "torch": torch.__version__}
-    (out / "run.json").write_text(json.dumps(run, indent=2) + "\n")
+    atomic_write(out / "run.json", json.dumps(run, indent=2) + "\n")
     print(f"trained {model.num_timesteps - start_steps:,} timesteps in {wall:.0f} s; paper scenario: "
           f"I_MAX {final['i_max_mean']:.2f}, formation error {final['formation_error_mean']:.3f} m, "
           f"collisions {final['collisions_total']:.0f}")

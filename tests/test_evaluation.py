@@ -200,3 +200,41 @@ def test_repeated_policies_refused_and_trace_names_unique(tmp_path):
 
     a, b = trace_file(tmp_path, "ppo:runs/a_b.zip"), trace_file(tmp_path, "ppo:runs/a/b.zip")
     assert a != b and trace_file(tmp_path, "nash").name == "nash.npz"
+
+
+@pytest.mark.slow
+def test_out_problems_and_damaged_models_are_one_line_errors(tmp_path):
+    file_out = tmp_path / "a_file"
+    file_out.write_text("keep me")
+    bad_zip = tmp_path / "bad.zip"
+    import zipfile
+
+    with zipfile.ZipFile(bad_zip, "w") as z:
+        z.writestr("readme.txt", "not a model")
+    for args, message in ((["--out", str(file_out)], "is a file"), (["--ppo", str(bad_zip)], "PPO zip")):
+        res = run_script("--policies", "straight", "--quiet", *args, check=False)
+        assert res.returncode == 2 and message in res.stderr, res.stderr
+        assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert file_out.read_text() == "keep me"
+
+
+def test_outputs_never_write_through_links_and_respect_the_umask(tmp_path):
+    import os
+
+    from experiments.files import atomic_write, check_writable_folder
+
+    target = tmp_path / "precious"
+    target.write_text("keep me")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / ".write-test").symlink_to(target)
+    (out / "summary.md").symlink_to(target)
+    check_writable_folder(out)
+    atomic_write(out / "summary.md", "new")
+    assert target.read_text() == "keep me" and not (out / "summary.md").is_symlink()
+    old = os.umask(0o022)
+    try:
+        atomic_write(out / "x.csv", "a")
+        assert (out / "x.csv").stat().st_mode & 0o777 == 0o644
+    finally:
+        os.umask(old)

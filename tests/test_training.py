@@ -169,3 +169,66 @@ def test_resume_with_another_n_fails_in_one_line(tmp_path, capsys):
     assert err.value.code == 2
     message = capsys.readouterr().err.strip()
     assert "cannot resume" in message and len(message.splitlines()) == 1, message
+
+
+def saved_data(path: Path) -> dict:
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        return json.loads(z.read("data"))
+
+
+def test_resume_applies_what_can_change_and_refuses_what_cannot(tmp_path, capsys):
+    out = tmp_path / "run"
+    train(out, "--total-timesteps", "500")
+    capsys.readouterr()
+    for flag, value in (("--n-steps", "32"), ("--net-arch", "32,32"), ("--n-envs", "3"), ("--n-robots", "4")):
+        with pytest.raises(SystemExit) as err:
+            train_ppo.main(["--out", str(out), "--resume", flag, value, "--total-timesteps", "1000"])
+        assert err.value.code == 2
+        message = capsys.readouterr().err.strip()
+        assert "cannot resume with another" in message and flag.lstrip("-").replace("-", "_") in message
+        assert len(message.splitlines()) == 1
+    assert train_ppo.main(["--out", str(out), "--resume", "--learning-rate", "1e-4", "--gamma", "0.9",
+                           "--total-timesteps", "1000"]) == 0
+    printed = capsys.readouterr().out
+    assert "learning_rate 0.0003 -> 0.0001" in printed and "gamma 0.98 -> 0.9" in printed
+    data = saved_data(out / "model.zip")
+    assert data["learning_rate"] == 1e-4 and data["gamma"] == 0.9  # trained with the new values
+    assert json.loads((out / "args.json").read_text())["learning_rate"] == 1e-4
+
+
+def test_new_run_drops_stale_records_of_a_run_killed_before_its_first_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "evaluations.csv").write_text("timesteps,i_max_mean\n0,999.0\n")
+    train(out, "--total-timesteps", "300")
+    rows = list(csv.DictReader(open(out / "evaluations.csv")))
+    assert all(float(r["i_max_mean"]) != 999.0 for r in rows) and "formation_error_mean" in rows[0]
+
+
+def test_resume_falls_back_from_a_damaged_checkpoint(tmp_path, capsys):
+    out = tmp_path / "run"
+    train(out, "--total-timesteps", "1200")  # checkpoints every 500: two kept
+    kept = sorted((out / training.CHECKPOINTS).glob("*.zip"))
+    assert len(kept) == 2
+    kept[-1].write_bytes(kept[-1].read_bytes()[:2000])  # truncated newest
+    (out / "model.zip").unlink()
+    capsys.readouterr()
+    assert train_ppo.main(["--out", str(out), "--resume", "--total-timesteps", "2000"]) == 0
+    err = capsys.readouterr().err
+    assert f"checkpoint {kept[-1]} is damaged" in err and kept[0].name in err
+    assert json.loads((out / "run.json").read_text())["resumed_from"] == int(kept[0].stem.split("_")[1])
+
+
+@pytest.mark.parametrize("content, message", [
+    ('{"out": "x", "seed"', "not a readable args.json"),
+    ('{"colour": 1}', "unknown keys ['colour']"),
+])
+def test_damaged_args_json_is_a_one_line_error(tmp_path, content, message):
+    out = tmp_path / "run"
+    train(out, "--total-timesteps", "300")
+    (out / "args.json").write_text(content)
+    res = subprocess.run([sys.executable, str(SCRIPT), "--out", str(out), "--resume"], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 2 and message in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
