@@ -4,6 +4,9 @@
 from __future__ import annotations
 
 import multiprocessing
+import os
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -169,6 +172,19 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
     return EpisodeResult(row, traces)
 
 
+def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:
+    """Pool-worker initializer: a daemon thread ends this process within `interval` seconds
+    of its parent's death (SIGKILL included, which no cleanup in the parent can catch); the
+    resource tracker then sees its last writer go and exits too."""
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(interval)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def run_many(
     specs: Sequence[EpisodeSpec],
     workers: int = 1,
@@ -186,7 +202,8 @@ def run_many(
                 on_done(spec, results[k])
     else:
         # spawn, not fork: a forked child of a process that has loaded torch (PPO) can hang
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
             futures = {pool.submit(run_episode, spec): k for k, spec in enumerate(specs)}
             for fut in as_completed(futures):
                 k = futures[fut]

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -76,7 +77,7 @@ class ParallelEnvVec(VecEnv):
         return np.concatenate(out)
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions).reshape(len(self.envs), self.n_agents)
+        self._actions = check_actions(actions, self.num_envs).reshape(len(self.envs), self.n_agents)
 
     def step_wait(self):
         if self._actions is None:
@@ -132,36 +133,68 @@ class ParallelEnvVec(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
 
+def check_actions(actions: Any, num_envs: int) -> np.ndarray:
+    """One integer action per slot, shape (num_envs,) (or (num_envs, 1)); a float action must
+    be a whole number (SB3 may hand over floats), never silently truncated."""
+    a = np.asarray(actions)
+    if a.shape not in ((num_envs,), (num_envs, 1)):
+        raise ValueError(f"actions must have shape ({num_envs},), one per slot, got shape {a.shape}")
+    a = a.reshape(num_envs)
+    if np.issubdtype(a.dtype, np.integer):
+        return a
+    if np.issubdtype(a.dtype, np.floating) and np.all(np.isfinite(a)) and np.all(a == np.round(a)):
+        return a.astype(np.int64)
+    bad = [x for x in a.tolist() if not (isinstance(x, (int, float)) and float(x).is_integer())]
+    raise ValueError(f"actions must be whole numbers, got {bad[:5]!r} (dtype {a.dtype})")
+
+
 def _subproc_worker(remote: Any, parent_remote: Any, env_fns: CloudpickleWrapper, reward_scale: float) -> None:
+    """Serves one `ParallelEnvVec`: every answer is ("ok", result) or ("error", traceback)."""
     parent_remote.close()
-    vec = ParallelEnvVec(env_fns.var, reward_scale)
+    try:
+        vec = ParallelEnvVec(env_fns.var, reward_scale)
+    except Exception:
+        remote.send(("error", traceback.format_exc()))
+        remote.close()
+        return
     try:
         while True:
             cmd, data = remote.recv()
-            if cmd == "step":
-                vec.step_async(data)
-                remote.send(vec.step_wait())
-            elif cmd == "reset":
-                vec.set_seeds_and_options(*data)
-                remote.send(vec.reset())
-            elif cmd == "spaces":
-                remote.send((vec.observation_space, vec.action_space, vec.n_agents, vec.agents))
-            elif cmd == "get_attr":
-                remote.send(vec.get_attr(data[0], data[1]))
-            elif cmd == "set_attr":
-                remote.send(vec.set_attr(data[0], data[1], data[2]))
-            elif cmd == "env_method":
-                name, args, kwargs, indices = data
-                remote.send(vec.env_method(name, *args, indices=indices, **kwargs))
-            elif cmd == "close":
+            if cmd == "close":
                 vec.close()
+                remote.send(("ok", None))
                 break
-            else:
-                raise RuntimeError(f"unknown command {cmd!r}")
-    except (EOFError, KeyboardInterrupt):
+            try:
+                remote.send(("ok", _serve(vec, cmd, data)))
+            except Exception:
+                remote.send(("error", traceback.format_exc()))
+    except (EOFError, BrokenPipeError, KeyboardInterrupt):
         pass
     finally:
         remote.close()
+
+
+def _serve(vec: ParallelEnvVec, cmd: str, data: Any) -> Any:
+    if cmd == "step":
+        vec.step_async(data)
+        return vec.step_wait()
+    if cmd == "reset":
+        vec.set_seeds_and_options(*data)
+        return vec.reset()
+    if cmd == "spaces":
+        return (vec.observation_space, vec.action_space, vec.n_agents, vec.agents)
+    if cmd == "get_attr":
+        return vec.get_attr(data[0], data[1])
+    if cmd == "set_attr":
+        return vec.set_attr(data[0], data[1], data[2])
+    if cmd == "env_method":
+        name, args, kwargs, indices = data
+        return vec.env_method(name, *args, indices=indices, **kwargs)
+    raise RuntimeError(f"unknown command {cmd!r}")
+
+
+class WorkerError(RuntimeError):
+    """A worker of `SubprocParallelEnvVec` failed, died or stopped answering."""
 
 
 class SubprocParallelEnvVec(VecEnv):
@@ -177,6 +210,11 @@ class SubprocParallelEnvVec(VecEnv):
         n_workers: worker processes (default: one per copy, at most `os.cpu_count()`).
         reward_scale: as in `ParallelEnvVec`.
         start_method: multiprocessing start method; default "forkserver" where available.
+        timeout: seconds to wait for a worker's answer before `WorkerError` names it.
+
+    A worker that raises, dies or stops answering raises `WorkerError` with its index, pid and
+    (for an exception) its own traceback; `close()` may be called any number of times and ends
+    every worker, answering or not.
     """
 
     def __init__(
@@ -185,9 +223,12 @@ class SubprocParallelEnvVec(VecEnv):
         n_workers: int | None = None,
         reward_scale: float = 1.0,
         start_method: str | None = None,
+        timeout: float = 60.0,
     ) -> None:
         if not env_fns:
             raise ValueError("SubprocParallelEnvVec needs at least one env constructor")
+        self.timeout = check_real("timeout", timeout, gt=0, unit="s")
+        self.closed = False
         reward_scale = check_real("reward_scale", reward_scale, gt=0)
         if n_workers is None:
             n_workers = min(len(env_fns), os.cpu_count() or 1)
@@ -208,9 +249,8 @@ class SubprocParallelEnvVec(VecEnv):
             self.remotes.append(remote)
             self.processes.append(process)
         self.remotes[0].send(("spaces", None))
-        obs_space, act_space, self.n_agents, self.agents = self.remotes[0].recv()
+        obs_space, act_space, self.n_agents, self.agents = self._recv(0)
         self.n_copies = len(env_fns)
-        self.closed = False
         super().__init__(self.n_copies * self.n_agents, obs_space, act_space)
 
     def _slot_range(self, w: int) -> tuple[int, int]:
@@ -221,30 +261,58 @@ class SubprocParallelEnvVec(VecEnv):
         for w, remote in enumerate(self.remotes):
             lo, hi = self._slot_range(w)
             remote.send(("reset", (self._seeds[lo:hi], self._options[lo:hi])))
-        obs = np.concatenate([remote.recv() for remote in self.remotes])
+        obs = np.concatenate([self._recv(w) for w in range(len(self.remotes))])
         self._reset_seeds()
         self._reset_options()
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        actions = np.asarray(actions).reshape(self.num_envs)
+        actions = check_actions(actions, self.num_envs)
         for w, remote in enumerate(self.remotes):
             lo, hi = self._slot_range(w)
             remote.send(("step", actions[lo:hi]))
 
     def step_wait(self):
-        results = [remote.recv() for remote in self.remotes]
+        results = [self._recv(w) for w in range(len(self.remotes))]
         obs, rew, done, infos = zip(*results)
         return np.concatenate(obs), np.concatenate(rew), np.concatenate(done), [i for part in infos for i in part]
 
+    def _recv(self, w: int) -> Any:
+        """Worker w's answer, or `WorkerError` naming it (exception, death or silence)."""
+        remote, process = self.remotes[w], self.processes[w]
+        try:
+            if not remote.poll(self.timeout):
+                state = "alive but not answering (stopped?)" if process.is_alive() else f"exit code {process.exitcode}"
+                raise WorkerError(f"worker {w} (pid {process.pid}) gave no answer within {self.timeout:g} s: {state}")
+            status, value = remote.recv()
+        except (EOFError, ConnectionResetError, BrokenPipeError, OSError) as err:
+            process.join(1.0)
+            raise WorkerError(f"worker {w} (pid {process.pid}) died (exit code {process.exitcode}): "
+                              f"{type(err).__name__}") from None
+        if status == "error":
+            raise WorkerError(f"worker {w} (pid {process.pid}) failed:\n{value}")
+        return value
+
     def close(self) -> None:
+        """End every worker: ask each to close, then terminate (and kill) those that do not."""
         if self.closed:
             return
-        for remote in self.remotes:
-            remote.send(("close", None))
-        for process in self.processes:
-            process.join()
         self.closed = True
+        for remote in self.remotes:
+            try:
+                remote.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+        for process in self.processes:
+            process.join(2.0)
+            if process.is_alive():
+                process.terminate()
+                process.join(2.0)
+            if process.is_alive():
+                process.kill()
+                process.join()
+        for remote in self.remotes:
+            remote.close()
 
     def _by_worker(self, indices: VecEnvIndices) -> list[tuple[int, list[int]]]:
         """Global slot indices grouped by worker, as that worker's local slot indices."""
@@ -260,19 +328,19 @@ class SubprocParallelEnvVec(VecEnv):
         out = []
         for w, local in self._by_worker(indices):
             self.remotes[w].send(("get_attr", (attr_name, local)))
-            out.extend(self.remotes[w].recv())
+            out.extend(self._recv(w))
         return out
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         for w, local in self._by_worker(indices):
             self.remotes[w].send(("set_attr", (attr_name, value, local)))
-            self.remotes[w].recv()
+            self._recv(w)
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
         out = []
         for w, local in self._by_worker(indices):
             self.remotes[w].send(("env_method", (method_name, method_args, method_kwargs, local)))
-            out.extend(self.remotes[w].recv())
+            out.extend(self._recv(w))
         return out
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:

@@ -238,3 +238,53 @@ def test_outputs_never_write_through_links_and_respect_the_umask(tmp_path):
         assert (out / "x.csv").stat().st_mode & 0o777 == 0o644
     finally:
         os.umask(old)
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signal_name", ["SIGTERM", "SIGKILL"])
+def test_workers_do_not_outlive_a_killed_evaluation(tmp_path, signal_name):
+    import os
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), "--policies", "nash,stackelberg", "--seeds", "0,1,2,3",
+                             "--max-cycles", "6000", "--workers", "2", "--no-figures", "--quiet",
+                             "--out", str(tmp_path)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    kids: list[int] = []
+    try:
+        deadline = time.monotonic() + 60
+        while len(kids) < 3 and time.monotonic() < deadline:  # two workers and the resource tracker
+            time.sleep(0.2)
+            kids = _children(proc.pid)
+        assert len(kids) >= 3, kids
+        os.kill(proc.pid, getattr(signal, signal_name))
+        proc.wait(10)
+        deadline = time.monotonic() + 5
+        while any(_running(k) for k in kids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [k for k in kids if _running(k)]
+    finally:
+        proc.kill()
+        for k in kids:
+            if _running(k):
+                os.kill(k, signal.SIGKILL)

@@ -61,3 +61,60 @@ def test_subprocess_vec_env_matches_in_process():
         SubprocParallelEnvVec(fns, n_workers=4)
     with pytest.raises(ValueError, match="reward_scale"):
         ParallelEnvVec(fns, reward_scale=float("nan"))
+
+
+def _sub(n_workers=2, **kw):
+    fns = [lambda: gt_tracking_env.parallel_env(max_cycles=50) for _ in range(2)]
+    return SubprocParallelEnvVec(fns, n_workers=n_workers, **kw)
+
+
+@pytest.mark.slow
+def test_stopped_killed_and_failing_workers_are_named_and_close_ends_all():
+    import os
+    import signal
+
+    from experiments.vector import WorkerError
+
+    venv = _sub(timeout=2.0)
+    venv.seed(0)
+    venv.reset()
+    pids = [p.pid for p in venv.processes]
+    os.kill(pids[1], signal.SIGSTOP)
+    try:
+        with pytest.raises(WorkerError, match=rf"worker 1 \(pid {pids[1]}\) gave no answer within 2 s"):
+            venv.step(np.ones(6, dtype=int))
+    finally:
+        os.kill(pids[1], signal.SIGCONT)
+    venv.close()
+    venv.close()  # idempotent
+    assert not any(p.is_alive() for p in venv.processes)
+
+    venv = _sub()
+    venv.seed(0)
+    venv.reset()
+    os.kill(venv.processes[0].pid, signal.SIGKILL)
+    with pytest.raises(WorkerError, match="worker 0 .* died"):
+        venv.step(np.ones(6, dtype=int))
+    venv.close()
+    venv.close()
+    assert not any(p.is_alive() for p in venv.processes)  # the survivor ended too
+
+    venv = _sub()
+    venv.seed(0)
+    venv.reset()
+    with pytest.raises(WorkerError, match=r"worker 0 .* failed:(.|\n)*action for 'robot_0' must be in \{0, 1, 2\}"):
+        venv.step(np.full(6, 7))
+    with pytest.raises(WorkerError, match="no attribute 'colour'"):
+        venv.get_attr("colour")
+    venv.close()
+
+
+def test_fractional_actions_are_refused():
+    venv = ParallelEnvVec([make(), make()])
+    venv.seed(0)
+    venv.reset()
+    with pytest.raises(ValueError, match=r"whole numbers, got \[1.7\]"):
+        venv.step(np.array([1.0, 1.7, 1.0, 1.0, 1.0, 1.0]))
+    with pytest.raises(ValueError, match=r"shape \(6,\)"):
+        venv.step(np.ones(5, dtype=int))
+    venv.step(np.ones(6))  # whole floats are fine
