@@ -17,7 +17,8 @@ import numpy as np
 
 from . import model
 from .params import Params
-from .scenarios import scenario_family
+from .physics import check_substep_travel
+from .scenarios import ARENA_MARGIN, scenario_family
 from .validation import check_choice, check_int, check_real, is_real
 
 #: Largest team the env accepts.
@@ -125,6 +126,7 @@ class EnvConfig:
         for name, value in values.items():
             object.__setattr__(self, name, value)
         self._check_slots()
+        check_substep_travel(params, self.substeps)
 
     @cached_property
     def formation_offsets(self) -> np.ndarray:
@@ -139,8 +141,17 @@ class EnvConfig:
         return offsets
 
     def _check_slots(self) -> None:
-        """Slots must leave the robots clear of each other and of the target."""
+        """Slots must leave the robots clear of each other and of the target, and lie within
+        `ARENA_MARGIN` − Dr of it, so that every starting slot is inside the arena's walls
+        (which stand `ARENA_MARGIN` beyond the route) and the observation bounds stay small."""
         f = self.formation_offsets
+        reach = float(np.max(np.linalg.norm(f, axis=1)))
+        limit = ARENA_MARGIN - self.params.Dr - 0.01
+        if reach > limit + 1e-9:
+            raise ValueError(
+                f"formation reaches {reach:.3g} m from the target; expected at most ARENA_MARGIN - Dr - 0.01 = "
+                f"{limit:.3g} m, so that the robots start inside the arena"
+            )
         gap = 2 * self.params.Dr + SLOT_CLEARANCE
         pair = np.linalg.norm(f[:, None] - f[None], axis=-1) + np.eye(len(f)) * 1e9
         if pair.min() < gap or np.linalg.norm(f, axis=1).min() < gap:

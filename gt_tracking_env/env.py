@@ -15,6 +15,7 @@ from pettingzoo.utils import parallel_to_aec
 
 from . import model
 from .config import RENDER_MODES, EnvConfig, check_init_noise
+from .validation import check_int
 from .model import GameState
 from .observations import ObservationLayout, StateLayout, build_observations, build_state
 from .params import Params
@@ -197,8 +198,12 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         if seed is not None:
+            # numpy integers as Gymnasium's envs take them; gymnasium's seeding wants a Python int
+            seed = check_int("seed", seed, 0)
             self.np_random, self.np_random_seed = seeding.np_random(seed)
         init_noise = self.init_noise
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"options must be a dict (or None), got {options!r}")
         if options:
             unknown = set(options) - {"init_noise"}
             if unknown:  # a warning, not an error: generic tools (PettingZoo's tests) pass extras

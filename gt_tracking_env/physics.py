@@ -40,6 +40,37 @@ ROBOT_MASS = 1.0
 WALL_RADIUS = 0.01
 
 
+def substep_phases(params: Params, substeps: int) -> tuple[tuple[float, int], tuple[float, int]]:
+    """(duration, count) of the substeps in the delay phase (the previous command, T0) and
+    in the new-command phase (dt − T0); the delay phase gets at least one substep when T0 > 0."""
+    k1 = round(substeps * params.T0 / params.dt) if params.T0 > 0 else 0
+    if params.T0 > 0:
+        k1 = min(max(k1, 1), substeps - 1)
+    return (params.T0 / k1 if k1 else 0.0, k1), ((params.dt - params.T0) / (substeps - k1), substeps - k1)
+
+
+#: Largest distance a body may travel in one substep, as a share of Dr: beyond it, contacts
+#: are found too late (deep penetration) or not at all (tunnelling through walls and discs).
+MAX_SUBSTEP_TRAVEL = 0.05
+
+
+def check_substep_travel(params: Params, substeps: int) -> None:
+    """Refuse a configuration in which the fastest body (a robot at vmax or the target at vg)
+    moves more than `MAX_SUBSTEP_TRAVEL`·Dr in one substep, naming the limit and a fix."""
+    longest = max(h for h, count in substep_phases(params, substeps) if count)
+    speed = max(params.vmax, params.vg)
+    limit = MAX_SUBSTEP_TRAVEL * params.Dr
+    if speed * longest > limit:
+        needed = substeps
+        while speed * max(h for h, c in substep_phases(params, needed) if c) > limit:
+            needed += 1
+        raise ValueError(
+            f"substeps={substeps} with max(vmax, vg)={speed} m/s and dt={params.dt} s lets a body move "
+            f"{speed * longest:.4g} m in one substep; at most {MAX_SUBSTEP_TRAVEL}*Dr = {limit:.4g} m keeps "
+            f"contacts from tunnelling: use substeps >= {needed}, or a smaller vmax, vg or dt"
+        )
+
+
 class Kinematics(NamedTuple):
     """The world's kinematic state at t_n, as read-only arrays (SPEC's camera model)."""
 
@@ -77,14 +108,8 @@ class World:
         self.obstacles = scenario.obstacles
         self.n_robots = len(positions)
         self.substeps = substeps
-        k1 = round(substeps * params.T0 / params.dt) if params.T0 > 0 else 0
-        if params.T0 > 0:
-            k1 = min(max(k1, 1), substeps - 1)
         #: (duration, count) of the substeps in the delay phase and the new-command phase.
-        self.phases = (
-            (params.T0 / k1 if k1 else 0.0, k1),
-            ((params.dt - params.T0) / (substeps - k1), substeps - k1),
-        )
+        self.phases = substep_phases(params, substeps)
         self.space = self._build_space(scenario, positions)
         durations = [self.phases[0][0]] * self.phases[0][1] + [self.phases[1][0]] * self.phases[1][1]
         self._substep_durations = np.array(durations)

@@ -132,3 +132,58 @@ def test_unknown_reset_option_warns(env):
     with pytest.raises(ValueError, match="init_noise"):
         env.reset(seed=0, options={"init_noise": -1})
     assert math.isfinite(env.state()[0])
+
+
+def test_reset_takes_numpy_seeds_and_refuses_odd_options():
+    a = gt_tracking_env.parallel_env(scenario="random")
+    b = gt_tracking_env.parallel_env(scenario="random")
+    np.testing.assert_array_equal(a.reset(seed=np.int64(3))[0]["robot_0"], b.reset(seed=3)[0]["robot_0"])
+    for bad, match in (([("init_noise", 0.1)], r"options must be a dict.*init_noise"), ("x", "options must be a dict")):
+        with pytest.raises(ValueError, match=match):
+            a.reset(seed=0, options=bad)
+    for bad in (-1, 1.5, "3", True):
+        with pytest.raises(ValueError, match="seed must be"):
+            a.reset(seed=bad)
+
+
+@pytest.mark.parametrize("config, match", [
+    ({"formation": 5.0}, r"formation reaches 5 m.*at most .*1.9 m"),
+    ({"formation": np.array([[-3.0, 0.0], [0.0, 0.8], [0.0, -0.8]])}, r"formation reaches 3 m"),
+    ({"params": {"vmax": 5.0}}, r"substeps=10 .*0.05 m in one substep.*substeps >= 112"),
+    ({"params": {"dt": 5.0}}, r"dt=5.0 s.*substeps >= 27"),
+    ({"params": {"vmax": 0.3}, "substeps": 2}, r"substeps=2 .*0.015 m in one substep.*use substeps >= 8"),
+])
+def test_configs_that_would_leave_the_arena_or_tunnel_are_refused(config, match):
+    with pytest.raises(ValueError, match=match):
+        gt_tracking_env.parallel_env(**config)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["paper", "random"])
+def test_at_the_physics_limits_robots_stay_inside_and_observations_in_their_space(scenario):
+    from gt_tracking_env.config import ARENA_MARGIN
+    from gt_tracking_env.physics import MAX_SUBSTEP_TRAVEL
+
+    dr = Params().Dr
+    fastest = MAX_SUBSTEP_TRAVEL * dr / 0.01 * 0.999  # 10 substeps of 0.01 s
+    env = gt_tracking_env.parallel_env(scenario=scenario, n_robots=8, formation=ARENA_MARGIN - dr - 0.01,
+                                       params={"vmax": fastest, "kp": 50.0}, max_cycles=1500)
+    space, rng = env.observation_space("robot_0"), np.random.default_rng(0)
+    for seed in range(2):
+        obs, _ = env.reset(seed=seed)
+        x0, y0, x1, y1 = env.scenario.arena
+        while env.agents:
+            obs, *_ = env.step({a: int(rng.integers(3)) for a in env.agents})
+            p = env.game_state().positions
+            assert (p[:, 0] > x0).all() and (p[:, 0] < x1).all() and (p[:, 1] > y0).all() and (p[:, 1] < y1).all()
+            assert all(space.contains(o) for o in obs.values())
+            assert env.state_space.contains(env.state())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n_obstacles, seeds", [(14, 60), (20, 40), (32, 20)])
+def test_every_accepted_obstacle_count_resets_at_every_seed(n_obstacles, seeds):
+    env = gt_tracking_env.parallel_env(scenario="random", n_robots=16, n_obstacles=n_obstacles)
+    for seed in range(seeds):
+        env.reset(seed=seed)
+        assert len(env.scenario.obstacles) == n_obstacles
