@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import warnings
 from collections.abc import Mapping
@@ -178,6 +179,30 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self._renderer = None
         self._step_count = 0
         self._state: GameState | None = None
+        self._episode: dict[str, Any] | None = None
+
+    # --- copying -----------------------------------------------------------------------
+
+    _EPISODE_STATE = ("_world", "_scenario", "_state", "_renderer")
+
+    def __getstate__(self) -> dict[str, Any]:
+        """`copy.deepcopy(env)` and pickle continue the episode exactly.
+
+        A copy of the pymunk space is not exact (its broad phase finds contact pairs in
+        another order, which moves robots in contact by ~1e-6 m at the next step), so the copy
+        keeps the episode's start (the random generator as it was at `reset`, the start jitter)
+        and every action since, and replays them: bit-identical, at one step's cost per step
+        played (about 75 µs at N = 3). An open renderer is left behind."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._EPISODE_STATE}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._world = self._scenario = self._state = self._renderer = None
+        episode = state.get("_episode")
+        if episode is not None:
+            self._start_episode(copy.deepcopy(episode["rng"]), episode["init_noise"])
+            for turns in episode["turns"]:
+                self._advance(turns)
 
     # --- PettingZoo API -----------------------------------------------------------------
 
@@ -209,12 +234,9 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
             if unknown:  # a warning, not an error: generic tools (PettingZoo's tests) pass extras
                 warnings.warn(f"reset() ignores unknown options {sorted(unknown)}; known: ['init_noise']", stacklevel=2)
             init_noise = check_init_noise(options.get("init_noise", init_noise))
-        scenario = self.scenario_family.build(self.np_random, self.n_obstacles, self.formation_offsets)
-        positions, headings = initial_poses(
-            scenario, self.formation_offsets, self.params, self.np_random, init_noise
-        )
-        self._scenario = scenario
-        self._world = World(scenario, self.params, positions, headings, self.substeps)
+        # what a copy needs to rebuild this episode exactly (see __getstate__)
+        self._episode = {"rng": copy.deepcopy(self.np_random), "init_noise": init_noise, "turns": []}
+        self._start_episode(self.np_random, init_noise)
         self._step_count = 0
         self.agents = list(self.possible_agents)
         if self._renderer is not None:
@@ -240,12 +262,12 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"missing action(s) for {missing}; every agent in {self.agents} must act")
-        omega = [_OMEGAS[_check_action(a, actions[a])] for a in self.possible_agents]
-
-        contacts = self._world.step(self._state.estimates.speed, omega)
+        turns = [_check_action(a, actions[a]) for a in self.possible_agents]
+        self._episode["turns"].append(turns)
+        contacts = self._advance(turns)
         self._step_count += 1
 
-        state = self._snapshot()
+        state = self._state
         terms = model.realised_cost_terms(state)
         costs = model.weighted_cost(terms, self.weights)
         terminated = self._world.target_finished
@@ -273,6 +295,21 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
+
+    def _start_episode(self, rng: np.random.Generator, init_noise: float) -> None:
+        """A new scenario and world from `rng`, and the first `GameState`."""
+        scenario = self.scenario_family.build(rng, self.n_obstacles, self.formation_offsets)
+        positions, headings = initial_poses(scenario, self.formation_offsets, self.params, rng, init_noise)
+        self._scenario = scenario
+        self._world = World(scenario, self.params, positions, headings, self.substeps)
+        self._snapshot()
+
+    def _advance(self, turns: list[int]) -> np.ndarray:
+        """One control period: the speed Eq. 9 commands (as the robots estimate it) with the
+        chosen turn rates (Eq. 8); returns the contacts that began in it."""
+        contacts = self._world.step(self._state.estimates.speed, [_OMEGAS[d] for d in turns])
+        self._snapshot()
+        return contacts
 
     def _observations(self, state: GameState) -> dict[str, np.ndarray]:
         obs = build_observations(state, self.observation_layout)

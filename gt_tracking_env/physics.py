@@ -84,6 +84,15 @@ class Kinematics(NamedTuple):
     target_heading: float  #: direction of the target's current leg [rad]
 
 
+def _count_contact(arbiter: pymunk.Arbiter, _space: pymunk.Space, data: tuple) -> None:
+    """Collision `begin` handler: one contact more for each robot in the pair."""
+    contacts, shape_robot, column = data
+    for shape in arbiter.shapes:
+        robot = shape_robot.get(shape)
+        if robot is not None:
+            contacts[robot, column] += 1
+
+
 class World:
     """The physical world of one episode: a pymunk space plus the robots' unicycle state.
 
@@ -115,9 +124,7 @@ class World:
         self._substep_durations = np.array(durations)
         self._substep_ends = np.concatenate([[0.0], np.cumsum(durations)])
         self.space.step(0.0)  # pymunk's checks of the bodies (a zero step moves nothing)
-        self._robot_handles = [_chipmunk.body_handle(b) for b in self.bodies]
-        self._target_handle = _chipmunk.body_handle(self.target_body)
-        self._space_handle = _chipmunk.space_handle(self.space)
+        self._bind_handles()
 
         # the target: arc length travelled, current leg, and where this period ends
         self.target_s = 0.0
@@ -177,19 +184,16 @@ class World:
             space.add(wall)
 
         self.contacts = np.zeros((self.n_robots, len(CONTACT_KINDS)), dtype=np.int64)
-
-        def count(column: int):
-            def begin(arbiter: pymunk.Arbiter, _space: pymunk.Space, _data: object) -> None:
-                for shape in arbiter.shapes:
-                    robot = shape_robot.get(shape)
-                    if robot is not None:
-                        self.contacts[robot, column] += 1
-
-            return begin
-
         for column, other in enumerate((_ROBOT, _TARGET, _OBSTACLE, _WALL)):
-            space.on_collision(_ROBOT, other, begin=count(column))
+            # the counter's state travels as the handler's data, so a copy of the space counts
+            # into the copy's array
+            space.on_collision(_ROBOT, other, begin=_count_contact, data=(self.contacts, shape_robot, column))
         return space
+
+    def _bind_handles(self) -> None:
+        self._robot_handles = [_chipmunk.body_handle(b) for b in self.bodies]
+        self._target_handle = _chipmunk.body_handle(self.target_body)
+        self._space_handle = _chipmunk.space_handle(self.space)
 
     # --- reading ------------------------------------------------------------------------
 

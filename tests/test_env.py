@@ -160,3 +160,30 @@ def test_spaces_identical_across_scenarios():
     # a policy trained on random scenarios must run on the paper scenario
     paper, rand = gt_tracking_env.parallel_env(), gt_tracking_env.parallel_env(scenario="random")
     assert paper.observation_space("robot_0") == rand.observation_space("robot_0")
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_copies_continue_the_episode_exactly(how):
+    import copy
+
+    env = gt_tracking_env.parallel_env(scenario="random", n_robots=6, n_obstacles=8, formation=0.2, max_cycles=900)
+    env.reset(seed=4)
+    rng = np.random.default_rng(1)
+    contacts = 0
+    for _ in range(300):  # random turns: contacts under way when the copy is made
+        _, _, _, _, info = env.step({a: int(rng.integers(3)) for a in env.agents})
+        contacts += sum(sum(i["collisions"].values()) for i in info.values())
+    assert contacts > 0
+    clone = copy.deepcopy(env) if how == "deepcopy" else pickle.loads(pickle.dumps(env))
+    assert clone.agents == env.agents
+    steps = 0
+    while env.agents:
+        actions = {a: int(rng.integers(3)) for a in env.agents}
+        a, b = env.step(actions), clone.step(actions)
+        for x, y in zip(a[0].values(), b[0].values()):
+            np.testing.assert_array_equal(x, y)
+        assert a[1:] == b[1:]  # rewards, terminations, truncations and infos (contacts) alike
+        steps += 1
+    assert steps == 600 and clone.agents == []
+    np.testing.assert_array_equal(env.game_state().positions, clone.game_state().positions)
+    assert env.reset(seed=9)[0]["robot_0"].tolist() == clone.reset(seed=9)[0]["robot_0"].tolist()
