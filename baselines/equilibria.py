@@ -319,9 +319,10 @@ def stackelberg_details(costs: np.ndarray, leader: int) -> Decision:
     best: tuple[float, int, np.ndarray, float, int] | None = None
     for d_l in range(c.shape[1 + leader]):
         index = (slice(None),) * leader + (d_l,)
-        rho_l = np.atleast_1d(rho[index])  # 0-d when the leader plays alone
+        # flat (1-D, C order) whatever N: the kernel is compiled once, not once per rank
+        rho_l = np.ascontiguousarray(rho[index]).reshape(-1)
         mask, eps = _kernels.candidates(rho_l, tol)
-        cost_l = c[leader][index]
+        cost_l = np.ascontiguousarray(c[leader][index]).reshape(-1)
         min_cost = np.where(mask, cost_l, np.inf).min()
         keep = mask & (cost_l <= min_cost + tol)
         flat = _select_among(c[(slice(None),) + index], np.flatnonzero(keep), tol, followers)

@@ -174,3 +174,17 @@ def test_bad_players_are_refused_before_compiled_code(players):
 def test_switching_threshold_nan_is_refused():
     with pytest.raises(ValueError, match=r"threshold.*nan"):
         eq.switching_details(np.zeros((2, 3, 3)), float("nan"))
+
+
+def test_compiled_kernels_have_one_specialisation_whatever_n():
+    from baselines import _kernels
+
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 3, 5, 7):
+        c = random_game(rng, n)
+        eq.switching_details(c, -np.inf)
+        eq.nash_details(c)
+        eq.regrets(c, players=[0])
+    for kernel in (_kernels.regrets, _kernels.candidates, _kernels.nash, _kernels.best_scored):
+        assert len(kernel.signatures) <= 1, (kernel, kernel.signatures)  # no compile at a new N
+    assert len(_kernels.candidates.signatures) == 1
