@@ -232,3 +232,16 @@ def test_damaged_args_json_is_a_one_line_error(tmp_path, content, message):
     res = subprocess.run([sys.executable, str(SCRIPT), "--out", str(out), "--resume"], capture_output=True,
                          text=True, timeout=120)
     assert res.returncode == 2 and message in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+@pytest.mark.parametrize("kind", ["file", "unwritable"])
+def test_out_that_is_a_file_or_unwritable_is_a_one_line_error(tmp_path, kind):
+    out = tmp_path / "a_file" if kind == "file" else Path("/proc/forbidden/run")
+    if kind == "file":
+        out.write_text("keep me")
+    res = subprocess.run([sys.executable, str(SCRIPT), "--out", str(out), *TINY, "--total-timesteps", "200"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "cannot write the run folder" in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    if kind == "file":
+        assert out.read_text() == "keep me"
