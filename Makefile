@@ -10,7 +10,13 @@ export SDL_VIDEODRIVER ?= dummy
 export SDL_AUDIODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test bench train clean
+.PHONY: demo test test-floor bench train clean
+
+# the oldest versions pyproject.toml declares, for `make test-floor`
+FLOOR       := .venv-floor
+FLOOR_STAMP := $(FLOOR)/.installed
+FLOOR_PINS  := numpy==1.26.4 numba==0.60.0 gymnasium==1.0.0 pettingzoo==1.24.3 pymunk==7.0.0 \
+               pygame==2.5.0 scipy==1.10.1 matplotlib==3.8.0 tqdm==4.60.0 pytest==8.0.0 hypothesis==6.100.0
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +28,17 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+$(FLOOR_STAMP): pyproject.toml Makefile
+	$(PYTHON) -m venv $(FLOOR)
+	$(FLOOR)/bin/python -m pip install -q --upgrade pip
+	$(FLOOR)/bin/python -m pip install -q $(FLOOR_PINS)
+	$(FLOOR)/bin/python -m pip install -q --no-deps -e .
+	touch $@
+
+# the quick suite (PettingZoo's own tests included) on the declared floor versions
+test-floor: $(FLOOR_STAMP)
+	$(FLOOR)/bin/python -m pytest -q -m "not slow" -p no:cacheprovider
 
 # the shipped PPO model gets its own row beside the baselines (same seeds)
 demo: $(STAMP)
@@ -36,4 +53,4 @@ train: $(STAMP)
 	$(BIN)/python scripts/train_ppo.py --out runs/ppo-n3
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) $(FLOOR) results .pytest_cache

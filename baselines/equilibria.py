@@ -266,7 +266,7 @@ def _select_among(c: np.ndarray, flat: np.ndarray, tol: float, players: list[int
     if len(flat) == 1 or (players is not None and not players):
         return int(flat[0])  # a single candidate, or nobody to score: the smallest candidate
     rows = c.reshape(c.shape[0], -1) if players is None else c.reshape(c.shape[0], -1)[players]
-    return int(flat[_kernels.best_scored(rows[:, flat], tol)])
+    return int(flat[_kernels.best_scored(np.ascontiguousarray(rows[:, flat]), tol)])  # C: one specialisation
 
 
 def _select(scores: np.ndarray, mask: np.ndarray, tol: float) -> int:

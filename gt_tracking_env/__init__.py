@@ -4,10 +4,14 @@
     env = gt_tracking_env.parallel_env()          # paper scenario, 3 robots
     obs, infos = env.reset(seed=0)
 
-Registered with PettingZoo as ``gt_tracking/TargetTracking-v0`` (parallel and AEC).
+Registered with PettingZoo as ``gt_tracking/TargetTracking-v0`` (parallel and AEC) where
+PettingZoo has a registry (1.27 and later; `parallel_env` / `env` work on every version).
 """
 
-from pettingzoo import register as _register
+try:
+    from pettingzoo import register as _register
+except ImportError:  # PettingZoo < 1.27: no registry, nothing to register with
+    _register = None
 
 from . import model, scenarios
 from .config import MAX_ROBOTS, EnvConfig
@@ -24,5 +28,6 @@ __all__ = [
     "TargetTrackingEnv", "cost_tensor", "env", "model", "parallel_env", "scenarios",
 ]
 
-_register("parallel", ENV_ID, entry_point="gt_tracking_env.env:parallel_env")
-_register("aec", ENV_ID, entry_point="gt_tracking_env.env:env")
+if _register is not None:
+    _register("parallel", ENV_ID, entry_point="gt_tracking_env.env:parallel_env")
+    _register("aec", ENV_ID, entry_point="gt_tracking_env.env:env")

@@ -26,6 +26,7 @@ MAX_ROBOTS = 16
 #: Largest number of obstacles an observation can hold (`obs_obstacles`).
 MAX_OBS_OBSTACLES = 32
 RENDER_MODES = ("human", "rgb_array")
+INFO_FORMATS = ("nested", "flat")
 #: Smallest gap between formation slots, and between a slot and the target, beyond 2·Dr [m].
 SLOT_CLEARANCE = 1e-3
 
@@ -86,6 +87,8 @@ class EnvConfig:
             from the target.
         substeps: physics substeps per control period (>= 2 when T0 > 0).
         obs_obstacles: K, the nearest obstacles in each observation, 0 to `MAX_OBS_OBSTACLES`.
+        info_format: "nested" (`cost_terms` and `collisions` as dicts) or "flat" (numbers only:
+            `I1`..`I4`, `collisions_robot`, ...), which TorchRL and BenchMARL can carry.
     """
 
     scenario: str = "paper"
@@ -98,6 +101,7 @@ class EnvConfig:
     formation: float | tuple[tuple[float, float], ...] | None = None
     substeps: int = 10
     obs_obstacles: int = 4
+    info_format: str = "nested"
 
     def __post_init__(self) -> None:
         family = scenario_family(self.scenario) if isinstance(self.scenario, str) else None
@@ -111,6 +115,7 @@ class EnvConfig:
         n_obstacles = check_int("n_obstacles", n_obstacles, lo, hi)
         if self.render_mode is not None:
             check_choice("render_mode", self.render_mode, (None, *RENDER_MODES))
+        check_choice("info_format", self.info_format, INFO_FORMATS)
         params = _as_params(self.params)
         params.check_robots(n)
         values = {

@@ -24,6 +24,7 @@ from .physics import CONTACT_KINDS, World
 from .scenarios import SCENARIOS, Scenario, initial_poses, scenario_family
 
 COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
+FLAT_COLLISION_KEYS = tuple(f"collisions_{kind}" for kind in CONTACT_KINDS)
 _OMEGAS = model.OMEGAS.tolist()
 
 
@@ -89,7 +90,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     route heading): `I_i = K1·I1 + K2·I2 + K3·I3 + K4·I4` for collision avoidance, team
     cohesion, target following and formation. `infos[agent]` has `cost`, the four terms
     (`cost_terms`), `collisions` this step by kind (robot, target, obstacle, wall),
-    `distance_to_target` [m] and `TimeLimit.truncated`.
+    `distance_to_target` [m] and `TimeLimit.truncated`, at `reset` (for the start) as at
+    every step; `info_format="flat"` gives the same numbers under flat keys.
 
     ## Starting state
     The target at its route's first point heading along the first leg; robots in their
@@ -109,7 +111,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     `params` (a `Params` or a dict of its fields; defaults are Table 1), `formation` (None:
     regular N-gon of radius 0.78 m; a number: N-gon of that radius; or an (N, 2) array of
     offsets in the target's frame), `substeps` (physics substeps per dt, default 10),
-    `obs_obstacles` (K, default 4).
+    `obs_obstacles` (K, default 4), `info_format` ("nested" (default) or "flat": numbers
+    only, `I1`.. and `collisions_<kind>` keys, for TorchRL and BenchMARL).
     """
 
     metadata = {
@@ -131,16 +134,18 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         formation: float | np.ndarray | None = None,
         substeps: int = 10,
         obs_obstacles: int = 4,
+        info_format: str = "nested",
     ) -> None:
         EzPickle.__init__(
             self, scenario=scenario, n_robots=n_robots, n_obstacles=n_obstacles,
             max_cycles=max_cycles, render_mode=render_mode, init_noise=init_noise,
             params=params, formation=formation, substeps=substeps, obs_obstacles=obs_obstacles,
+            info_format=info_format,
         )
         config = EnvConfig(
             scenario=scenario, n_robots=n_robots, n_obstacles=n_obstacles, max_cycles=max_cycles,
             render_mode=render_mode, init_noise=init_noise, params=params, formation=formation,
-            substeps=substeps, obs_obstacles=obs_obstacles,
+            substeps=substeps, obs_obstacles=obs_obstacles, info_format=info_format,
         )
         self.config = config
         self.scenario_family = scenario_family(config.scenario)
@@ -154,6 +159,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self.formation_offsets = config.formation_offsets
         self.substeps = config.substeps
         self.obs_obstacles = config.obs_obstacles
+        self.info_format = config.info_format
 
         self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
         self.agents: list[str] = []
@@ -242,9 +248,10 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        state = self._snapshot()
+        state = self._state
         observations = self._observations(state)
-        infos = {a: {} for a in self.agents}
+        # the same keys as step's (TorchRL builds its info spec from reset): costs of the start
+        _, infos = self._infos(state, np.zeros((self.n_robots, len(CONTACT_KINDS)), dtype=np.int64), False)
         if self.render_mode == "human":
             self.render()
         return observations, infos
@@ -268,26 +275,11 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self._step_count += 1
 
         state = self._state
-        terms = model.realised_cost_terms(state)
-        costs = model.weighted_cost(terms, self.weights)
         terminated = self._world.target_finished
         truncated = (not terminated) and self._step_count >= self.max_cycles
-        offset = state.positions - state.target
-        distance = np.hypot(offset[:, 0], offset[:, 1]).tolist()
-
         observations = self._observations(state)
-        rewards, infos = {}, {}
-        for a, cost, term, contact, dist in zip(
-            self.possible_agents, costs.tolist(), terms.tolist(), contacts.tolist(), distance
-        ):
-            rewards[a] = -cost
-            infos[a] = {
-                "cost": cost,
-                "cost_terms": dict(zip(COST_TERM_NAMES, term)),
-                "collisions": dict(zip(CONTACT_KINDS, contact)),
-                "distance_to_target": dist,
-                "TimeLimit.truncated": truncated,
-            }
+        costs, infos = self._infos(state, contacts, truncated)
+        rewards = {a: -cost for a, cost in zip(self.possible_agents, costs)}
         terminations = dict.fromkeys(self.possible_agents, terminated)
         truncations = dict.fromkeys(self.possible_agents, truncated)
         if terminated or truncated:
@@ -310,6 +302,35 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         contacts = self._world.step(self._state.estimates.speed, [_OMEGAS[d] for d in turns])
         self._snapshot()
         return contacts
+
+    def _infos(self, state: GameState, contacts: np.ndarray, truncated: bool) -> tuple[list[float], dict]:
+        """Each robot's realised cost (the reward is its negative) and its info dict: `cost`,
+        the terms I1..I4, contacts by kind, distance to the target and `TimeLimit.truncated`,
+        nested (`cost_terms`, `collisions` dicts) or flat (`I1`, `collisions_robot`, ...) as
+        `info_format` says."""
+        terms = model.realised_cost_terms(state)
+        costs = model.weighted_cost(terms, self.weights).tolist()
+        offset = state.positions - state.target
+        distance = np.hypot(offset[:, 0], offset[:, 1]).tolist()
+        infos = {}
+        rows = zip(self.possible_agents, costs, terms.tolist(), contacts.tolist(), distance)
+        if self.info_format == "nested":
+            for a, cost, term, contact, dist in rows:
+                infos[a] = {
+                    "cost": cost,
+                    "cost_terms": dict(zip(COST_TERM_NAMES, term)),
+                    "collisions": dict(zip(CONTACT_KINDS, contact)),
+                    "distance_to_target": dist,
+                    "TimeLimit.truncated": truncated,
+                }
+        else:
+            for a, cost, term, contact, dist in rows:
+                infos[a] = {
+                    "cost": cost, **dict(zip(COST_TERM_NAMES, term)),
+                    **dict(zip(FLAT_COLLISION_KEYS, contact)),
+                    "distance_to_target": dist, "TimeLimit.truncated": truncated,
+                }
+        return costs, infos
 
     def _observations(self, state: GameState) -> dict[str, np.ndarray]:
         obs = build_observations(state, self.observation_layout)

@@ -179,12 +179,18 @@ def test_switching_threshold_nan_is_refused():
 def test_compiled_kernels_have_one_specialisation_whatever_n():
     from baselines import _kernels
 
+    kernels = (_kernels.regrets, _kernels.candidates, _kernels.nash, _kernels.best_scored)
     rng = np.random.default_rng(0)
-    for n in (1, 2, 3, 5, 7):
-        c = random_game(rng, n)
+
+    def decide(n):
+        c = random_game(rng, n, integer=True)  # ties: several candidates, so Eq. 23 scores run
         eq.switching_details(c, -np.inf)
         eq.nash_details(c)
         eq.regrets(c, players=[0])
-    for kernel in (_kernels.regrets, _kernels.candidates, _kernels.nash, _kernels.best_scored):
-        assert len(kernel.signatures) <= 1, (kernel, kernel.signatures)  # no compile at a new N
-    assert len(_kernels.candidates.signatures) == 1
+
+    for _ in range(3):
+        decide(2)
+    before = [len(k.signatures) for k in kernels]
+    for n in (1, 3, 5, 7):
+        decide(n)
+    assert [len(k.signatures) for k in kernels] == before  # a new N compiles nothing
