@@ -10,7 +10,7 @@ export SDL_VIDEODRIVER ?= dummy
 export SDL_AUDIODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test test-floor bench train clean
+.PHONY: demo test test-floor test-rllib bench train clean
 
 # the oldest versions pyproject.toml declares, for `make test-floor`
 FLOOR       := .venv-floor
@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch first, pinned: 2.13.0 is a CPU build; anything else may pull a multi-GB CUDA build
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e ".[dev,train]"
+	$(BIN)/python -m pip install -q -e ".[dev,train,torchrl]"
 	touch $@
 
 test: $(STAMP)
@@ -40,6 +40,19 @@ $(FLOOR_STAMP): pyproject.toml Makefile
 test-floor: $(FLOOR_STAMP)
 	$(FLOOR)/bin/python -m pytest -q -m "not slow" -p no:cacheprovider
 
+# RLlib in its own venv (ray[rllib] installs gymnasium 1.2.2): training, resume, evaluation
+RLLIB       := .venv-rllib
+RLLIB_STAMP := $(RLLIB)/.installed
+$(RLLIB_STAMP): pyproject.toml Makefile
+	$(PYTHON) -m venv $(RLLIB)
+	$(RLLIB)/bin/python -m pip install -q --upgrade pip
+	$(RLLIB)/bin/python -m pip install -q torch==2.13.0
+	$(RLLIB)/bin/python -m pip install -q -e ".[dev,rllib]"
+	touch $@
+
+test-rllib: $(RLLIB_STAMP)
+	$(RLLIB)/bin/python -m pytest -q -p no:cacheprovider tests/test_rllib.py tests/test_pettingzoo_suite.py
+
 # the shipped PPO model gets its own row beside the baselines (same seeds)
 demo: $(STAMP)
 	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo models/ppo_n3.zip --out results/paper --overwrite
@@ -53,4 +66,4 @@ train: $(STAMP)
 	$(BIN)/python scripts/train_ppo.py --out runs/ppo-n3
 
 clean:
-	rm -rf $(VENV) $(FLOOR) results .pytest_cache
+	rm -rf $(VENV) $(FLOOR) $(RLLIB) results .pytest_cache

@@ -171,3 +171,127 @@ class LearnedPolicy:
             "decision_time": time.perf_counter() - start,
         }
         return {a: int(x) for a, x in zip(agents, np.asarray(actions).ravel())}
+
+
+# --- RLlib ----------------------------------------------------------------------------------
+
+#: The only globals an RLlib module-state file may name: an ordered dict of numpy arrays.
+_RLLIB_STATE_GLOBALS = {
+    ("collections", "OrderedDict"),
+    ("numpy._core.numeric", "_frombuffer"), ("numpy.core.numeric", "_frombuffer"),
+    ("numpy", "dtype"), ("numpy._core.multiarray", "_reconstruct"), ("numpy.core.multiarray", "_reconstruct"),
+    ("numpy", "ndarray"),
+}
+#: Where `scripts/train_rllib.py` keeps the shared policy's weights inside a checkpoint.
+RLLIB_MODULE_STATE = Path("learner_group", "learner", "rl_module", "shared", "module_state.pkl")
+
+
+def read_rllib_weights(checkpoint: str | Path) -> dict[str, np.ndarray]:
+    """The shared policy's weights in an RLlib checkpoint of `scripts/train_rllib.py`, read by
+    an unpickler that admits numpy arrays in an ordered dict and nothing else (an RLlib
+    checkpoint is otherwise pickles, which we never load for evaluation)."""
+    import pickle
+
+    path = Path(checkpoint) / RLLIB_MODULE_STATE
+    if not path.is_file():
+        raise ValueError(f"{str(checkpoint)!r} is not an RLlib checkpoint of scripts/train_rllib.py (no {RLLIB_MODULE_STATE})")
+
+    class WeightsOnly(pickle.Unpickler):
+        def find_class(self, module: str, name: str) -> Any:
+            if (module, name) not in _RLLIB_STATE_GLOBALS:
+                raise pickle.UnpicklingError(f"refused to load {module}.{name}")
+            return super().find_class(module, name)
+
+    try:
+        with open(path, "rb") as f:
+            state = WeightsOnly(f).load()
+        if not isinstance(state, dict) or not all(isinstance(v, np.ndarray) for v in state.values()):
+            raise ValueError("not a dict of arrays")
+    except (pickle.UnpicklingError, ValueError, EOFError, AttributeError, TypeError) as err:
+        raise ValueError(f"{str(path)!r} is not an RLlib module state we can load: {err}") from None
+    return state
+
+
+def rllib_run_args(checkpoint: str | Path) -> dict[str, Any]:
+    """The args.json of the run a checkpoint belongs to (run/checkpoints/<checkpoint>)."""
+    run = Path(checkpoint).resolve().parent.parent
+    path = run / "args.json"
+    if not path.is_file():
+        raise ValueError(f"no args.json of scripts/train_rllib.py found for {str(checkpoint)!r} (looked in {run})")
+    try:
+        return json.loads(path.read_text())
+    except (ValueError, OSError) as err:
+        raise ValueError(f"{str(path)!r} is not readable: {err}") from None
+
+
+class RLlibPolicy(LearnedPolicy):
+    """A policy trained by `scripts/train_rllib.py` (RLlib PPO, one module shared by all robots),
+    behind the policy protocol: deterministic (arg-max of the logits) by default.
+
+    Needs ray[rllib] (its own venv: Ray installs gymnasium 1.2.2). The network is rebuilt from
+    the run's args.json and the weights are read by `read_rllib_weights`, so loading runs no
+    pickled code."""
+
+    name = "rllib"
+
+    def __init__(self, module: Any, deterministic: bool = True, label: str = "rllib") -> None:
+        super().__init__(module, deterministic, label)
+
+    @classmethod
+    def load(cls, path: str | Path, deterministic: bool = True, torch_threads: int | None = 1) -> RLlibPolicy:
+        try:
+            import torch
+            from ray.rllib.algorithms.ppo import PPOConfig
+            from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+        except ImportError as err:  # pragma: no cover - depends on the install
+            raise ValueError("loading an RLlib checkpoint needs ray[rllib] (see README, 'Use with your library')") from err
+        weights = read_rllib_weights(path)
+        args = rllib_run_args(path)
+        from gt_tracking_env import EnvConfig, parallel_env
+
+        env = parallel_env(**EnvConfig.from_dict(args["env"]).kwargs())
+        agent = env.possible_agents[0]
+        spec = PPOConfig().get_default_rl_module_spec()
+        spec.observation_space, spec.action_space = env.observation_space(agent), env.action_space(agent)
+        spec.model_config = DefaultModelConfig(fcnet_hiddens=[int(x) for x in str(args["net_arch"]).split(",")])
+        spec.inference_only = True
+        if torch_threads is not None:
+            torch.set_num_threads(torch_threads)
+        module = spec.build()
+        try:
+            module.set_state({k: v for k, v in weights.items()})
+        except (RuntimeError, KeyError, ValueError) as err:
+            raise ValueError(f"{str(path)!r}: the weights do not fit the network of its args.json: "
+                             f"{str(err).splitlines()[0]}") from None
+        module.eval()
+        return cls(module, deterministic, label=f"rllib:{path}")
+
+    def _check_spaces(self, env: Any) -> None:
+        base = env.unwrapped
+        if self._checked_env == id(base):
+            return
+        mine = self.model.observation_space.shape
+        theirs = base.observation_space(base.possible_agents[0]).shape
+        if mine != theirs:
+            raise ValueError(f"the RLlib module's observation space (shape {mine}) does not match the env's "
+                             f"(shape {theirs}): different N, obs_obstacles or layout?")
+        self._checked_env = id(base)
+
+    def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
+        import torch
+
+        start = time.perf_counter()
+        self._check_spaces(env)
+        agents = list(env.unwrapped.possible_agents)
+        batch = torch.from_numpy(np.stack([observations[a] for a in agents]))
+        with torch.no_grad():
+            logits = self.model.forward_inference({"obs": batch})["action_dist_inputs"]
+        if self.deterministic:
+            actions = logits.argmax(dim=-1)
+        else:
+            actions = torch.distributions.Categorical(logits=logits).sample()
+        self.info = {
+            "mode": "learned", "leader": None, "messages": 0, "regret": None, "costs": None,
+            "decision_time": time.perf_counter() - start,
+        }
+        return {a: int(x) for a, x in zip(agents, actions.tolist())}

@@ -20,7 +20,7 @@ from gt_tracking_env.validation import check_real
 
 from . import equilibria
 from .equilibria import Decision
-from .learned import LearnedPolicy  # the adapter of saved PPO models (torch loads only with a model)
+from .learned import LearnedPolicy, RLlibPolicy  # adapters of saved models (torch loads only with a model)
 
 
 @runtime_checkable
@@ -198,12 +198,18 @@ POLICIES: dict[str, Callable[[], Any]] = {
 }
 
 
+#: Prefixes of policy names that load a learned policy from a file: "ppo:<zip>", "rllib:<checkpoint>".
+LEARNED = {"ppo": LearnedPolicy, "rllib": RLlibPolicy}
+
+
 def make_policy(name: str) -> Policy:
-    """A baseline policy by name (one of `POLICIES`), or "ppo:<path>" for a saved
-    Stable-Baselines3 PPO model (`LearnedPolicy`, needs the `train` extra)."""
-    if name.startswith("ppo:"):
-        return LearnedPolicy.load(name[4:])
+    """A baseline policy by name (one of `POLICIES`), "ppo:<path>" for a saved
+    Stable-Baselines3 PPO model (`LearnedPolicy`, needs the `train` extra) or
+    "rllib:<checkpoint>" for a checkpoint of scripts/train_rllib.py (`RLlibPolicy`, needs ray)."""
+    kind, sep, path = name.partition(":")
+    if sep and kind in LEARNED:
+        return LEARNED[kind].load(path)
     if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)} or ppo:<path>")
+        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path> or rllib:<checkpoint>")
     return POLICIES[name]()
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 import gt_tracking_env
-from baselines.policies import POLICIES, make_policy
+from baselines.policies import LEARNED, POLICIES, make_policy
 from gt_tracking_env import EnvConfig, model
 from gt_tracking_env.physics import CONTACT_KINDS
 
@@ -67,14 +67,14 @@ def episode_specs(
 def check_policy_name(name: str, env: EnvConfig | None = None) -> None:
     """Raise ValueError unless `name` is a baseline, or "ppo:<path>" of a PPO model that fits
     an env made with `env`."""
-    if name.startswith("ppo:"):
-        policy = make_policy(name)  # ValueError for a missing file or a non-PPO zip
+    if name.split(":", 1)[0] in LEARNED and ":" in name:
+        policy = make_policy(name)  # ValueError for a missing file or one we cannot load
         instance = gt_tracking_env.parallel_env(**(env or EnvConfig()).kwargs())
         instance.reset(seed=0)
         policy._check_spaces(instance)
         return
     if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)} or ppo:<path>")
+        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path> or rllib:<checkpoint>")
 
 
 @dataclass

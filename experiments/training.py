@@ -8,7 +8,6 @@ can resume from, evaluation on the paper scenario during training, and a progres
 
 from __future__ import annotations
 
-import csv
 import functools
 import io
 import time
@@ -16,7 +15,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from tqdm.auto import tqdm
@@ -26,14 +24,12 @@ from baselines.learned import LearnedPolicy, SavedModel, read_ppo_zip
 from gt_tracking_env import EnvConfig
 
 from . import figures
-from .episodes import CANONICAL, EpisodeSpec, run_episode
 from .files import atomic_write
-from .metrics import TRAINING_METRICS, value
+from .metrics import TRAINING_METRICS
+from .run_records import CURVE, EVALUATIONS, RUN_RECORDS, evaluate_policy, read_evaluations, write_evaluations
 from .vector import ParallelEnvVec, SubprocParallelEnvVec
 
 CHECKPOINTS = "checkpoints"
-EVALUATIONS = "evaluations.csv"
-CURVE = "learning_curve.png"
 
 
 def make_vec_env(env_config: EnvConfig, n_envs: int, n_workers: int = 0, reward_scale: float = 1.0) -> VecEnv:
@@ -79,10 +75,6 @@ def intact_checkpoint(out: Path) -> tuple[Path, SavedModel, list[tuple[Path, str
         except ValueError as err:
             damaged.append((path, str(err)))
     return None
-
-
-#: Files of a run that describe its training so far (kept on resume, cleared for a new run).
-RUN_RECORDS = (EVALUATIONS, CURVE, "run.json")
 
 
 def prepare_run_folder(out: Path, fresh: bool) -> None:
@@ -140,31 +132,11 @@ class CheckpointEvery(BaseCallback):
 # --- evaluation during training --------------------------------------------------------------
 
 
-def read_evaluations(path: Path) -> list[dict[str, float]]:
-    if not Path(path).is_file():
-        return []
-    with open(path, newline="") as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
-
-
-def write_evaluations(path: Path, rows: Sequence[dict[str, float]]) -> None:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write(path, buf.getvalue())
-
-
 def evaluate_model(
     model: Any, env: EnvConfig, seeds: Sequence[int] = (), init_noise: float = 0.05
 ) -> dict[str, float]:
-    """The evaluation script's training metrics for a model on the env `env`, averaged over the
-    canonical episode and one jittered episode per seed (deterministic actions)."""
-    policy = LearnedPolicy(model, deterministic=True)
-    specs = [EpisodeSpec("ppo", CANONICAL, 0, 0.0, env)]
-    specs += [EpisodeSpec("ppo", f"seed-{k}", int(k), init_noise, env) for k in seeds]
-    rows = [run_episode(spec, policy=policy).metrics for spec in specs]
-    return {key: float(np.mean([float(value(r, key)) for r in rows])) for key in TRAINING_METRICS}
+    """`evaluate_policy` for an SB3 model (deterministic actions)."""
+    return evaluate_policy(LearnedPolicy(model, deterministic=True), env, seeds, init_noise)
 
 
 class PaperEvaluation(BaseCallback):
@@ -246,15 +218,3 @@ class ProgressBar(BaseCallback):
 
     def _on_training_end(self) -> None:
         self.bar.close()
-
-
-def references_from_summary(path: Path, policies: Sequence[str] = ("nash", "switching", "straight")) -> dict[str, dict[str, float]]:
-    """Baseline means from an evaluation's summary.json, for the learning curve's reference
-    lines; empty if the file does not exist."""
-    import json
-
-    path = Path(path)
-    if not path.is_file():
-        return {}
-    summary = json.loads(path.read_text())["policies"]
-    return {name: {k: v["mean"] for k, v in summary[name].items()} for name in policies if name in summary}

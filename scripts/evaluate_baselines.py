@@ -34,6 +34,9 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"comma-separated names ({', '.join(POLICIES)})")
     ap.add_argument("--ppo", action="append", default=[], metavar="PATH",
                     help="a saved SB3 PPO model (.zip) to evaluate beside the baselines (repeatable)")
+    ap.add_argument("--rllib", action="append", default=[], metavar="CHECKPOINT",
+                    help="a checkpoint of scripts/train_rllib.py to evaluate beside the baselines (repeatable; "
+                         "needs ray[rllib])")
     add_env_arguments(ap, defaults.env, skip=("init_noise",))
     ap.add_argument("--episodes", type=positive_int, default=len(defaults.seeds),
                     help="seeded episodes with init_noise (seeds 0..N-1), besides the canonical one")
@@ -52,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
-    policies += tuple(f"ppo:{path}" for path in args.ppo)
+    policies += tuple(f"ppo:{path}" for path in args.ppo) + tuple(f"rllib:{path}" for path in args.rllib)
     try:
         if not policies:
             raise ValueError("--policies is empty")

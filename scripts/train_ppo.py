@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.utils import set_random_seed
 
-    from experiments import training
+    from experiments import run_records, training
     from experiments.files import atomic_write
 
     out = Path(args.out)
@@ -254,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     paper = args.env.replace(scenario="paper", n_obstacles=None, max_cycles=args.eval_max_cycles, init_noise=0.0)
     evaluation = training.PaperEvaluation(
         out, args.eval_every, paper, args.eval_seeds, args.env.init_noise, resume=args.resume,
-        references=training.references_from_summary(Path(args.references)), verbose=int(args.progress),
+        references=run_records.references_from_summary(Path(args.references)), verbose=int(args.progress),
     )
     callbacks = CallbackList([training.ProgressBar(args.progress), training.CheckpointEvery(out, args.checkpoint_every),
                               evaluation])

@@ -1,6 +1,5 @@
 """A saved PPO model behind the policy protocol (skipped without the train extra)."""
 
-import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")

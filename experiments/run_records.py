@@ -1,0 +1,59 @@
+"""The records of a training run folder that every training script shares (SB3's and RLlib's):
+evaluations during training on the paper scenario, `evaluations.csv`, the learning curve's
+references. No dependency on a training library."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gt_tracking_env import EnvConfig
+
+from .episodes import CANONICAL, EpisodeSpec, run_episode
+from .files import atomic_write
+from .metrics import TRAINING_METRICS, value
+
+EVALUATIONS = "evaluations.csv"
+CURVE = "learning_curve.png"
+#: Files of a run that describe its training so far (kept on resume, cleared for a new run).
+RUN_RECORDS = (EVALUATIONS, CURVE, "run.json")
+
+
+def evaluate_policy(policy: Any, env: EnvConfig, seeds: Sequence[int] = (), init_noise: float = 0.05) -> dict[str, float]:
+    """The evaluation script's training metrics for a policy on the env `env`, averaged over
+    the canonical episode and one jittered episode per seed."""
+    specs = [EpisodeSpec(policy.name, CANONICAL, 0, 0.0, env)]
+    specs += [EpisodeSpec(policy.name, f"seed-{k}", int(k), init_noise, env) for k in seeds]
+    rows = [run_episode(spec, policy=policy).metrics for spec in specs]
+    return {key: float(np.mean([float(value(r, key)) for r in rows])) for key in TRAINING_METRICS}
+
+
+def read_evaluations(path: Path) -> list[dict[str, float]]:
+    if not Path(path).is_file():
+        return []
+    with open(path, newline="") as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def write_evaluations(path: Path, rows: Sequence[dict[str, float]]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write(path, buf.getvalue())
+
+
+def references_from_summary(path: Path, policies: Sequence[str] = ("nash", "switching", "straight")) -> dict[str, dict[str, float]]:
+    """Baseline means from an evaluation's summary.json, for the learning curve's reference
+    lines; empty if the file does not exist."""
+    path = Path(path)
+    if not path.is_file():
+        return {}
+    summary = json.loads(path.read_text())["policies"]
+    return {name: {k: v["mean"] for k, v in summary[name].items()} for name in policies if name in summary}

@@ -1,0 +1,102 @@
+"""RLlib (Ray) as the scale-out path: scripts/train_rllib.py trains, checkpoints, resumes, and its
+checkpoint joins the evaluation through RLlibPolicy (skipped without ray[rllib]; `make
+test-rllib` runs it in its own venv, where Ray's gymnasium 1.2.2 is installed)."""
+
+import csv
+import json
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("ray.rllib")
+
+import gt_tracking_env  # noqa: E402
+from baselines.learned import RLLIB_MODULE_STATE, RLlibPolicy  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow  # Ray starts in subprocesses
+TINY = ["--train-batch", "200", "--minibatch", "200", "--num-epochs", "1", "--eval-every", "1",
+        "--checkpoint-every", "1", "--eval-max-cycles", "40", "--max-cycles", "100", "--no-progress",
+        "--num-cpus", "2"]
+
+
+def script(name, *args, check=True):
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args], capture_output=True, text=True,
+                          timeout=600, cwd=ROOT, check=check)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rllib") / "run"
+    res = script("train_rllib.py", "--out", str(out), "--iterations", "2", "--num-env-runners", "1", *TINY)
+    assert "trained" in res.stdout, res.stderr[-2000:]
+    return out
+
+
+def test_training_writes_checkpoints_and_records(run):
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["iter_000001", "iter_000002"]
+    info = json.loads((run / "run.json").read_text())
+    assert info["timesteps"] == 2 * 200 * 3 and info["num_env_runners"] == 1 and info["agent_steps_per_s"] > 0
+    rows = list(csv.DictReader(open(run / "evaluations.csv")))
+    assert [float(r["iteration"]) for r in rows] == [0, 1, 2] and all(np.isfinite(float(r["i_max_mean"])) for r in rows)
+
+
+def test_checkpoint_joins_the_evaluation_and_acts_like_rllib(run, tmp_path):
+    checkpoint = run / "checkpoints" / "iter_000002"
+    res = script("evaluate_baselines.py", "--rllib", str(checkpoint), "--policies", "straight", "--seeds", "0",
+                 "--max-cycles", "40", "--workers", "2", "--no-figures", "--quiet", "--out", str(tmp_path / "eval"))
+    policies = {r["policy"] for r in csv.DictReader(open(tmp_path / "eval" / "metrics.csv"))}
+    assert policies == {"straight", f"rllib:{checkpoint}"}, res.stderr
+
+    import ray
+    import torch
+    from ray.rllib.algorithms.algorithm import Algorithm
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+    from ray.tune.registry import register_env
+
+    ours = RLlibPolicy.load(checkpoint)
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        register_env("gt_tracking", lambda cfg: ParallelPettingZooEnv(
+            gt_tracking_env.parallel_env(**gt_tracking_env.EnvConfig.from_dict(cfg).kwargs())))
+        module = Algorithm.from_checkpoint(str(checkpoint)).get_module("shared")
+        obs = torch.from_numpy(np.random.default_rng(0).uniform(-2, 2, (64, 29)).astype(np.float32))
+        with torch.no_grad():
+            theirs = module.forward_inference({"obs": obs})["action_dist_inputs"]
+            mine = ours.model.forward_inference({"obs": obs})["action_dist_inputs"]
+        torch.testing.assert_close(mine, theirs)
+    finally:
+        ray.shutdown()
+    env = gt_tracking_env.parallel_env(max_cycles=10)
+    obs, _ = env.reset(seed=0)
+    while env.agents:
+        obs, *_ = env.step(ours.act(obs, env))
+
+
+def test_resume_continues_and_refuses_another_network(run):
+    res = script("train_rllib.py", "--out", str(run), "--resume", "--iterations", "3", "--no-progress")
+    assert "resuming from" in res.stdout and json.loads((run / "run.json").read_text())["resumed_from_iteration"] == 2
+    res = script("train_rllib.py", "--out", str(run), "--resume", "--iterations", "4", "--net-arch", "8", check=False)
+    assert res.returncode == 2 and "cannot resume" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_module_state_with_code_is_refused(run, tmp_path):
+    import shutil
+
+    checkpoint = tmp_path / "evil" / "checkpoints" / "iter_000001"
+    shutil.copytree(run / "checkpoints" / "iter_000002", checkpoint)
+    shutil.copy(run / "args.json", tmp_path / "evil" / "args.json")
+    marker = tmp_path / "pwned"
+
+    class Evil:
+        def __reduce__(self):
+            return (exec, (f"open({str(marker)!r}, 'w').write('x')",))
+
+    (checkpoint / RLLIB_MODULE_STATE).write_bytes(pickle.dumps({"w": Evil()}))
+    with pytest.raises(ValueError, match="refused to load builtins.exec"):
+        RLlibPolicy.load(checkpoint)
+    assert not marker.exists()
