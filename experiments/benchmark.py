@@ -7,6 +7,7 @@ are interleaved (round-robin), so that drifts of the machine affect all sides al
 from __future__ import annotations
 
 import gc
+import importlib
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -81,6 +82,22 @@ def _stepper(make_env: Callable[[], Any], steps: int, seed: int = 0) -> Callable
     return run
 
 
+#: Peers a section wanted but could not import, with how to install them (printed by the script).
+MISSING: dict[str, str] = {}
+
+
+def simple_spread() -> Any:
+    """mpe2's simple_spread module under its current name (simple_spread_v4, mpe2 >= 1.2) or
+    its previous one (simple_spread_v3); None, noted in `MISSING`, when mpe2 is absent."""
+    for name in ("simple_spread_v4", "simple_spread_v3"):
+        try:
+            return importlib.import_module(f"mpe2.{name}")
+        except ImportError:
+            continue
+    MISSING["mpe2 simple_spread"] = "pip install -e '.[bench]' (mpe2)"
+    return None
+
+
 def env_factories() -> dict[str, Callable[[], Any]]:
     """Our env in several configurations plus the peers that are installed."""
     big = 10**9
@@ -89,18 +106,15 @@ def env_factories() -> dict[str, Callable[[], Any]]:
     }
     for n in (3, 5, 8, 16):
         out[f"ours random N={n}"] = lambda n=n: gt_tracking_env.parallel_env(scenario="random", n_robots=n, max_cycles=big)
-    try:
-        from mpe2 import simple_spread_v3
-
-        out["mpe2 simple_spread N=3"] = lambda: simple_spread_v3.parallel_env(N=3, max_cycles=big)
-    except ImportError:
-        pass
+    spread = simple_spread()
+    if spread is not None:
+        out["mpe2 simple_spread N=3"] = lambda: spread.parallel_env(N=3, max_cycles=big)
     try:
         from pettingzoo.butterfly import pistonball_v6
 
         out["pistonball"] = lambda: pistonball_v6.parallel_env(max_cycles=big)
     except ImportError:
-        pass
+        MISSING["pistonball"] = "pip install 'pettingzoo[butterfly]'"
     return out
 
 
@@ -151,6 +165,7 @@ def _pygambit_solver() -> Callable[[np.ndarray], float] | None:
     try:
         import pygambit as gbt
     except ImportError:
+        MISSING["pygambit"] = "pip install -e '.[bench]' (pygambit builds from source, about 5 min)"
         return None
 
     def seconds(costs: np.ndarray) -> float:
@@ -244,15 +259,13 @@ def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
 
         from .vector import ParallelEnvVec
     except ImportError:
+        MISSING["PPO section"] = "pip install torch==2.13.0 && pip install -e '.[train]'"
         return []
     torch.set_num_threads(1)
     makers: dict[str, Callable[[], Any]] = {"ours paper N=3": lambda: gt_tracking_env.parallel_env(max_cycles=500)}
-    try:
-        from mpe2 import simple_spread_v3
-
-        makers["mpe2 simple_spread N=3"] = lambda: simple_spread_v3.parallel_env(N=3, max_cycles=500)
-    except ImportError:
-        pass
+    spread = simple_spread()
+    if spread is not None:
+        makers["mpe2 simple_spread N=3"] = lambda: spread.parallel_env(N=3, max_cycles=500)
     rows = []
     for name, make in makers.items():
         def train() -> float:
@@ -266,6 +279,51 @@ def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
             return model.num_timesteps / elapsed
 
         rows.append({"env": name, "agent_steps_per_s": float(np.median([train() for _ in range(2)]))})
+    return rows
+
+
+# --- 5. batched peers: VMAS ------------------------------------------------------------------
+
+#: World counts B at which batched simulators are measured.
+BATCH_SIZES = (1, 64, 1024, 4096)
+
+
+def vmas_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> list[dict[str, Any]]:
+    """VMAS (torch, one thread, CPU) world-steps/s for simple_spread and navigation at N = 3 and
+    B worlds, random discrete actions, beside our single env (B = 1, N = 3, paper scenario),
+    medians over repeats."""
+    try:
+        import torch
+        import vmas
+    except ImportError:
+        MISSING["VMAS"] = "pip install -e '.[bench]' (vmas; torch first)"
+        return []
+    torch.set_num_threads(1)
+    sizes = sizes or (BATCH_SIZES[:2] if budget.steps < 1000 else BATCH_SIZES)
+    ours = _stepper(lambda: gt_tracking_env.parallel_env(max_cycles=10**9), budget.steps)
+    rows = [{"sim": "ours, single env (paper, N=3)", "worlds": 1,
+             "world_steps_per_s": float(np.median([ours() for _ in range(budget.repeats)]))}]
+    for scenario in ("simple_spread", "navigation"):
+        for b in sizes:
+            env = vmas.make_env(scenario=scenario, num_envs=b, device="cpu", continuous_actions=False,
+                                n_agents=3, seed=0, max_steps=None)
+            env.reset()
+            gen = torch.Generator().manual_seed(0)
+            actions = [torch.randint(0, space.n, (b,), generator=gen) for space in env.action_space]
+            env.step(actions)  # warm-up
+            start = time.perf_counter()
+            env.step(actions)
+            per_step = time.perf_counter() - start
+            steps = int(max(3, min(budget.steps, 0.5 / max(per_step, 1e-6))))
+
+            def run() -> float:
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    env.step(actions)
+                return b * steps / (time.perf_counter() - t0)
+
+            rows.append({"sim": f"VMAS {scenario} N=3", "worlds": b,
+                         "world_steps_per_s": float(np.median([run() for _ in range(budget.repeats)]))})
     return rows
 
 

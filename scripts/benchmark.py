@@ -18,7 +18,7 @@ from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-SECTIONS = ("env", "decisions", "episodes", "ppo")
+SECTIONS = ("env", "decisions", "episodes", "ppo", "vmas")
 
 
 def table(rows: list[dict], title: str) -> str:
@@ -69,12 +69,16 @@ def main(argv: list[str] | None = None) -> int:
         "decisions": ("Decision latency, game_state() to joint action", bm.decision_latency),
         "episodes": ("Closed-loop paper-scenario episode per policy", bm.episode_times),
         "ppo": ("PPO training throughput (ParallelEnvVec, 2 copies)", bm.ppo_throughput),
+        "vmas": ("Batched peer: VMAS world-steps/s (torch, one thread)", bm.vmas_throughput),
     }
     for key in sections:
         title, fn = steps[key]
         rows = fn(budget)
         results[key] = rows
         print(table(rows, title), flush=True)
+    results["missing_peers"] = dict(bm.MISSING)
+    for peer, how in bm.MISSING.items():
+        print(f"missing peer: {peer} is not installed, its rows are absent ({how})")
     if args.figure and results.get("decisions"):
         print(f"wrote {bm.latency_figure(results['decisions'], args.figure)}")
     if args.out:

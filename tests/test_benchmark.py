@@ -25,9 +25,18 @@ def test_benchmark_quick_smoke(tmp_path):
     assert [r["n_robots"] for r in data["decisions"]] == [2, 3, 4, 5, 6, 7, 8]
     assert {r["policy"] for r in data["episodes"]} >= {"nash", "stackelberg", "switching"}
     assert (tmp_path / "latency.png").stat().st_size > 0
+    for peer in data["missing_peers"]:  # a missing peer is said, not silently dropped
+        assert f"missing peer: {peer}" in res.stdout
 
 
 def test_benchmark_rejects_unknown_section():
     res = subprocess.run([sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--sections", "gpu"],
                          capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 2 and "gpu" in res.stderr
+
+
+def test_mpe2_is_found_under_its_current_or_previous_name():
+    pytest.importorskip("mpe2")
+    from experiments import benchmark as bm
+
+    assert bm.simple_spread().__name__ in ("mpe2.simple_spread_v4", "mpe2.simple_spread_v3")
