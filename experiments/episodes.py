@@ -85,12 +85,21 @@ class EpisodeResult:
     traces: dict[str, np.ndarray] = field(default_factory=dict)
 
 
+def half_size(frame: np.ndarray) -> np.ndarray:
+    """A frame at half its width and height (2 × 2 pixel means): a whole episode's GIF stays
+    a few MB."""
+    h, w = frame.shape[0] // 2 * 2, frame.shape[1] // 2 * 2
+    f = frame[:h, :w].astype(np.uint16)
+    return ((f[0::2, 0::2] + f[1::2, 0::2] + f[0::2, 1::2] + f[1::2, 1::2] + 2) // 4).astype(np.uint8)
+
+
 def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> EpisodeResult:
     """Run one closed-loop episode and measure it.
 
     Args:
         spec: what to run.
-        frame_every: if > 0, also keep an `rgb_array` frame every that many steps (for GIFs).
+        frame_every: if > 0, also keep an `rgb_array` frame every that many steps (for GIFs and
+            videos), at half size (640 × 360), with the policy's info in the panel.
         policy: an object with the policy protocol to use instead of loading `spec.policy`
             (which then only labels the results), e.g. a model being trained.
     """
@@ -105,7 +114,7 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
     positions, targets, slots, headings = [], [], [], []
     i_max, mean_cost, modes, messages, decision_time, no_pure = [], [], [], [], [], []
     lost, collisions = [], np.zeros(len(CONTACT_KINDS), dtype=np.int64)
-    frames = [env.render()] if frame_every else []
+    frames = [half_size(env.render())] if frame_every else []
     terminated = False
     while env.agents:
         actions = policy.act(obs, env)
@@ -128,7 +137,8 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
         headings.append(state.headings)
         terminated = all(terms.values())
         if frame_every and len(positions) % frame_every == 0:
-            frames.append(env.render())
+            env.set_overlay({"policy": policy.name, **info})
+            frames.append(half_size(env.render()))
     env.close()
 
     pos, tgt, slt = np.array(positions), np.array(targets), np.array(slots)

@@ -35,6 +35,7 @@ class EvaluationConfig:
     workers: int = 2
     figures: bool = True
     gif: bool = False
+    mp4: bool = False
     resume: bool = False
     overwrite: bool = False
     progress: bool = True
@@ -143,7 +144,7 @@ def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
     atomic_write(out / "summary.md", summary_markdown(summary, claims, header))
     atomic_write(out / "summary.json", summary_json(summary, claims, config))
 
-    if cfg.figures or cfg.gif:
+    if cfg.figures or cfg.gif or cfg.mp4:
         from . import figures
 
         policies = list(dict.fromkeys(r["policy"] for r in all_rows))
@@ -156,9 +157,13 @@ def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
                 figures.switching_mode(traces["switching"], params.dt, out / "switching_mode.png")
         if cfg.figures:
             figures.communication(summary, out / "communication.png")
-        if cfg.gif:
+        if cfg.gif or cfg.mp4:
             for name in cfg.policies:
                 spec = EpisodeSpec(name, CANONICAL, 0, 0.0, cfg.env)
                 frames = run_episode(spec, frame_every=max(1, cfg.env.max_cycles // 150)).traces["frames"]
-                figures.write_gif(frames, out / f"episode_{trace_file(out, name).stem}.gif")
+                stem = f"episode_{trace_file(out, name).stem}"
+                if cfg.gif:
+                    figures.write_gif(frames, out / f"{stem}.gif")
+                if cfg.mp4:
+                    figures.write_mp4(frames, out / f"{stem}.mp4")
     return {"summary": summary, "claims": claims}

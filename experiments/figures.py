@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import os
 from pathlib import Path
 
 import matplotlib
@@ -106,6 +107,29 @@ def write_gif(frames: np.ndarray, path: Path, fps: int = 20) -> Path:
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
     atomic_write(path, buf.getvalue())
     return path
+
+
+def write_mp4(frames: np.ndarray, path: Path, fps: int = 20) -> Path:
+    """An H.264 video from (F, H, W, 3) uint8 frames; needs the `video` extra (imageio with
+    imageio-ffmpeg, which brings its own ffmpeg)."""
+    try:
+        import imageio.v2 as imageio
+    except ImportError as err:  # pragma: no cover - depends on the install
+        raise ValueError("--mp4 needs the video extra: pip install -e '.[video]'") from err
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.mp4")
+    try:
+        imageio.mimwrite(tmp, list(frames), fps=fps, codec="libx264", macro_block_size=8)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 #: Learning-curve panels: (column of evaluations.csv, axis label).

@@ -168,7 +168,7 @@ def _subproc_worker(remote: Any, parent_remote: Any, env_fns: CloudpickleWrapper
                 remote.send(("ok", _serve(vec, cmd, data)))
             except Exception:
                 remote.send(("error", traceback.format_exc()))
-    except (EOFError, BrokenPipeError, KeyboardInterrupt):
+    except (EOFError, OSError, KeyboardInterrupt):  # the parent went away: nothing to answer
         pass
     finally:
         remote.close()

@@ -27,6 +27,7 @@ MAX_ROBOTS = 16
 MAX_OBS_OBSTACLES = 32
 RENDER_MODES = ("human", "rgb_array")
 INFO_FORMATS = ("nested", "flat")
+CAMERAS = ("auto", "arena", "follow")
 #: Smallest gap between formation slots, and between a slot and the target, beyond 2·Dr [m].
 SLOT_CLEARANCE = 1e-3
 
@@ -89,6 +90,8 @@ class EnvConfig:
         obs_obstacles: K, the nearest obstacles in each observation, 0 to `MAX_OBS_OBSTACLES`.
         info_format: "nested" (`cost_terms` and `collisions` as dicts) or "flat" (numbers only:
             `I1`..`I4`, `collisions_robot`, ...), which TorchRL and BenchMARL can carry.
+        camera: the rendered view: "auto" (the whole arena when it is small, else follow the
+            team), "arena" or "follow".
     """
 
     scenario: str = "paper"
@@ -102,6 +105,7 @@ class EnvConfig:
     substeps: int = 10
     obs_obstacles: int = 4
     info_format: str = "nested"
+    camera: str = "auto"
 
     def __post_init__(self) -> None:
         family = scenario_family(self.scenario) if isinstance(self.scenario, str) else None
@@ -116,6 +120,7 @@ class EnvConfig:
         if self.render_mode is not None:
             check_choice("render_mode", self.render_mode, (None, *RENDER_MODES))
         check_choice("info_format", self.info_format, INFO_FORMATS)
+        check_choice("camera", self.camera, CAMERAS)
         params = _as_params(self.params)
         params.check_robots(n)
         values = {

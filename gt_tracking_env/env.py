@@ -112,7 +112,15 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     regular N-gon of radius 0.78 m; a number: N-gon of that radius; or an (N, 2) array of
     offsets in the target's frame), `substeps` (physics substeps per dt, default 10),
     `obs_obstacles` (K, default 4), `info_format` ("nested" (default) or "flat": numbers
-    only, `I1`.. and `collisions_<kind>` keys, for TorchRL and BenchMARL).
+    only, `I1`.. and `collisions_<kind>` keys, for TorchRL and BenchMARL), `camera` ("auto":
+    the whole arena when it is small, else follow the team; "arena"; "follow").
+
+    ## Rendering
+    `render_mode="rgb_array"` frames (1280 × 720) show the arena (walls, scale bar, route,
+    obstacles, robots numbered in the evaluation figures' colours with trails and lines to
+    their slots, team centre, target, contact rings) and a panel: step, simulated time, each
+    robot's cost with I_MAX and Ith, contacts so far, and a controller's mode and leader passed
+    through `env.unwrapped.set_overlay(policy.info)`. `"human"` shows the same in a window.
     """
 
     metadata = {
@@ -135,17 +143,18 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         substeps: int = 10,
         obs_obstacles: int = 4,
         info_format: str = "nested",
+        camera: str = "auto",
     ) -> None:
         EzPickle.__init__(
             self, scenario=scenario, n_robots=n_robots, n_obstacles=n_obstacles,
             max_cycles=max_cycles, render_mode=render_mode, init_noise=init_noise,
             params=params, formation=formation, substeps=substeps, obs_obstacles=obs_obstacles,
-            info_format=info_format,
+            info_format=info_format, camera=camera,
         )
         config = EnvConfig(
             scenario=scenario, n_robots=n_robots, n_obstacles=n_obstacles, max_cycles=max_cycles,
             render_mode=render_mode, init_noise=init_noise, params=params, formation=formation,
-            substeps=substeps, obs_obstacles=obs_obstacles, info_format=info_format,
+            substeps=substeps, obs_obstacles=obs_obstacles, info_format=info_format, camera=camera,
         )
         self.config = config
         self.scenario_family = scenario_family(config.scenario)
@@ -160,6 +169,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self.substeps = config.substeps
         self.obs_obstacles = config.obs_obstacles
         self.info_format = config.info_format
+        self.camera = config.camera
 
         self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
         self.agents: list[str] = []
@@ -186,6 +196,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self._step_count = 0
         self._state: GameState | None = None
         self._episode: dict[str, Any] | None = None
+        self._overlay: dict[str, Any] = {}
+        self._last_step: tuple[list[float], np.ndarray] = ([], np.zeros((self.n_robots, len(CONTACT_KINDS)), np.int64))
 
     # --- copying -----------------------------------------------------------------------
 
@@ -251,7 +263,9 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         state = self._state
         observations = self._observations(state)
         # the same keys as step's (TorchRL builds its info spec from reset): costs of the start
-        _, infos = self._infos(state, np.zeros((self.n_robots, len(CONTACT_KINDS)), dtype=np.int64), False)
+        no_contacts = np.zeros((self.n_robots, len(CONTACT_KINDS)), dtype=np.int64)
+        costs, infos = self._infos(state, no_contacts, False)
+        self._last_step = (costs, no_contacts)
         if self.render_mode == "human":
             self.render()
         return observations, infos
@@ -279,6 +293,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         truncated = (not terminated) and self._step_count >= self.max_cycles
         observations = self._observations(state)
         costs, infos = self._infos(state, contacts, truncated)
+        self._last_step = (costs, contacts)  # for the rendered panel
         rewards = {a: -cost for a, cost in zip(self.possible_agents, costs)}
         terminations = dict.fromkeys(self.possible_agents, terminated)
         truncations = dict.fromkeys(self.possible_agents, truncated)
@@ -383,17 +398,33 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
             s = self.scenario
             self._renderer = Renderer(
                 s.waypoints, s.obstacles, s.arena, self.params.Dr, self.params.obstacle_radius,
-                self.render_mode, self.metadata["render_fps"],
+                self.render_mode, self.metadata["render_fps"], camera=self.camera,
             )
         state = self.game_state()
+        costs, contacts = self._last_step
         frame = Frame(
             positions=state.positions,
             headings=state.headings,
             target=state.target,
             slots=model.realised_slots(state),
             centre=model.team_centre(state.positions),
+            step=self._step_count,
+            time=self._step_count * self.params.dt,
+            costs=np.asarray(costs),
+            contacts=contacts.sum(axis=1) > 0,
+            threshold=self.params.Ith,
+            overlay=self._overlay,
         )
         return self._renderer.draw(frame)
+
+    def set_overlay(self, info: Mapping[str, Any] | None) -> None:
+        """What a controller wants shown in the rendered panel (its `info`: `mode`, `leader`,
+        `messages`, and optionally `policy`, its name); None clears it. The env never imports
+        a policy: the caller passes it, e.g. `env.unwrapped.set_overlay({"policy": p.name,
+        **p.info})` after `p.act(...)`. Ignored unless rendering."""
+        if info is not None and not isinstance(info, Mapping):
+            raise ValueError(f"overlay must be a mapping (a policy's info) or None, got {info!r}")
+        self._overlay = dict(info) if info is not None else {}
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -47,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=defaults.out)
     ap.add_argument("--no-figures", action="store_true")
     ap.add_argument("--gif", action="store_true", help="also write an animation of one episode per policy")
+    ap.add_argument("--mp4", action="store_true", help="also write a video of one episode per policy (video extra)")
     ap.add_argument("--resume", action="store_true",
                     help="add to the result set in --out: keep its rows, run only the episodes it lacks "
                          "(its env settings must be the same)")
@@ -72,6 +73,11 @@ def main(argv: list[str] | None = None) -> int:
         if not 0 <= args.init_noise <= 1:
             raise ValueError(f"--init-noise must be in [0, 1] m, got {args.init_noise}")
         check_writable_folder(args.out)
+        if args.mp4:
+            try:
+                import imageio_ffmpeg  # noqa: F401
+            except ImportError:
+                raise ValueError("--mp4 needs the video extra: pip install -e '.[video]'") from None
     except (ValueError, OSError) as err:
         ap.error(str(err))
     if args.seeds == ():
@@ -80,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = EvaluationConfig(
         out=args.out, policies=policies, env=env, seeds=seeds, init_noise=args.init_noise,
         canonical=not args.no_canonical, workers=args.workers, figures=not args.no_figures,
-        gif=args.gif, resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
+        gif=args.gif, mp4=args.mp4, resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
     )
     try:
         result = run_evaluation(cfg)

@@ -75,9 +75,11 @@ def test_stopped_killed_and_failing_workers_are_named_and_close_ends_all():
 
     from experiments.vector import WorkerError
 
-    venv = _sub(timeout=2.0)
+    venv = _sub()
     venv.seed(0)
     venv.reset()
+    venv.step(np.ones(6, dtype=int))  # workers warm (a cold start compiles the kernels)
+    venv.timeout = 2.0
     pids = [p.pid for p in venv.processes]
     os.kill(pids[1], signal.SIGSTOP)
     try:
