@@ -327,6 +327,35 @@ def vmas_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> lis
     return rows
 
 
+# --- 6. rendering -----------------------------------------------------------------------------
+
+
+def render_throughput(budget: Budget) -> list[dict[str, Any]]:
+    """`render()` frames/s in rgb_array mode at 1280 × 720 (the paper scenario, N = 3, and a
+    random one at N = 16, trails full), and env.step with rendering off for comparison."""
+    rows = []
+    for name, config in (("paper N=3", {}), ("random N=16", {"scenario": "random", "n_robots": 16})):
+        env = gt_tracking_env.parallel_env(render_mode="rgb_array", max_cycles=10**9, **config)
+        env.reset(seed=0)
+        for k in range(400):  # fill the trails
+            env.step({a: 1 for a in env.agents})
+            if k % 2 == 0:
+                env.render()
+        frames = max(20, budget.steps // 10)
+
+        def run() -> float:
+            start = time.perf_counter()
+            for _ in range(frames):
+                env.render()
+            return frames / (time.perf_counter() - start)
+
+        shape = env.render().shape
+        rows.append({"scene": name, "frame": f"{shape[1]}x{shape[0]}",
+                     "frames_per_s": float(np.median([run() for _ in range(budget.repeats)]))})
+        env.close()
+    return rows
+
+
 # --- figure ---------------------------------------------------------------------------------
 
 

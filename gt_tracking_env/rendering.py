@@ -37,6 +37,7 @@ OBSTACLE_COLOUR = (90, 90, 90)
 ROUTE_COLOUR = (235, 185, 185)
 WALL_COLOUR = (60, 60, 60)
 CONTACT_COLOUR = (230, 20, 20)
+THRESHOLD_COLOUR = (170, 0, 120)
 BACKGROUND = (255, 255, 255)
 PANEL_BACKGROUND = (246, 246, 246)
 TEXT = (30, 30, 30)
@@ -261,8 +262,8 @@ class Renderer:
         if threshold is not None:
             tx = bar_x + int(bar_w * min(threshold, top) / top)
             for yy in range(y0 - 2, y, 8):
-                pygame.draw.line(surf, CONTACT_COLOUR, (tx, yy), (tx, min(yy + 4, y)), 2)
-            surf.blit(self._text(f"Ith {threshold:.2f}", CONTACT_COLOUR, small=True), (tx + 3, y + 18))
+                pygame.draw.line(surf, THRESHOLD_COLOUR, (tx, yy), (tx, min(yy + 4, y)), 2)
+            surf.blit(self._text(f"Ith {threshold:.2f}", THRESHOLD_COLOUR, small=True), (tx + 3, y + 18))
 
     def _show(self, surf: pygame.Surface) -> None:
         if self.closed_by_user:

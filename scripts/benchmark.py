@@ -18,7 +18,7 @@ from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-SECTIONS = ("env", "decisions", "episodes", "ppo", "vmas")
+SECTIONS = ("env", "decisions", "episodes", "ppo", "vmas", "render")
 
 
 def table(rows: list[dict], title: str) -> str:
@@ -70,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         "episodes": ("Closed-loop paper-scenario episode per policy", bm.episode_times),
         "ppo": ("PPO training throughput (ParallelEnvVec, 2 copies)", bm.ppo_throughput),
         "vmas": ("Batched peer: VMAS world-steps/s (torch, one thread)", bm.vmas_throughput),
+        "render": ("Rendering, rgb_array frames/s", bm.render_throughput),
     }
     for key in sections:
         title, fn = steps[key]
