@@ -12,10 +12,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from gt_tracking_env.palette import PALETTE_HEX  # noqa: E402
+
 from .files import atomic_write  # noqa: E402
 from .summaries import PAPER_COMM_SHARE  # noqa: E402
 
-COLOURS = ["tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:cyan", "tab:brown", "tab:pink", "tab:olive"]
+COLOURS = PALETTE_HEX  # the rendered frames' robot colours
 SNAPSHOTS = 6  # formation snapshots per trajectory plot
 
 

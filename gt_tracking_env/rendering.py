@@ -26,11 +26,8 @@ import numpy as np
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402
 
-#: Robot colours, in robot order: matplotlib's tab10 as the evaluation figures use it.
-PALETTE = [
-    (31, 119, 180), (44, 160, 44), (148, 103, 189), (255, 127, 14), (23, 190, 207),
-    (140, 86, 75), (227, 119, 194), (188, 189, 34),
-]
+from .palette import PALETTE  # noqa: E402 - the evaluation figures' colours
+
 ROBOT_COLOURS = PALETTE
 TARGET_COLOUR = (214, 39, 40)
 OBSTACLE_COLOUR = (90, 90, 90)
