@@ -117,13 +117,13 @@ def nash_reference(costs: np.ndarray) -> tuple[list[Profile], Profile]:
     return pure, select_reference(costs, pure or fallback)
 
 
-def stackelberg_reference(costs: np.ndarray, leader: int) -> Profile:
+def stackelberg_reference(costs: np.ndarray, leader: int, ties: str = "leader") -> Profile:
     """The strong Stackelberg decision with `leader` L (Eqs. 21-22, [resolved]).
 
     For each leader action d_L, the followers' game (d_L fixed) gives its pure equilibria
     (minimal-regret fallback); of those, the ones minimising I_L are kept and Eq. 23 over the
     followers picks one. The leader takes the d_L whose response gives the smallest I_L
-    (ties → smallest d_L)."""
+    (ties → smallest d_L). `ties="eq23"`: Eq. 23 over all the followers' equilibria instead."""
     c = np.asarray(costs, dtype=float)
     tol = tolerance(c)
     followers = [i for i in range(c.shape[0]) if i != leader]
@@ -132,9 +132,13 @@ def stackelberg_reference(costs: np.ndarray, leader: int) -> Profile:
         rho = {d: regret_reference(c, d, followers) for d in all_profiles(c) if d[leader] == d_l}
         floor = min(rho.values())
         responses = [d for d in rho if rho[d] <= (0.0 if floor <= tol else floor) + tol]
-        leader_cost = min(c[(leader,) + d] for d in responses)
-        kept = [d for d in responses if c[(leader,) + d] <= leader_cost + tol]
-        choice = select_reference(c, kept, followers)
+        if ties == "leader":
+            leader_cost = min(c[(leader,) + d] for d in responses)
+            kept = [d for d in responses if c[(leader,) + d] <= leader_cost + tol]
+            choice = select_reference(c, kept, followers)
+        else:
+            choice = select_reference(c, responses, followers)
+            leader_cost = c[(leader,) + choice]
         if best is None or leader_cost < best[0] - tol:
             best = (leader_cost, choice)
     assert best is not None
@@ -300,7 +304,12 @@ def nash_decision(costs: np.ndarray) -> Profile:
     return nash_details(costs).profile
 
 
-def stackelberg_details(costs: np.ndarray, leader: int) -> Decision:
+#: How the followers choose among their equilibria for a leader action ([resolved] in SPEC:
+#: "leader", the strong Stackelberg reading; "eq23", the other reading of the paper).
+FOLLOWER_TIES = ("leader", "eq23")
+
+
+def stackelberg_details(costs: np.ndarray, leader: int, ties: str = "leader") -> Decision:
     """Strong Stackelberg decision with `leader` L (Eqs. 21-22, [resolved] in SPEC).
 
     For each leader action d_L the followers' game (d_L fixed) gives its pure equilibria
@@ -308,7 +317,13 @@ def stackelberg_details(costs: np.ndarray, leader: int) -> Decision:
     followers selects one. The leader takes the d_L whose response gives the smallest I_L
     (ties → smallest d_L). Hence I_L(Stackelberg) <= I_L(Nash) whenever a pure Nash
     equilibrium exists (Eq. 22).
+
+    `ties="eq23"` is the other reading: the followers select among all their equilibria by
+    Eq. 23 alone, whatever it costs the leader, who then picks the d_L whose response gives
+    the smallest I_L (Eq. 22 may then fail).
     """
+    if ties not in FOLLOWER_TIES:
+        raise ValueError(f"ties must be one of {list(FOLLOWER_TIES)}, got {ties!r}")
     c, tol = _checked(costs)
     n = c.shape[0]
     if isinstance(leader, bool) or not isinstance(leader, (int, np.integer)) or not 0 <= leader < n:
@@ -323,9 +338,13 @@ def stackelberg_details(costs: np.ndarray, leader: int) -> Decision:
         rho_l = np.ascontiguousarray(rho[index]).reshape(-1)
         mask, eps = _kernels.candidates(rho_l, tol)
         cost_l = np.ascontiguousarray(c[leader][index]).reshape(-1)
-        min_cost = np.where(mask, cost_l, np.inf).min()
-        keep = mask & (cost_l <= min_cost + tol)
-        flat = _select_among(c[(slice(None),) + index], np.flatnonzero(keep), tol, followers)
+        if ties == "leader":
+            min_cost = np.where(mask, cost_l, np.inf).min()
+            keep = mask & (cost_l <= min_cost + tol)
+            flat = _select_among(c[(slice(None),) + index], np.flatnonzero(keep), tol, followers)
+        else:
+            flat = _select_among(c[(slice(None),) + index], np.flatnonzero(mask), tol, followers)
+            min_cost = cost_l[flat]
         if best is None or min_cost < best[0] - tol:
             best = (float(min_cost), d_l, mask, eps, flat)
     assert best is not None
@@ -343,9 +362,9 @@ def stackelberg_details(costs: np.ndarray, leader: int) -> Decision:
     )
 
 
-def stackelberg_decision(costs: np.ndarray, leader: int) -> Profile:
+def stackelberg_decision(costs: np.ndarray, leader: int, ties: str = "leader") -> Profile:
     """The strong Stackelberg decision with `leader` (see `stackelberg_details`)."""
-    return stackelberg_details(costs, leader).profile
+    return stackelberg_details(costs, leader, ties).profile
 
 
 def leader_of(nash: Decision) -> int:
@@ -353,21 +372,24 @@ def leader_of(nash: Decision) -> int:
     return int(np.argmax(nash.costs))
 
 
-def switching_details(costs: np.ndarray, threshold: float) -> Decision:
+def switching_details(costs: np.ndarray, threshold: float, leader: int | None = None,
+                      ties: str = "leader") -> Decision:
     """Sec. 3.3: the Nash decision S_N unless I_MAX = max_i I_i(S_N) >= `threshold`, in
-    which case the Stackelberg decision with leader argmax_i I_i(S_N)."""
+    which case the Stackelberg decision with leader argmax_i I_i(S_N) — or `leader`, when the
+    caller picks it by another reading (e.g. the robot with the largest realised cost)."""
     if not is_real(threshold) or math.isnan(threshold):
         raise ValueError(f"threshold must be a real number (±inf allowed), got {threshold!r}")
     nash = nash_details(costs)
     assert nash.i_max is not None
     if nash.i_max < threshold:
         return nash
-    return replace(stackelberg_details(costs, leader_of(nash)), i_max=nash.i_max)
+    chosen = leader_of(nash) if leader is None else leader
+    return replace(stackelberg_details(costs, chosen, ties), i_max=nash.i_max)
 
 
-def always_stackelberg_details(costs: np.ndarray) -> Decision:
+def always_stackelberg_details(costs: np.ndarray, leader: int | None = None, ties: str = "leader") -> Decision:
     """Stackelberg at every step, with the switching rule's leader (argmax_i I_i(S_N))."""
-    return switching_details(costs, -np.inf)
+    return switching_details(costs, -np.inf, leader, ties)
 
 
 def team_optimum_details(costs: np.ndarray) -> Decision:

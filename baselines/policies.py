@@ -15,7 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from gt_tracking_env.model import cost_tensor
+from gt_tracking_env.model import cost_tensor, realised_costs
 from gt_tracking_env.validation import check_real
 
 from . import equilibria
@@ -98,32 +98,62 @@ class NashPolicy(GamePolicy):
         return equilibria.nash_details(costs)
 
 
-class StackelbergPolicy(GamePolicy):
+#: Readings of the leader rule: "predicted" (SPEC: argmax_i I_i(S_N), the costs the game
+#: predicts at the Nash decision) or "realised" (the robot with the largest cost now).
+LEADER_FROM = ("predicted", "realised")
+
+
+class _StackelbergReadings:
+    """The paper's gaps in the Stackelberg step as settings (SPEC's readings are the defaults):
+    `leader_from` ("predicted" | "realised") and `follower_ties` ("leader" | "eq23", see
+    `equilibria.stackelberg_details`)."""
+
+    def _readings(self, leader_from: str, follower_ties: str) -> None:
+        if leader_from not in LEADER_FROM:
+            raise ValueError(f"leader_from must be one of {list(LEADER_FROM)}, got {leader_from!r}")
+        if follower_ties not in equilibria.FOLLOWER_TIES:
+            raise ValueError(f"follower_ties must be one of {list(equilibria.FOLLOWER_TIES)}, got {follower_ties!r}")
+        self.leader_from, self.follower_ties = leader_from, follower_ties
+
+    def _leader(self, env: Any) -> int | None:
+        if self.leader_from == "predicted":
+            return None  # the switching rule's own: argmax_i I_i(S_N)
+        return int(np.argmax(realised_costs(env.game_state())))
+
+
+class StackelbergPolicy(_StackelbergReadings, GamePolicy):
     """Strong Stackelberg equilibrium every step; the leader is argmax_i I_i(S_N)."""
 
     name = "stackelberg"
 
+    def __init__(self, leader_from: str = "predicted", follower_ties: str = "leader") -> None:
+        self._readings(leader_from, follower_ties)
+        super().__init__()
+
     def decide(self, costs: np.ndarray, env: Any) -> Decision:
-        return equilibria.always_stackelberg_details(costs)
+        return equilibria.always_stackelberg_details(costs, self._leader(env), self.follower_ties)
 
 
-class SwitchingPolicy(GamePolicy):
+class SwitchingPolicy(_StackelbergReadings, GamePolicy):
     """The paper's method (Sec. 3.3): Nash, or Stackelberg when I_MAX >= threshold.
 
     Args:
         threshold: Ith; None (the default) reads the env's `params.Ith` at every step
             (Table 1: 7.96), so `parallel_env(params={"Ith": ...})` sets it.
+        leader_from, follower_ties: readings of the Stackelberg step (see `StackelbergPolicy`).
     """
 
     name = "switching"
 
-    def __init__(self, threshold: float | None = None) -> None:
+    def __init__(self, threshold: float | None = None, leader_from: str = "predicted",
+                 follower_ties: str = "leader") -> None:
         self.threshold = None if threshold is None else check_real("threshold", threshold)
+        self._readings(leader_from, follower_ties)
         super().__init__()
 
     def decide(self, costs: np.ndarray, env: Any) -> Decision:
         threshold = env.params.Ith if self.threshold is None else self.threshold
-        return equilibria.switching_details(costs, threshold)
+        return equilibria.switching_details(costs, threshold, self._leader(env), self.follower_ties)
 
 
 class TeamOptimumPolicy(GamePolicy):
@@ -203,13 +233,38 @@ LEARNED = {"ppo": LearnedPolicy, "rllib": RLlibPolicy}
 
 
 def make_policy(name: str) -> Policy:
-    """A baseline policy by name (one of `POLICIES`), "ppo:<path>" for a saved
+    """A baseline policy by name (one of `POLICIES`, with settings as "name(key=value,...)",
+    e.g. "switching(leader_from=realised,threshold=8.4)"), "ppo:<path>" for a saved
     Stable-Baselines3 PPO model (`LearnedPolicy`, needs the `train` extra) or
     "rllib:<checkpoint>" for a checkpoint of scripts/train_rllib.py (`RLlibPolicy`, needs ray)."""
     kind, sep, path = name.partition(":")
     if sep and kind in LEARNED:
         return LEARNED[kind].load(path)
-    if name not in POLICIES:
+    base, settings = _parse_settings(name)
+    if base not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path> or rllib:<checkpoint>")
-    return POLICIES[name]()
+    try:
+        policy = POLICIES[base](**settings)
+    except TypeError as err:
+        raise ValueError(f"policy {name!r}: {err}") from None
+    if settings:
+        policy.name = name  # rows, traces and panels name the variant
+    return policy
+
+
+def _parse_settings(name: str) -> tuple[str, dict[str, Any]]:
+    """'switching(leader_from=realised,threshold=8.4)' → ('switching', {...}); numbers become floats."""
+    if not name.endswith(")") or "(" not in name:
+        return name, {}
+    base, _, body = name[:-1].partition("(")
+    settings: dict[str, Any] = {}
+    for item in filter(None, (x.strip() for x in body.split(","))):
+        key, eq, value = item.partition("=")
+        if not eq or not key.isidentifier():
+            raise ValueError(f"policy {name!r}: expected key=value settings, got {item!r}")
+        try:
+            settings[key] = float(value)
+        except ValueError:
+            settings[key] = value
+    return base, settings
 

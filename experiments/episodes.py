@@ -161,6 +161,8 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
         "formation_error_final": float(ferr[-1]),
         "reversal_steps": int(reversed_.sum()),
         "final_order_ok": bool(not reversed_[-1]),
+        "angular_reversal_steps": int(metrics.sustained(
+            metrics.angular_order_differs(pos, slt, tgt), metrics.ANGULAR_REVERSAL_MIN_STEPS).sum()),
         **{f"collisions_{k}": int(collisions[j]) for j, k in enumerate(CONTACT_KINDS)},
         "min_clearance": float(metrics.min_clearances(pos, tgt, env.scenario.obstacles, p.Dr, p.obstacle_radius).min()),
         "lost_steps": int(np.sum(lost)),

@@ -61,16 +61,28 @@ def trajectories(traces: dict[str, dict[str, np.ndarray]], path: Path, obstacle_
     return _save(fig, path)
 
 
+#: Policies drawn in the game-theoretic panel of `max_cost` (the paper's Fig. 5 compares them).
+GAME_POLICIES = ("nash", "stackelberg", "switching", "team_optimum")
+
+
 def max_cost(traces: dict[str, dict[str, np.ndarray]], threshold: float, dt: float, path: Path) -> Path:
-    """The team's maximum realised cost I_MAX over time, every policy, Ith drawn (Fig. 5)."""
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for name, t in traces.items():
-        ax.plot(np.arange(1, len(t["i_max"]) + 1) * dt, t["i_max"], lw=0.8, label=name)
-    ax.axhline(threshold, color="k", ls="--", lw=1, label=f"Ith = {threshold}")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("I_MAX (realised)")
-    ax.set_title("Maximum cost in the team, canonical episode")
-    ax.legend(fontsize=8)
+    """The team's maximum realised cost I_MAX over time, Ith drawn (Fig. 5): the game-theoretic
+    policies in their own panel on their own scale (random and straight driving would squash
+    them to a flat line), every other policy in a second panel."""
+    groups = [("game-theoretic controllers (the paper's Fig. 5)", [n for n in traces if n in GAME_POLICIES]),
+              ("other policies", [n for n in traces if n not in GAME_POLICIES])]
+    groups = [g for g in groups if g[1]]
+    fig, axes = plt.subplots(len(groups), 1, figsize=(9, 3.6 * len(groups)), squeeze=False)
+    for ax, (title, names) in zip(axes[:, 0], groups):
+        for name in names:
+            t = traces[name]
+            ax.plot(np.arange(1, len(t["i_max"]) + 1) * dt, t["i_max"], lw=0.8, label=name)
+        ax.axhline(threshold, color="k", ls="--", lw=1, label=f"Ith = {threshold}")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("I_MAX (realised)")
+        ax.set_title(f"Maximum cost in the team, canonical episode: {title}")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
     return _save(fig, path)
 
 

@@ -65,6 +65,7 @@ METRICS: tuple[Metric, ...] = (
     Metric("formation_error_final", float, "final formation err [m]", "{:.3f}", training=True),
     Metric("reversal_steps", int, "reversal steps", "{:.0f}", training=True),
     Metric("final_order_ok", bool, "final order ok", "{:.2f}"),
+    Metric("angular_reversal_steps", int, "angular reversal steps", "{:.0f}", training=True),
     *(Metric(f"collisions_{k}", int) for k in CONTACT_KINDS),
     Metric("collisions_total", float, "collisions", "{:.1f}", training=True, derive=collisions_total),
     Metric("min_clearance", float, "min clearance [m]", "{:.3f}", training=True),
@@ -116,6 +117,38 @@ def order_reversed(positions: np.ndarray, slots: np.ndarray, tol: float = 1e-9) 
         cost = np.linalg.norm(p[:, None, :] - s[None, :, :], axis=-1)
         rows, cols = linear_sum_assignment(cost)
         out[t] = cost[rows, cols].sum() < np.trace(cost) - tol
+    return out
+
+
+#: Steps in a row the robots' angular order must differ from their slots' to count (1 s).
+ANGULAR_REVERSAL_MIN_STEPS = 10
+
+
+def angular_order_differs(positions: np.ndarray, slots: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Per step, whether the robots' cyclic order about the target differs from their slots'
+    cyclic order (a rotation of the same sequence counts as the same order), (T,) bool:
+    (T, N, 2), (T, N, 2), (T, 2) → (T,). With N <= 2 every cyclic order is the same."""
+    robot_angles = np.arctan2(positions[..., 1] - target[:, None, 1], positions[..., 0] - target[:, None, 0])
+    slot_angles = np.arctan2(slots[..., 1] - target[:, None, 1], slots[..., 0] - target[:, None, 0])
+    robots, slots_order = np.argsort(robot_angles, axis=1), np.argsort(slot_angles, axis=1)
+    out = np.zeros(len(positions), dtype=bool)
+    for t, (r, s) in enumerate(zip(robots, slots_order)):
+        start = int(np.flatnonzero(r == s[0])[0])
+        out[t] = not np.array_equal(np.roll(r, -start), s)
+    return out
+
+
+def sustained(mask: np.ndarray, min_steps: int) -> np.ndarray:
+    """The steps of `mask` that belong to a run of at least `min_steps` True steps in a row."""
+    out = np.zeros_like(mask, dtype=bool)
+    start = None
+    for t, value in enumerate(np.append(mask, False)):
+        if value and start is None:
+            start = t
+        elif not value and start is not None:
+            if t - start >= min_steps:
+                out[start:t] = True
+            start = None
     return out
 
 

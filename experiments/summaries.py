@@ -41,7 +41,8 @@ def paper_claims(summary: dict[str, dict[str, dict[str, float]]]) -> list[tuple[
         for key, label in (
             ("i_max_mean", "mean team maximum cost I_MAX"),
             ("formation_error_mean", "mean formation error [m]"),
-            ("reversal_steps", "steps with reversed order"),
+            ("reversal_steps", "steps with reversed order (slot assignment)"),
+            ("angular_reversal_steps", "steps with reversed order (angular, >= 1 s)"),
         ):
             sw, na = summary["switching"][key]["mean"], summary["nash"][key]["mean"]
             verdict = _compare(sw, na)

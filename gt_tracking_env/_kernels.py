@@ -43,11 +43,13 @@ def centre(points: np.ndarray) -> tuple[float, float]:  # pragma: no cover - com
 
 
 @njit(cache=True, nogil=True)
-def nearest_static(x: float, y: float, target: np.ndarray, obstacles: np.ndarray) -> float:  # pragma: no cover
-    """Distance from (x, y) to the nearest of the target and the obstacles (Eq. 15) [m]."""
-    nearest = distance(x, y, target[0], target[1])
+def nearest_static(x: float, y: float, target: np.ndarray, obstacles: np.ndarray,
+                   gaps: np.ndarray) -> float:  # pragma: no cover
+    """Distance from (x, y) to the nearest of the target and the obstacles (Eq. 15) [m], each
+    less its gap (`gaps` = (robot-robot, robot-target, robot-obstacle); zeros: centre distances)."""
+    nearest = distance(x, y, target[0], target[1]) - gaps[1]
     for o in range(obstacles.shape[0]):
-        nearest = min(nearest, distance(x, y, obstacles[o, 0], obstacles[o, 1]))
+        nearest = min(nearest, distance(x, y, obstacles[o, 0], obstacles[o, 1]) - gaps[2])
     return nearest
 
 
@@ -80,7 +82,7 @@ def predict_positions(
 @njit(cache=True, nogil=True)
 def cost_terms(
     robots: np.ndarray, target: np.ndarray, obstacles: np.ndarray, slots: np.ndarray, iref3: np.ndarray,
-    terms: np.ndarray,
+    gaps: np.ndarray, terms: np.ndarray,
 ) -> None:  # pragma: no cover - compiled; tested against model.cost_elements
     """`model.cost_elements` for K configurations: robots (K, N, 2) → terms (K, N, 4), in place."""
     k, n = robots.shape[0], robots.shape[1]
@@ -89,10 +91,10 @@ def cost_terms(
         centre_to_target = distance(cx, cy, target[0], target[1])
         for i in range(n):
             x, y = robots[c, i, 0], robots[c, i, 1]
-            nearest = nearest_static(x, y, target, obstacles)
+            nearest = nearest_static(x, y, target, obstacles, gaps)
             for j in range(n):
                 if j != i:
-                    nearest = min(nearest, distance(x, y, robots[c, j, 0], robots[c, j, 1]))
+                    nearest = min(nearest, distance(x, y, robots[c, j, 0], robots[c, j, 1]) - gaps[0])
             terms[c, i, 0] = 1.0 / max(EPS_DISTANCE, nearest)
             terms[c, i, 1] = distance(x, y, cx, cy)
             terms[c, i, 2] = abs(centre_to_target - iref3[i])
@@ -102,12 +104,13 @@ def cost_terms(
 @njit(cache=True, nogil=True)
 def joint_costs(
     q: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
-    iref3: np.ndarray, weights: np.ndarray,
+    iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
 ) -> np.ndarray:  # pragma: no cover - compiled; tested against model.cost_tensor_reference
     """I_i(d) for every joint action d in C order, shape (N, A^N): `model.cost_tensor_reference`.
 
     Args: q (N, A, 2) predicted positions (Eq. 11); obstacles (M, 2); g_hat (2,) the
-    predicted target; slots (N, 2); iref3 (N,); weights (N, 4).
+    predicted target; slots (N, 2); iref3 (N,); weights (N, 4); gaps (3,) subtracted from
+    robot-robot, robot-target and robot-obstacle distances in Eq. 15 (zeros: centre distances).
 
     How it is fast (17 µs for 729 joint actions × 6 robots; a structure-of-arrays variant was
     slower): everything that depends on one robot's action alone is tabulated once over
@@ -126,12 +129,12 @@ def joint_costs(
             x, y = q[i, di, 0], q[i, di, 1]
             r = i * a + di
             qx[r], qy[r] = x, y
-            inv_static[r] = 1.0 / max(EPS_DISTANCE, nearest_static(x, y, g_hat, obstacles))
+            inv_static[r] = 1.0 / max(EPS_DISTANCE, nearest_static(x, y, g_hat, obstacles, gaps))
             slot_distance[r] = distance(x, y, slots[i, 0], slots[i, 1])
     inv_pair = np.empty((na, na))
     for r in range(na):
         for s in range(na):
-            inv_pair[r, s] = 1.0 / max(EPS_DISTANCE, distance(qx[r], qy[r], qx[s], qy[s]))
+            inv_pair[r, s] = 1.0 / max(EPS_DISTANCE, distance(qx[r], qy[r], qx[s], qy[s]) - gaps[0])
     out = np.empty((n, a ** n))
     last = n - 1
     d = np.zeros(n, dtype=np.int64)  # actions of robots 0..N-2 (odometer, C order)

@@ -232,7 +232,8 @@ def predict_positions(state: GameState, estimates: Estimates | None = None) -> n
 
 
 def cost_elements(
-    robots: np.ndarray, target: np.ndarray, obstacles: np.ndarray, slots: np.ndarray, iref3: np.ndarray
+    robots: np.ndarray, target: np.ndarray, obstacles: np.ndarray, slots: np.ndarray, iref3: np.ndarray,
+    gaps: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> np.ndarray:
     """Eqs. 15-18: the four cost elements of every robot for one team configuration, (N, 4).
 
@@ -242,6 +243,8 @@ def cost_elements(
         obstacles: obstacle centres, shape (M, 2) (M may be 0).
         slots: desired formation slots p'_i, shape (N, 2).
         iref3: Iref3_i, shape (N,).
+        gaps: subtracted from the robot-robot, robot-target and robot-obstacle distances in
+            I1 (`i1_gaps`: zeros for SPEC's centre distances, the radii for surface gaps).
 
     Returns (I1, I2, I3, I4) per robot, with c the team centre (Eq. 12):
     I1 = 1 / max(ε, min distance to another robot, an obstacle or the target) (Eq. 15),
@@ -250,9 +253,10 @@ def cost_elements(
     q = np.asarray(robots, dtype=float)
     n = q.shape[0]
     c = team_centre(q)
-    to_robots = _norm(q[:, None, :] - q[None, :, :]) + np.where(np.eye(n, dtype=bool), np.inf, 0.0)
+    to_robots = _norm(q[:, None, :] - q[None, :, :]) - gaps[0] + np.where(np.eye(n, dtype=bool), np.inf, 0.0)
     statics = np.vstack([np.reshape(target, (1, 2)), np.reshape(obstacles, (-1, 2))])
-    to_statics = _norm(q[:, None, :] - statics[None, :, :])
+    static_gaps = np.array([gaps[1]] + [gaps[2]] * (len(statics) - 1))
+    to_statics = _norm(q[:, None, :] - statics[None, :, :]) - static_gaps
     nearest = np.minimum(to_robots.min(axis=1), to_statics.min(axis=1))
     return np.stack([
         1.0 / np.maximum(EPS_DISTANCE, nearest),  # I1, Eq. 15
@@ -260,6 +264,19 @@ def cost_elements(
         np.abs(_norm(c - target) - iref3),  # I3, Eq. 17
         _norm(q - slots),  # I4, Eq. 18
     ], axis=1)
+
+
+def i1_gaps(params: Params) -> np.ndarray:
+    """What I1 (Eq. 15) subtracts from the robot-robot, robot-target and robot-obstacle
+    distances: zeros for SPEC's centre distances ([resolved]), the sums of the radii (2·Dr,
+    2·Dr, Dr + obstacle radius) for the other reading, surface gaps (`Params.I1_distance`)."""
+    if params.I1_distance == "surface":
+        return np.array([2 * params.Dr, 2 * params.Dr, params.Dr + params.obstacle_radius])
+    return _CENTRE_GAPS
+
+
+_CENTRE_GAPS = np.zeros(3)
+_CENTRE_GAPS.flags.writeable = False
 
 
 def weighted_cost(terms: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -277,11 +294,11 @@ def cost_tensor_reference(state: GameState) -> np.ndarray:
     n = state.n_robots
     est = state.estimates
     q = predicted_positions_reference(state)
-    weights = state.params.weights(n)
+    weights, gaps = state.params.weights(n), tuple(i1_gaps(state.params))
     out = np.empty((n,) + (N_ACTIONS,) * n)
     for d in itertools.product(range(N_ACTIONS), repeat=n):
         team = q[np.arange(n), list(d)]
-        terms = cost_elements(team, est.predicted_target, state.obstacles, est.slots, state.iref3)
+        terms = cost_elements(team, est.predicted_target, state.obstacles, est.slots, state.iref3, gaps)
         out[(slice(None),) + d] = weighted_cost(terms, weights)
     return out
 
@@ -292,6 +309,7 @@ def cost_terms(
     obstacles: np.ndarray,
     slots: np.ndarray,
     iref3: np.ndarray,
+    gaps: np.ndarray = _CENTRE_GAPS,
 ) -> np.ndarray:
     """`cost_elements` for a batch of K team configurations, compiled: robots (K, N, 2) →
     (K, N, 4) holding (I1, I2, I3, I4) per configuration and robot."""
@@ -299,7 +317,7 @@ def cost_terms(
     obstacles = np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 2)
     terms = np.empty(robots.shape[:2] + (4,))
     _kernels.cost_terms(robots, np.asarray(target, dtype=float), obstacles, np.asarray(slots, dtype=float),
-                        np.asarray(iref3, dtype=float), terms)
+                        np.asarray(iref3, dtype=float), np.asarray(gaps, dtype=float), terms)
     return terms
 
 
@@ -313,7 +331,7 @@ def cost_tensor(state: GameState) -> np.ndarray:
     est = state.estimates
     q = predict_positions(state, est)
     costs = _kernels.joint_costs(q, state.obstacles, est.predicted_target, est.slots, state.iref3,
-                                 state.params.weights(n))
+                                 state.params.weights(n), i1_gaps(state.params))
     return costs.reshape((n,) + (N_ACTIONS,) * n)
 
 
@@ -325,7 +343,8 @@ def realised_slots(state: GameState) -> np.ndarray:
 def realised_cost_terms(state: GameState) -> np.ndarray:
     """[resolved] The four cost elements on the real positions (the reward's basis), (N, 4)."""
     terms = cost_terms(
-        state.positions[None], state.target, state.obstacles, realised_slots(state), state.iref3
+        state.positions[None], state.target, state.obstacles, realised_slots(state), state.iref3,
+        i1_gaps(state.params),
     )
     return terms[0]
 

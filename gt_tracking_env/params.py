@@ -19,6 +19,8 @@ Weight = Union[float, tuple[float, ...]]
 
 #: Default `Iref3` spacing for robots other than robot 0 ([resolved] in SPEC for N != 3).
 IREF3_OTHERS = 0.04
+#: Readings of Eq. 15's distances: SPEC's centre distances, or the gaps between surfaces.
+I1_DISTANCES = ("centre", "surface")
 
 
 def _as_weight(name: str, value: object) -> Weight:
@@ -66,6 +68,8 @@ class Params:
         Iref3: Desired team-centre-to-target distance per robot [m] (Eq. 17); `None` means
             the paper's (0, 0.04, 0.04) generalised to `[0] + [0.04] * (N - 1)`.
         obstacle_radius: Radius of the static obstacles [m] (> 0); [resolved] 0.10 m.
+        I1_distance: what Eq. 15's distances measure: "centre" ([resolved], SPEC: centre to
+            centre) or "surface" (the other reading: the gap between the discs' surfaces).
     """
 
     vg: float = 0.017
@@ -83,6 +87,7 @@ class Params:
     Ith: float = 7.96
     Iref3: tuple[float, ...] | None = None
     obstacle_radius: float = 0.10
+    I1_distance: str = "centre"
 
     def __post_init__(self) -> None:
         positive = {"vg", "vmax", "Dr", "km", "dt", "obstacle_radius"}
@@ -95,6 +100,10 @@ class Params:
             if name == "Iref3":
                 if value is not None:
                     object.__setattr__(self, name, _as_iref3(value))
+                continue
+            if name == "I1_distance":
+                if value not in I1_DISTANCES:
+                    raise ValueError(f"Params.I1_distance must be one of {list(I1_DISTANCES)}, got {value!r}")
                 continue
             value = check_real(
                 f"Params.{name}", value,

@@ -29,6 +29,7 @@ def test_vectorised_equals_brute_force(n, integer):
             assert eq.regrets(c)[d] == pytest.approx(eq.regret_reference(c, d), abs=1e-12)
         for leader in range(n):
             assert eq.stackelberg_decision(c, leader) == eq.stackelberg_reference(c, leader)
+            assert eq.stackelberg_decision(c, leader, "eq23") == eq.stackelberg_reference(c, leader, "eq23")
         assert eq.team_optimum_details(c).profile == eq.team_optimum_reference(c)
         for threshold in (-np.inf, 0.0, 1.0, np.inf):
             fast = eq.switching_details(c, threshold)

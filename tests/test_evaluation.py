@@ -288,3 +288,16 @@ def test_workers_do_not_outlive_a_killed_evaluation(tmp_path, signal_name):
         for k in kids:
             if _running(k):
                 os.kill(k, signal.SIGKILL)
+
+
+def test_angular_order_reversal_by_hand():
+    target = np.zeros((4, 2))
+    slots = np.array([[[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]]] * 4)
+    pos = np.array([
+        [[0.9, 0.0], [0.0, 0.9], [-0.9, 0.1]],  # own slots
+        [[0.0, 0.9], [-0.9, 0.0], [0.9, 0.0]],  # rotated by one place: the same cyclic order
+        [[0.0, 0.9], [0.9, 0.0], [-0.9, 0.0]],  # robots 0 and 1 swapped: order reversed
+        [[0.0, 0.9], [0.9, 0.0], [-0.9, 0.0]],
+    ])
+    assert ev.angular_order_differs(pos, slots, target).tolist() == [False, False, True, True]
+    assert ev.sustained(np.array([1, 1, 0, 1, 1, 1, 0], bool), 3).tolist() == [0, 0, 0, 1, 1, 1, 0]

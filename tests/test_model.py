@@ -164,3 +164,19 @@ def test_game_state_is_read_only():
         s.positions[0, 0] = 1.0
     with pytest.raises(AttributeError):
         s.target_heading = 1.0
+
+
+@pytest.mark.parametrize("n,seed", [(2, 1), (3, 2), (4, 3)])
+def test_surface_gap_reading_of_i1_matches_its_definition(n, seed):
+    surface = Params(I1_distance="surface")
+    s = make_state(n=n, seed=seed, params=surface)
+    np.testing.assert_allclose(model.cost_tensor(s), model.cost_tensor_reference(s), rtol=1e-12, atol=1e-12)
+    centre = make_state(n=n, seed=seed)
+    assert not np.allclose(model.cost_tensor(s), model.cost_tensor(centre))
+    # I1 by hand: two robots 0.5 m apart, nothing else near
+    robots = np.array([[0.0, 0.0], [0.5, 0.0]])
+    terms = model.cost_elements(robots, np.array([0.0, 9.0]), np.zeros((0, 2)), robots, np.zeros(2),
+                                tuple(model.i1_gaps(surface)))
+    assert terms[0, 0] == pytest.approx(1 / (0.5 - 2 * 0.09))
+    with pytest.raises(ValueError, match="I1_distance"):
+        Params(I1_distance="edge")

@@ -126,3 +126,27 @@ def test_switching_threshold_defaults_to_the_env_params():
     explicit = SwitchingPolicy(threshold=-1e9)
     explicit.act(obs, env)
     assert explicit.info["mode"] == "stackelberg"  # an explicit threshold wins
+
+
+def test_policy_settings_by_name_and_the_paper_readings():
+    p = make_policy("switching(leader_from=realised,follower_ties=eq23,threshold=-1e9)")
+    assert (p.name, p.leader_from, p.follower_ties, p.threshold) == (
+        "switching(leader_from=realised,follower_ties=eq23,threshold=-1e9)", "realised", "eq23", -1e9)
+    for bad, match in (("switching(colour=red)", "colour"), ("switching(leader_from=robot)", "leader_from"),
+                       ("stackelberg(follower_ties=mine)", "follower_ties"), ("switching(x)", "key=value")):
+        with pytest.raises(ValueError, match=match):
+            make_policy(bad)
+    env = gt_tracking_env.parallel_env(init_noise=0.03)
+    obs, _ = env.reset(seed=2)
+    for _ in range(40):
+        obs, *_ = env.step(NashPolicy().act(obs, env))
+    from gt_tracking_env.model import realised_costs
+
+    realised = StackelbergPolicy(leader_from="realised")
+    realised.act(obs, env)
+    assert realised.info["leader"] == int(np.argmax(realised_costs(env.game_state())))
+    c = cost_tensor(env.game_state())
+    tie = StackelbergPolicy(follower_ties="eq23")
+    tie.act(obs, env)
+    leader = eq.leader_of(eq.nash_details(c))
+    assert tie.info["profile"] == eq.stackelberg_decision(c, leader, "eq23")
