@@ -1,6 +1,7 @@
 """Evaluation: metrics on hand-made trajectories, a short end-to-end run, workers and resume."""
 
 import csv
+import math
 import json
 import subprocess
 import sys
@@ -301,3 +302,30 @@ def test_angular_order_reversal_by_hand():
     ])
     assert ev.angular_order_differs(pos, slots, target).tolist() == [False, False, True, True]
     assert ev.sustained(np.array([1, 1, 0, 1, 1, 1, 0], bool), 3).tolist() == [0, 0, 0, 1, 1, 1, 0]
+
+
+@pytest.mark.slow
+def test_reproduction_studies_run_and_measure(tmp_path):
+    from experiments import reproduction as rp
+    from gt_tracking_env import EnvConfig
+
+    env = EnvConfig(max_cycles=120)
+    rows, summary = rp.sweep((-1e9, 8.0, 1e9), (0, 1), 0.05, env, workers=1)
+    by = {(e["policy"], e["Ith"]): e for e in summary}
+    assert by[("switching", -1e9)]["comm_ratio"] == 1.0 and by[("switching", 1e9)]["comm_ratio"] == 0.0
+    assert by[("switching", 1e9)]["comm_strict"] == pytest.approx(3 / 4)  # costs exchanged every step
+    assert by[("switching", 1e9)]["i_max_mean"] == by[("nash", math.inf)]["i_max_mean"]  # never switches: Nash
+    crossing = rp.threshold_for_share(summary, "comm_ratio", 0.5)
+    assert crossing is not None and -1e9 < crossing < 1e9
+    t = rp.separability(0, 0.0, env)
+    assert len(t["dominant"]) == 120 and t["dominant"].max() <= 3 and (t["trajectory_gap"] >= 0).all()
+    table = rp.readings_table(rp.readings((0,), 0.05, env, workers=1))
+    assert [e["reading"] for e in table] == ["spec", "leader_realised", "ties_eq23", "i1_surface"]
+
+
+def test_dominant_actions_by_hand():
+    from experiments.reproduction import dominant_robots
+
+    # player 0: action 0 always best (dominant); player 1: best reply depends on player 0
+    c = np.stack([np.array([[0.0, 0.0], [1.0, 1.0]]), np.array([[0.0, 1.0], [1.0, 0.0]])])
+    assert dominant_robots(c) == 1
