@@ -127,8 +127,9 @@ def _plot_separability(t, dt, path):
     time = np.arange(1, len(t["dominant"]) + 1) * dt
     window = 50
 
-    def smooth(x):
-        return np.convolve(np.asarray(x, float), np.ones(window) / window, mode="same")
+    def smooth(x):  # running mean, normalised at the ends (no drop from zero padding)
+        kernel = np.ones(window)
+        return np.convolve(np.asarray(x, float), kernel, mode="same") / np.convolve(np.ones(len(x)), kernel, mode="same")
 
     fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
     axes[0].plot(time, smooth(t["dominant"]), lw=0.8)
