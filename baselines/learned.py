@@ -266,17 +266,6 @@ class RLlibPolicy(LearnedPolicy):
         module.eval()
         return cls(module, deterministic, label=f"rllib:{path}")
 
-    def _check_spaces(self, env: Any) -> None:
-        base = env.unwrapped
-        if self._checked_env == id(base):
-            return
-        mine = self.model.observation_space.shape
-        theirs = base.observation_space(base.possible_agents[0]).shape
-        if mine != theirs:
-            raise ValueError(f"the RLlib module's observation space (shape {mine}) does not match the env's "
-                             f"(shape {theirs}): different N, obs_obstacles or layout?")
-        self._checked_env = id(base)
-
     def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
         import torch
 
