@@ -342,10 +342,10 @@ def realised_slots(state: GameState) -> np.ndarray:
 
 def realised_cost_terms(state: GameState) -> np.ndarray:
     """[resolved] The four cost elements on the real positions (the reward's basis), (N, 4)."""
-    terms = cost_terms(
-        state.positions[None], state.target, state.obstacles, realised_slots(state), state.iref3,
-        i1_gaps(state.params),
-    )
+    # the state's arrays are C-contiguous floats already: straight to the kernel (every step)
+    terms = np.empty((1, state.n_robots, 4))
+    _kernels.cost_terms(state.positions[None], state.target, state.obstacles, realised_slots(state), state.iref3,
+                        i1_gaps(state.params), terms)
     return terms[0]
 
 
