@@ -188,6 +188,62 @@ def joint_costs(
 
 
 @njit(cache=True, nogil=True)
+def _robot_cost(q: np.ndarray, i: int, x: float, y: float, cx: float, cy: float, g_hat: np.ndarray,
+                obstacles: np.ndarray, slots: np.ndarray, iref3: np.ndarray, weights: np.ndarray,
+                gaps: np.ndarray) -> float:  # pragma: no cover
+    """Robot i's cost at (x, y) with the others at q[j] (j != i) and the team centre (cx, cy)."""
+    nearest = nearest_static(x, y, g_hat, obstacles, gaps)
+    for j in range(q.shape[0]):
+        if j != i:
+            nearest = min(nearest, distance(x, y, q[j, 0], q[j, 1]) - gaps[0])
+    return weighted_cost(weights, i, 1.0 / max(EPS_DISTANCE, nearest), distance(x, y, cx, cy),
+                         abs(distance(cx, cy, g_hat[0], g_hat[1]) - iref3[i]), distance(x, y, slots[i, 0], slots[i, 1]))
+
+
+@njit(cache=True, nogil=True)
+def profile_costs(
+    predicted: np.ndarray, profile: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+    iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - compiled; tested against model.cost_tensor
+    """Every robot's cost for one joint action (`model.profile_costs`): predicted (N, A, 2),
+    profile (N,) → (N,). O(N²), no 3^N."""
+    n = predicted.shape[0]
+    q = np.empty((n, 2))
+    for i in range(n):
+        q[i, 0], q[i, 1] = predicted[i, profile[i], 0], predicted[i, profile[i], 1]
+    cx, cy = centre(q)
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = _robot_cost(q, i, q[i, 0], q[i, 1], cx, cy, g_hat, obstacles, slots, iref3, weights, gaps)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def deviation_costs(
+    predicted: np.ndarray, profile: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+    iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - compiled; tested against model.cost_tensor
+    """Robot i's cost for each of its actions b with the others held at `profile`
+    (`model.deviation_costs`): (N, A). O(A·N²), no 3^N: the team centre moves by the deviation
+    only, (q_b − q_i)/N."""
+    n, a = predicted.shape[0], predicted.shape[1]
+    q = np.empty((n, 2))
+    for i in range(n):
+        q[i, 0], q[i, 1] = predicted[i, profile[i], 0], predicted[i, profile[i], 1]
+    sx, sy = 0.0, 0.0
+    for j in range(n):
+        sx += q[j, 0]
+        sy += q[j, 1]
+    out = np.empty((n, a))
+    for i in range(n):
+        for b in range(a):
+            x, y = predicted[i, b, 0], predicted[i, b, 1]
+            cx, cy = (sx - q[i, 0] + x) / n, (sy - q[i, 1] + y) / n
+            out[i, b] = _robot_cost(q, i, x, y, cx, cy, g_hat, obstacles, slots, iref3, weights, gaps)
+    return out
+
+
+@njit(cache=True, nogil=True)
 def fill_observations(
     out: np.ndarray, positions: np.ndarray, headings: np.ndarray, prev_v: np.ndarray, prev_omega: np.ndarray,
     speed: np.ndarray, target: np.ndarray, g_hat: np.ndarray, slots: np.ndarray, obstacles: np.ndarray,

@@ -335,6 +335,49 @@ def cost_tensor(state: GameState) -> np.ndarray:
     return costs.reshape((n,) + (N_ACTIONS,) * n)
 
 
+def _checked_profile(state: GameState, profile: object) -> np.ndarray:
+    """A joint action as an int64 array (N,) of actions in {0, 1, 2}; ValueError otherwise."""
+    n = state.n_robots
+    try:
+        p = np.asarray(profile)
+    except (TypeError, ValueError):
+        p = np.asarray(None)
+    if p.shape != (n,) or not np.issubdtype(p.dtype, np.integer):
+        raise ValueError(f"profile must be {n} integer actions in {{0, 1, 2}} (one per robot), got {profile!r}")
+    if p.min() < 0 or p.max() >= N_ACTIONS:
+        raise ValueError(f"profile actions must be in {{0, 1, 2}}, got {profile!r}")
+    return np.ascontiguousarray(p, dtype=np.int64)
+
+
+def profile_costs_reference(state: GameState, profile: tuple[int, ...]) -> np.ndarray:
+    """Every robot's cost I_i(d) for one joint action d (Eqs. 11-18), shape (N,): the
+    definition — `cost_elements` of the team at its predicted positions — with no 3^N."""
+    est, n = state.estimates, state.n_robots
+    team = predicted_positions_reference(state)[np.arange(n), list(profile)]
+    terms = cost_elements(team, est.predicted_target, state.obstacles, est.slots, state.iref3,
+                          tuple(i1_gaps(state.params)))
+    return weighted_cost(terms, state.params.weights(n))
+
+
+def profile_costs(state: GameState, profile: object) -> np.ndarray:
+    """`profile_costs_reference`, compiled: I_i(d) for every robot, (N,) — equal to
+    `cost_tensor(state)[(slice(None),) + d]` where the tensor exists, and O(N²) for any N."""
+    d = _checked_profile(state, profile)
+    est = state.estimates
+    return _kernels.profile_costs(predict_positions(state, est), d, state.obstacles, est.predicted_target, est.slots,
+                                  state.iref3, state.params.weights(state.n_robots), i1_gaps(state.params))
+
+
+def deviation_costs(state: GameState, profile: object) -> np.ndarray:
+    """Robot i's cost for each of its actions b with the others held at `profile`, (N, 3):
+    `out[i, b] = I_i(b, d_−i)`, equal to the matching entries of `cost_tensor`. A profile is a
+    pure Nash equilibrium when `out[i, d_i] <= min_b out[i, b] + tol` for every i. O(N²)."""
+    d = _checked_profile(state, profile)
+    est = state.estimates
+    return _kernels.deviation_costs(predict_positions(state, est), d, state.obstacles, est.predicted_target,
+                                    est.slots, state.iref3, state.params.weights(state.n_robots), i1_gaps(state.params))
+
+
 def realised_slots(state: GameState) -> np.ndarray:
     """[resolved] Formation slots about the real target with its route heading, (N, 2) [m]."""
     return formation_slots(state.target, state.target_heading, state.formation_offsets)

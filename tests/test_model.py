@@ -180,3 +180,30 @@ def test_surface_gap_reading_of_i1_matches_its_definition(n, seed):
     assert terms[0, 0] == pytest.approx(1 / (0.5 - 2 * 0.09))
     with pytest.raises(ValueError, match="I1_distance"):
         Params(I1_distance="edge")
+
+
+@pytest.mark.parametrize("n,seed", [(1, 0), (2, 1), (3, 2), (5, 3), (6, 4)])
+def test_profile_and_deviation_costs_equal_the_cost_tensor(n, seed):
+    s = make_state(n=n, seed=seed)
+    c = model.cost_tensor(s)
+    rng = np.random.default_rng(seed)
+    for _ in range(6):
+        d = tuple(int(x) for x in rng.integers(0, 3, n))
+        np.testing.assert_allclose(model.profile_costs(s, d), c[(slice(None),) + d], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(model.profile_costs_reference(s, d), c[(slice(None),) + d], rtol=1e-12, atol=1e-12)
+        dev = model.deviation_costs(s, np.array(d))
+        for i in range(n):
+            for b in range(3):
+                e = d[:i] + (b,) + d[i + 1:]
+                assert dev[i, b] == pytest.approx(c[(i,) + e], rel=1e-12, abs=1e-12)
+
+
+def test_profile_costs_need_no_tensor_at_large_n():
+    s = make_state(n=40, seed=7, spread=6.0)
+    d = tuple(int(x) for x in np.random.default_rng(0).integers(0, 3, 40))
+    np.testing.assert_allclose(model.profile_costs(s, d), model.profile_costs_reference(s, d), rtol=1e-12)
+    dev = model.deviation_costs(s, d)
+    np.testing.assert_allclose(dev[np.arange(40), list(d)], model.profile_costs(s, d), rtol=1e-12)
+    for bad in ((1, 2), [0] * 39 + [3], [0.0] * 40, [True] * 40, "x" * 40, None):
+        with pytest.raises(ValueError, match="profile"):
+            model.profile_costs(s, bad)
