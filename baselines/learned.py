@@ -112,6 +112,12 @@ def load_policy_network(path: str | Path) -> Any:
     return policy
 
 
+def _learned_info(start: float) -> dict[str, Any]:
+    """The protocol's `info` for a learned policy: no game, no messages, the decision time."""
+    return {"mode": "learned", "leader": None, "messages": 0, "regret": None, "costs": None,
+            "decision_time": time.perf_counter() - start}
+
+
 class LearnedPolicy:
     """Acts with a PPO model (or its network); deterministic (the mode of the action
     distribution) by default."""
@@ -166,10 +172,7 @@ class LearnedPolicy:
         agents = list(env.unwrapped.possible_agents)
         batch = np.stack([observations[a] for a in agents])
         actions, _ = self.model.predict(batch, deterministic=self.deterministic)
-        self.info = {
-            "mode": "learned", "leader": None, "messages": 0, "regret": None, "costs": None,
-            "decision_time": time.perf_counter() - start,
-        }
+        self.info = _learned_info(start)
         return {a: int(x) for a, x in zip(agents, np.asarray(actions).ravel())}
 
 
@@ -279,8 +282,5 @@ class RLlibPolicy(LearnedPolicy):
             actions = logits.argmax(dim=-1)
         else:
             actions = torch.distributions.Categorical(logits=logits).sample()
-        self.info = {
-            "mode": "learned", "leader": None, "messages": 0, "regret": None, "costs": None,
-            "decision_time": time.perf_counter() - start,
-        }
+        self.info = _learned_info(start)
         return {a: int(x) for a, x in zip(agents, actions.tolist())}

@@ -76,10 +76,10 @@ def open_result_set(cfg: EvaluationConfig) -> list[dict[str, Any]]:
         raise ResultSetError(f"{str(metrics_path)!r} has no {RESULT_SET} beside it (an older version's, or "
                          f"not ours), so its config is unknown: pass --overwrite or choose another --out")
     saved = json.loads(config_path.read_text())
-    now = json.loads(json.dumps(result_set_config(cfg)))  # the same JSON form as the saved one
-    changed = sorted({**_flat(saved), **_flat(now)}.keys() - {k for k, v in _flat(saved).items() if _flat(now).get(k) == v})
+    old, new = _flat(saved), _flat(json.loads(json.dumps(result_set_config(cfg))))  # both in JSON form
+    changed = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
     if changed:
-        detail = ", ".join(f"{k}={_flat(saved).get(k)!r} (now {_flat(now).get(k)!r})" for k in changed)
+        detail = ", ".join(f"{k}={old.get(k)!r} (now {new.get(k)!r})" for k in changed)
         raise ResultSetError(f"--resume: {str(out)!r} was made with {detail}; resume with the same settings "
                          f"or choose another --out")
     return read_metrics_csv(metrics_path) if has_rows else []

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import os
 from pathlib import Path
 
 import matplotlib
@@ -130,20 +129,10 @@ def write_mp4(frames: np.ndarray, path: Path, fps: int = 20) -> Path:
         import imageio.v2 as imageio
     except ImportError as err:  # pragma: no cover - depends on the install
         raise ValueError("--mp4 needs the video extra: pip install -e '.[video]'") from err
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.mp4")
-    try:
-        imageio.mimwrite(tmp, list(frames), fps=fps, codec="libx264", macro_block_size=8)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    buf = io.BytesIO()
+    imageio.mimwrite(buf, list(frames), format="mp4", fps=fps, codec="libx264", macro_block_size=8)
+    atomic_write(path, buf.getvalue())
     return path
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 #: Learning-curve panels: (column of evaluations.csv, axis label).

@@ -24,9 +24,7 @@ from gt_tracking_env.model import cost_tensor
 
 from .episodes import EpisodeSpec, run_many
 from .metrics import value
-
-#: The paper's switching communication, as a share of always-Stackelberg's.
-PAPER_SHARE = 0.771
+from .summaries import PAPER_COMM_SHARE as PAPER_SHARE
 
 
 def get(row: dict[str, Any], name: str) -> float:

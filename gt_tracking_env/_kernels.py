@@ -54,6 +54,18 @@ def nearest_static(x: float, y: float, target: np.ndarray, obstacles: np.ndarray
 
 
 @njit(cache=True, nogil=True)
+def nearest_to(q: np.ndarray, i: int, x: float, y: float, target: np.ndarray, obstacles: np.ndarray,
+               gaps: np.ndarray) -> float:  # pragma: no cover
+    """Eq. 15's nearest distance for robot i at (x, y): the target, the obstacles and the other
+    robots q[j] (j != i), each less its gap."""
+    nearest = nearest_static(x, y, target, obstacles, gaps)
+    for j in range(q.shape[0]):
+        if j != i:
+            nearest = min(nearest, distance(x, y, q[j, 0], q[j, 1]) - gaps[0])
+    return nearest
+
+
+@njit(cache=True, nogil=True)
 def weighted_cost(weights: np.ndarray, i: int, i1: float, i2: float, i3: float, i4: float) -> float:  # pragma: no cover
     """Eq. 14 for robot i: K1·I1 + K2·I2 + K3·I3 + K4·I4, summed in that order (as numpy's
     `(terms * weights).sum(-1)` does, so both give the same bits)."""
@@ -91,11 +103,7 @@ def cost_terms(
         centre_to_target = distance(cx, cy, target[0], target[1])
         for i in range(n):
             x, y = robots[c, i, 0], robots[c, i, 1]
-            nearest = nearest_static(x, y, target, obstacles, gaps)
-            for j in range(n):
-                if j != i:
-                    nearest = min(nearest, distance(x, y, robots[c, j, 0], robots[c, j, 1]) - gaps[0])
-            terms[c, i, 0] = 1.0 / max(EPS_DISTANCE, nearest)
+            terms[c, i, 0] = 1.0 / max(EPS_DISTANCE, nearest_to(robots[c], i, x, y, target, obstacles, gaps))
             terms[c, i, 1] = distance(x, y, cx, cy)
             terms[c, i, 2] = abs(centre_to_target - iref3[i])
             terms[c, i, 3] = distance(x, y, slots[i, 0], slots[i, 1])
@@ -192,10 +200,7 @@ def _robot_cost(q: np.ndarray, i: int, x: float, y: float, cx: float, cy: float,
                 obstacles: np.ndarray, slots: np.ndarray, iref3: np.ndarray, weights: np.ndarray,
                 gaps: np.ndarray) -> float:  # pragma: no cover
     """Robot i's cost at (x, y) with the others at q[j] (j != i) and the team centre (cx, cy)."""
-    nearest = nearest_static(x, y, g_hat, obstacles, gaps)
-    for j in range(q.shape[0]):
-        if j != i:
-            nearest = min(nearest, distance(x, y, q[j, 0], q[j, 1]) - gaps[0])
+    nearest = nearest_to(q, i, x, y, g_hat, obstacles, gaps)
     return weighted_cost(weights, i, 1.0 / max(EPS_DISTANCE, nearest), distance(x, y, cx, cy),
                          abs(distance(cx, cy, g_hat[0], g_hat[1]) - iref3[i]), distance(x, y, slots[i, 0], slots[i, 1]))
 

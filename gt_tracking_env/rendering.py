@@ -27,8 +27,6 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402
 
 from .palette import PALETTE  # noqa: E402 - the evaluation figures' colours
-
-ROBOT_COLOURS = PALETTE
 TARGET_COLOUR = (214, 39, 40)
 OBSTACLE_COLOUR = (90, 90, 90)
 ROUTE_COLOUR = (235, 185, 185)

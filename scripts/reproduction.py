@@ -96,6 +96,7 @@ def _json(x):
 def _plot_sweep(summary, path):
     import matplotlib.pyplot as plt
 
+    from experiments import reproduction as rp
     from experiments.figures import _save
 
     sw = sorted((e for e in summary if e["policy"] == "switching"), key=lambda e: e["Ith"])
@@ -109,7 +110,7 @@ def _plot_sweep(summary, path):
                 if e["Ith"] in (7.96, 9.2, 12.0):
                     ax.annotate(f"Ith={e['Ith']:g}", (e[comm], e[key]), fontsize=7, xytext=(3, 3), textcoords="offset points")
         ax.errorbar([0.0], [nash[key]], yerr=[nash[f"{key}_ci95"]], fmt="s", color="k", label="Nash (no messages)")
-        ax.axvline(0.771, color="tab:red", ls="--", lw=1, label="paper: 77.1 %")
+        ax.axvline(rp.PAPER_SHARE, color="tab:red", ls="--", lw=1, label=f"paper: {rp.PAPER_SHARE:.1%}")
         ax.set_xlabel("communication / always-Stackelberg's (1 = always Stackelberg)")
         ax.set_ylabel(f"{label} (mean, 95 % CI)")
         ax.legend(fontsize=7)
