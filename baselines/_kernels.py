@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from gt_tracking_env._kernels import _robot_cost, deviation_costs, profile_costs
+
 
 @njit(cache=True, nogil=True)
 def regrets(c: np.ndarray, shape: np.ndarray, players: np.ndarray) -> np.ndarray:  # pragma: no cover
@@ -92,3 +94,205 @@ def nash(c: np.ndarray, shape: np.ndarray, tol: float):  # pragma: no cover
     found = np.flatnonzero(mask)
     choice = found[0] if len(found) == 1 else found[best_scored(c[:, found], tol)]
     return choice, eps, found, rho
+
+
+# --- Best-response search on the model's geometry (large teams: no 3^N tensor) -------------
+#
+# These read a `model.PredictedGame` (predicted positions p̂_{i,d} and what the costs depend
+# on) and evaluate single costs I_i(b, d_−i) through the model's own compiled cost
+# (`gt_tracking_env._kernels._robot_cost`), O(N) each. `equilibria.best_response_reference`
+# states the same dynamics on a cost tensor; the tests check that both walk the same path.
+
+#: Relative tolerance of ties and zero regret (SPEC: tol = 1e-12·max(1, |C|max)).
+RELATIVE_TOL = 1e-12
+
+
+@njit(cache=True, nogil=True)
+def _chosen_positions(predicted: np.ndarray, profile: np.ndarray) -> np.ndarray:  # pragma: no cover
+    n = predicted.shape[0]
+    q = np.empty((n, 2))
+    for i in range(n):
+        q[i, 0], q[i, 1] = predicted[i, profile[i], 0], predicted[i, profile[i], 1]
+    return q
+
+
+@njit(cache=True, nogil=True)
+def best_response_path(
+    predicted: np.ndarray, movers: np.ndarray, start: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray,
+    slots: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, max_sweeps: int,
+    known: np.ndarray,
+):  # pragma: no cover - compiled; tested against equilibria.best_response_reference
+    """Best-response dynamics from `start` (N,): in each sweep the robots with `movers[i]`, in
+    index order, each take their best action against the others' current ones — keeping the
+    current action when it is within tol of the best, else the lowest-index best. Stops when a
+    sweep changes nothing (status 0: converged), when a sweep ends at a profile an earlier
+    sweep ended at (1: cycle), after `max_sweeps` (2: budget), or when a sweep ends at one of
+    the `known` profiles (K, N) — another start's path, whose end this one would repeat
+    (3: merged, its last row the known profile).
+
+    Returns (path, status, rho, tol): path (S + 1, N) holds the start and the profile after
+    each of the S sweeps; rho and tol are the converged profile's regret over the movers and
+    its tolerance, read off the last sweep (which evaluated every mover's three costs at that
+    very profile, as `profile_regret` does; inf otherwise). A sweep costs 3·N single-cost
+    evaluations of O(N + M) each; the team centre is kept as a running sum, so a deviation
+    moves it by (q_b − q_i)/N."""
+    n, a = predicted.shape[0], predicted.shape[1]
+    d = start.copy()
+    q = _chosen_positions(predicted, d)
+    path = np.empty((max_sweeps + 1, n), dtype=np.int64)
+    path[0] = d
+    costs = np.empty(a)
+    for sweep in range(1, max_sweeps + 1):
+        sx, sy = 0.0, 0.0
+        for j in range(n):
+            sx += q[j, 0]
+            sy += q[j, 1]
+        changed = False
+        rho, largest = 0.0, 0.0
+        for i in range(n):
+            if not movers[i]:
+                continue
+            best, local = np.inf, 0.0
+            for b in range(a):
+                x, y = predicted[i, b, 0], predicted[i, b, 1]
+                cx, cy = (sx - q[i, 0] + x) / n, (sy - q[i, 1] + y) / n
+                costs[b] = _robot_cost(q, i, x, y, cx, cy, g_hat, obstacles, slots, iref3, weights, gaps)
+                best = min(best, costs[b])
+                local = max(local, abs(costs[b]))
+            largest = max(largest, local)
+            rho = max(rho, costs[d[i]] - best)
+            if costs[d[i]] <= best + RELATIVE_TOL * max(1.0, local):
+                continue
+            b = 0
+            while costs[b] > best:
+                b += 1
+            sx += predicted[i, b, 0] - q[i, 0]
+            sy += predicted[i, b, 1] - q[i, 1]
+            q[i, 0], q[i, 1] = predicted[i, b, 0], predicted[i, b, 1]
+            d[i] = b
+            changed = True
+        path[sweep] = d
+        if not changed:
+            return path[:sweep + 1], 0, rho, RELATIVE_TOL * max(1.0, largest)
+        if _row_in(d, path[:sweep]):
+            return path[:sweep + 1], 1, np.inf, np.inf
+        if _row_in(d, known):
+            return path[:sweep + 1], 3, np.inf, np.inf
+    return path, 2, np.inf, np.inf
+
+
+@njit(cache=True, nogil=True)
+def _row_in(row: np.ndarray, rows: np.ndarray) -> bool:  # pragma: no cover - compiled
+    for k in range(rows.shape[0]):
+        same = True
+        for j in range(row.shape[0]):
+            if rows[k, j] != row[j]:
+                same = False
+                break
+        if same:
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def profile_regret(
+    predicted: np.ndarray, movers: np.ndarray, profile: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray,
+    slots: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
+) -> tuple[float, float]:  # pragma: no cover - compiled; tested against equilibria.regret_reference
+    """The exact check of Eq. 19 for one profile: (ρ over the movers, tol), from every mover's
+    cost for each of its actions (`model.deviation_costs`); tol = 1e-12·max(1, the largest
+    |cost| read). The profile is a pure equilibrium of the movers' game when ρ <= tol."""
+    dev = deviation_costs(predicted, profile, obstacles, g_hat, slots, iref3, weights, gaps)
+    rho, largest = 0.0, 0.0
+    for i in range(dev.shape[0]):
+        if not movers[i]:
+            continue
+        best = dev[i, 0]
+        for b in range(dev.shape[1]):
+            best = min(best, dev[i, b])
+            largest = max(largest, abs(dev[i, b]))
+        rho = max(rho, dev[i, profile[i]] - best)
+    return rho, RELATIVE_TOL * max(1.0, largest)
+
+
+@njit(cache=True, nogil=True)
+def search(
+    predicted: np.ndarray, movers: np.ndarray, starts: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray,
+    slots: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, max_sweeps: int,
+):  # pragma: no cover - compiled; tested against equilibria.best_response_reference
+    """`best_response_path` from each of the starts (S, N), each result checked exactly.
+
+    Returns per start: the profile kept (S, N) — the converged one, or when the dynamics did
+    not converge the least-regret profile of its path (first on ties) —, its regret ρ and
+    tol, the sweeps used and the status (see `best_response_path`). A start whose path runs
+    into an earlier start's converged path takes that start's result (the dynamics are
+    deterministic, so it would end there too)."""
+    s, n = starts.shape
+    kept = np.empty((s, n), dtype=np.int64)
+    rho, tol = np.empty(s), np.empty(s)
+    sweeps, status = np.empty(s, dtype=np.int64), np.empty(s, dtype=np.int64)
+    seen = np.empty((s * (max_sweeps + 1), n), dtype=np.int64)  # every earlier start's path
+    owner = np.empty(s * (max_sweeps + 1), dtype=np.int64)
+    n_seen = 0
+    for k in range(s):
+        path, status[k], r, e = best_response_path(predicted, movers, starts[k], obstacles, g_hat, slots, iref3,
+                                                   weights, gaps, max_sweeps, seen[:n_seen])
+        sweeps[k] = path.shape[0] - 1
+        last = path.shape[0] - 1
+        if status[k] == 0:
+            kept[k], rho[k], tol[k] = path[last], r, e
+        elif status[k] == 3:
+            for t in range(n_seen):
+                if _row_in(path[last], seen[t:t + 1]):
+                    j = owner[t]
+                    kept[k], rho[k], tol[k], status[k] = kept[j], rho[j], tol[j], status[j]
+                    break
+        else:  # no convergence: the least-regret profile met on the way
+            rho[k] = np.inf
+            for t in range(path.shape[0]):
+                r, e = profile_regret(predicted, movers, path[t], obstacles, g_hat, slots, iref3, weights, gaps)
+                if r < rho[k]:  # the first of least regret
+                    kept[k], rho[k], tol[k] = path[t], r, e
+        if status[k] == 0:  # only converged paths are merged into: their end is the answer
+            for t in range(path.shape[0]):
+                seen[n_seen], owner[n_seen] = path[t], k
+                n_seen += 1
+    return kept, rho, tol, sweeps, status
+
+
+@njit(cache=True, nogil=True)
+def coordinate_descent(
+    predicted: np.ndarray, start: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+    iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, max_sweeps: int,
+):  # pragma: no cover - compiled; tested against equilibria.team_optimum_reference's objective
+    """Coordinate descent on the team cost Σ_j I_j(d) from `start`: each robot in turn takes
+    the action that lowers the total most (strictly by more than N·tol; else it keeps its
+    own), until a sweep changes nothing or `max_sweeps`. Returns (profile, total, sweeps,
+    converged). A deviation changes every robot's cost (centre, nearest distances), so each
+    trial is a whole `profile_costs`, O(N²): a sweep is O(3·N³)."""
+    n, a = predicted.shape[0], predicted.shape[1]
+    d = start.copy()
+    total = 0.0
+    for x in profile_costs(predicted, d, obstacles, g_hat, slots, iref3, weights, gaps):
+        total += x
+    for sweep in range(1, max_sweeps + 1):
+        changed = False
+        for i in range(n):
+            own = d[i]
+            best_b, best_total = own, total
+            for b in range(a):
+                if b == own:
+                    continue
+                d[i] = b
+                t = 0.0
+                for x in profile_costs(predicted, d, obstacles, g_hat, slots, iref3, weights, gaps):
+                    t += x
+                if t < best_total - n * RELATIVE_TOL * max(1.0, abs(best_total)):
+                    best_b, best_total = b, t
+            d[i] = best_b
+            if best_b != own:
+                total = best_total
+                changed = True
+        if not changed:
+            return d, total, sweep, True
+    return d, total, max_sweeps, False

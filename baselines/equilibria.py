@@ -21,7 +21,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from gt_tracking_env.model import MAX_TENSOR_ROBOTS
+from gt_tracking_env.model import MAX_TENSOR_ROBOTS, GameState, PredictedGame, predicted_game
 from gt_tracking_env.validation import is_integer, is_real
 
 from . import _kernels
@@ -46,6 +46,10 @@ class Decision:
         epsilon: the fallback's regret ε (0 when pure).
         costs: each robot's cost I_i at the chosen profile, shape (N,).
         i_max: max_i I_i at the Nash decision (the switching rule's I_MAX), when computed.
+        regret: ρ of the chosen profile over the deciding players (for Stackelberg: the followers).
+        method: "exhaustive" (every profile of the cost tensor) or "best_response" (the search
+            of `nash_search_details` and its kin; see "Large teams" below).
+        sweeps: best-response sweeps used in all (0 for the exhaustive rule).
     """
 
     profile: Profile
@@ -57,6 +61,8 @@ class Decision:
     costs: np.ndarray
     i_max: float | None = None
     regret: float = field(default=0.0)
+    method: str = "exhaustive"
+    sweeps: int = 0
 
 
 # --- The rules, by definition (brute force; for reading and for the tests) -----------------
@@ -163,6 +169,68 @@ def team_optimum_reference(costs: np.ndarray) -> Profile:
     totals = {d: float(c[(slice(None),) + d].sum()) for d in all_profiles(c)}
     best = min(totals.values())
     return min(d for d in totals if totals[d] <= best + tolerance(c) * c.shape[0])
+
+
+#: Sweeps allowed per best-response search (a sweep lets every robot respond once); in env
+#: states the dynamics converge in 1-3 sweeps (measured; see docs/large_teams.md).
+MAX_SWEEPS = 32
+
+#: How a best-response search ended: every robot already best-responding, a sweep that
+#: ended at an earlier sweep's profile, or `MAX_SWEEPS` reached.
+SEARCH_STATUS = ("converged", "cycle", "budget")
+
+
+def best_response_reference(costs: np.ndarray, start: Profile, players: list[int] | None = None,
+                            max_sweeps: int = MAX_SWEEPS) -> tuple[list[Profile], str]:
+    """Best-response dynamics on a cost tensor, by definition.
+
+    In each sweep the `players` (default all), in index order, each switch to their best action
+    against the others' current ones; a player keeps its own action when that is within
+    1e-12·max(1, its largest |cost| among the three) of the best, else takes the lowest-index
+    best. Ends "converged" when a sweep changes nothing (the profile is then a pure
+    equilibrium of the players' game), "cycle" when a sweep ends at a profile an earlier sweep
+    ended at, "budget" after `max_sweeps`. Returns the profiles after each sweep, beginning
+    with `start`, and how it ended."""
+    c = np.asarray(costs, dtype=float)
+    movers = range(c.shape[0]) if players is None else players
+    d = list(start)
+    path = [tuple(d)]
+    for _ in range(max_sweeps):
+        changed = False
+        for i in movers:
+            row = [c[(i,) + tuple(d[:i]) + (b,) + tuple(d[i + 1:])] for b in range(c.shape[1 + i])]
+            best = min(row)
+            if row[d[i]] <= best + _tolerance(max(abs(x) for x in row)):
+                continue
+            d[i] = row.index(best)
+            changed = True
+        path.append(tuple(d))
+        if not changed:
+            return path, "converged"
+        if tuple(d) in path[:-1]:
+            return path, "cycle"
+    return path, "budget"
+
+
+def nash_search_reference(costs: np.ndarray, starts: list[Profile], players: list[int] | None = None,
+                          max_sweeps: int = MAX_SWEEPS) -> tuple[list[Profile], Profile, float]:
+    """The best-response Nash rule, by definition: from each start, best-response dynamics;
+    a converged end is kept, otherwise the least-regret profile of its path. The kept profiles
+    with ρ <= tol are the equilibria found (sorted); the decision is Eq. 23 among them — or,
+    when none was found, among the kept profiles of least regret (ρ <= min ρ + tol), as the
+    exhaustive rule's fallback. Returns (equilibria found, decision, ε)."""
+    c = np.asarray(costs, dtype=float)
+    tol = tolerance(c)
+    kept = []
+    for start in starts:
+        path, status = best_response_reference(c, start, players, max_sweeps)
+        kept.append(path[-1] if status == "converged" else min(path, key=lambda d: regret_reference(c, d, players)))
+    rho = {d: regret_reference(c, d, players) for d in kept}
+    found = sorted(d for d in rho if rho[d] <= tol)
+    if found:
+        return found, select_reference(c, found, players), 0.0
+    floor = min(rho.values())
+    return [], select_reference(c, sorted(d for d in rho if rho[d] <= floor + tol), players), floor
 
 
 # --- Checks ------------------------------------------------------------------------------
@@ -402,4 +470,192 @@ def team_optimum_details(costs: np.ndarray) -> Decision:
     return Decision(
         profile=profile, mode="team_optimum", leader=None, equilibria=[profile], pure=True,
         epsilon=0.0, costs=_costs_at(c, profile), regret=float(rho[profile]),
+    )
+
+
+# --- Large teams: the same rules by best-response search (no 3^N tensor) -------------------
+#
+# Exact where it can be, a search where it must be: every profile returned as an equilibrium
+# is checked exactly (each deciding robot's three costs through `model.deviation_costs`,
+# ρ <= tol), but the equilibria are those the search *found* from a few starting profiles,
+# so Eq. 23 selects among those rather than among all — the exhaustive rule's choice when
+# the search finds it (measured in docs/large_teams.md). `nash_search_reference` is the
+# definition; the loops are compiled in `baselines._kernels` (`search`, `coordinate_descent`).
+
+
+def _game(state: GameState | PredictedGame) -> PredictedGame:
+    if isinstance(state, PredictedGame):
+        return state
+    if not isinstance(state, GameState):
+        raise ValueError(f"expected a GameState (env.unwrapped.game_state()), got {type(state).__name__}")
+    return predicted_game(state)
+
+
+def _check_profile(profile: object, n: int, name: str) -> np.ndarray:
+    p = np.asarray(profile) if isinstance(profile, (tuple, list, np.ndarray)) else None
+    if p is None or p.shape != (n,) or not np.issubdtype(p.dtype, np.integer) or p.min() < 0 or p.max() > 2:
+        raise ValueError(f"{name} must be {n} integer actions in {{0, 1, 2}} (one per robot), got {profile!r}")
+    return p.astype(np.int64)
+
+
+def _check_sweeps(max_sweeps: object) -> int:
+    if not is_integer(max_sweeps) or not 1 <= max_sweeps <= 10_000:
+        raise ValueError(f"max_sweeps must be an integer in 1..10000, got {max_sweeps!r}")
+    return int(max_sweeps)
+
+
+def search_starts(game: PredictedGame, fixed: dict[int, int] | None = None,
+                  previous: np.ndarray | None = None, first: np.ndarray | None = None) -> np.ndarray:
+    """The starting profiles of a search, distinct, as rows (S, N): `first` (the Stackelberg
+    followers' start: the Nash decision with the leader's action put in), the previous step's
+    decision, all straight (action 1) and — when there is no `first` — each robot's
+    individually best action against all-straight; the robots of `fixed` ({robot: action}, a
+    Stackelberg leader) held at their actions."""
+    n = game.predicted.shape[0]
+    straight = np.ones(n, dtype=np.int64)
+    for i, b in (fixed or {}).items():
+        straight[i] = b
+    rows = [p for p in (first, previous) if p is not None] + [straight]
+    if first is None:
+        rows.append(np.argmin(_kernels.deviation_costs(game.predicted, straight, *game[1:]), axis=1))
+    starts = np.array(rows, dtype=np.int64)
+    for i, b in (fixed or {}).items():
+        starts[:, i] = b
+    distinct = list(dict.fromkeys(map(bytes, starts)))  # first occurrences, in order
+    return starts[[list(map(bytes, starts)).index(row) for row in distinct]]
+
+
+def _search(game: PredictedGame, movers: np.ndarray, starts: np.ndarray, max_sweeps: int):
+    """The kept profile of each start with its ρ and tol; the candidates (equilibria found, or
+    the least-regret fallback) as sorted profiles with ε; the sweeps used."""
+    kept, rho, tol, sweeps, _ = _kernels.search(game.predicted, movers, starts, *game[1:], max_sweeps)
+    pure = rho <= tol
+    chosen = pure if pure.any() else rho <= rho.min() + tol.max()
+    candidates = sorted({tuple(int(x) for x in row) for row in kept[chosen]})
+    eps = 0.0 if pure.any() else float(rho.min())
+    return candidates, eps, int(sweeps.sum())
+
+
+def _costs_of(game: PredictedGame, profiles: list[Profile]) -> np.ndarray:
+    """I_i of each profile, (N, K) (a column per profile)."""
+    return np.stack([_kernels.profile_costs(game.predicted, np.array(p, dtype=np.int64), *game[1:])
+                     for p in profiles], axis=1)
+
+
+def _eq23(costs: np.ndarray, players: list[int] | None) -> int:
+    """Eq. 23 among the columns of costs (N, K), ties → the first (columns sorted)."""
+    if costs.shape[1] == 1 or (players is not None and not players):
+        return 0
+    rows = costs if players is None else costs[players]
+    return int(_kernels.best_scored(np.ascontiguousarray(rows), _tolerance(float(np.abs(costs).max()))))
+
+
+def nash_search_details(state: GameState | PredictedGame, previous: object = None,
+                        max_sweeps: int = MAX_SWEEPS) -> Decision:
+    """The Nash decision for any N by best-response search (`nash_search_reference` is its
+    definition): from `search_starts` (with the previous decision when given), each ending
+    checked exactly; Eq. 23 among the equilibria found, or the least-regret profile found
+    (`pure=False`, ε) when none was. O(S·sweeps·N²), no 3^N: `method="best_response"`."""
+    game = _game(state)
+    n = game.predicted.shape[0]
+    prev = None if previous is None else _check_profile(previous, n, "previous")
+    movers = np.ones(n, dtype=np.bool_)
+    candidates, eps, sweeps = _search(game, movers, search_starts(game, previous=prev), _check_sweeps(max_sweeps))
+    costs = _costs_of(game, candidates)
+    k = _eq23(costs, None)
+    profile = candidates[k]
+    rho, _ = _kernels.profile_regret(game.predicted, movers, np.array(profile, dtype=np.int64), *game[1:])
+    return Decision(
+        profile=profile, mode="nash", leader=None, equilibria=candidates, pure=eps == 0.0, epsilon=eps,
+        costs=costs[:, k].copy(), i_max=float(costs[:, k].max()), regret=float(rho),
+        method="best_response", sweeps=sweeps,
+    )
+
+
+def stackelberg_search_details(state: GameState | PredictedGame, leader: int, ties: str = "leader",
+                               nash: Decision | None = None, previous: object = None,
+                               max_sweeps: int = MAX_SWEEPS) -> Decision:
+    """The strong Stackelberg decision for any N (SPEC's rule, `stackelberg_details`), with the
+    followers' equilibria under each leader action found by best-response search (starts: the
+    Nash decision `nash` and the previous decision with the leader's action put in, all
+    straight, individually best) and checked exactly over the followers."""
+    if ties not in FOLLOWER_TIES:
+        raise ValueError(f"ties must be one of {list(FOLLOWER_TIES)}, got {ties!r}")
+    game = _game(state)
+    n = game.predicted.shape[0]
+    if isinstance(leader, bool) or not isinstance(leader, (int, np.integer)) or not 0 <= leader < n:
+        raise ValueError(f"leader must be an integer robot index in [0, {n - 1}], got {leader!r}")
+    leader = int(leader)
+    prev = None if previous is None else _check_profile(previous, n, "previous")
+    first = None if nash is None else np.array(nash.profile, dtype=np.int64)
+    max_sweeps = _check_sweeps(max_sweeps)
+    followers = [i for i in range(n) if i != leader]
+    movers = np.ones(n, dtype=np.bool_)
+    movers[leader] = False
+    best: tuple[float, Profile, list[Profile], float, np.ndarray] | None = None
+    sweeps = 0
+    for d_l in range(game.predicted.shape[1]):
+        starts = search_starts(game, {leader: d_l}, prev, first)
+        candidates, eps, used = _search(game, movers, starts, max_sweeps)
+        sweeps += used
+        costs = _costs_of(game, candidates)
+        tol = _tolerance(float(np.abs(costs).max()))
+        if ties == "leader":
+            kept = np.flatnonzero(costs[leader] <= costs[leader].min() + tol)
+            k = int(kept[_eq23(costs[:, kept], followers)])
+        else:
+            k = _eq23(costs, followers)
+        if best is None or costs[leader, k] < best[0] - tol:
+            best = (float(costs[leader, k]), candidates[k], candidates, eps, costs[:, k].copy())
+    assert best is not None
+    _, profile, candidates, eps, chosen = best
+    rho, _ = _kernels.profile_regret(game.predicted, movers, np.array(profile, dtype=np.int64), *game[1:])
+    return Decision(
+        profile=profile, mode="stackelberg", leader=leader, equilibria=candidates, pure=eps == 0.0,
+        epsilon=eps, costs=chosen, regret=float(rho), method="best_response", sweeps=sweeps,
+    )
+
+
+def switching_search_details(state: GameState | PredictedGame, threshold: float, leader: int | None = None,
+                             ties: str = "leader", previous: object = None,
+                             max_sweeps: int = MAX_SWEEPS) -> Decision:
+    """Sec. 3.3 for any N (`switching_details` by search): the searched Nash decision unless
+    its I_MAX >= `threshold`, then the searched Stackelberg decision with leader
+    argmax_i I_i(S_N) (or `leader`)."""
+    if not is_real(threshold) or math.isnan(threshold):
+        raise ValueError(f"threshold must be a real number (±inf allowed), got {threshold!r}")
+    game = _game(state)
+    nash = nash_search_details(game, previous, max_sweeps)
+    assert nash.i_max is not None
+    if nash.i_max < threshold:
+        return nash
+    chosen = leader_of(nash) if leader is None else leader
+    stackelberg = stackelberg_search_details(game, chosen, ties, nash, previous, max_sweeps)
+    return replace(stackelberg, i_max=nash.i_max, sweeps=stackelberg.sweeps + nash.sweeps)
+
+
+def team_optimum_search_details(state: GameState | PredictedGame, previous: object = None,
+                                max_sweeps: int = MAX_SWEEPS) -> Decision:
+    """The cooperative reference for any N by coordinate descent on Σ_i I_i from
+    `search_starts`; the lowest total found (ties → smallest profile) is kept. `pure` says it
+    is a verified local optimum (no single robot's change lowers the total by more than
+    N·tol) — not necessarily the global one that `team_optimum_details` finds."""
+    game = _game(state)
+    n = game.predicted.shape[0]
+    prev = None if previous is None else _check_profile(previous, n, "previous")
+    max_sweeps = _check_sweeps(max_sweeps)
+    found: list[tuple[float, Profile, bool]] = []
+    sweeps = 0
+    for start in search_starts(game, previous=prev):
+        d, total, used, converged = _kernels.coordinate_descent(game.predicted, start, *game[1:], max_sweeps)
+        sweeps += int(used)
+        found.append((float(total), tuple(int(x) for x in d), bool(converged)))
+    low = min(t for t, _, _ in found)
+    total, profile, converged = min((f for f in found if f[0] <= low + n * _tolerance(abs(low))), key=lambda f: f[1])
+    movers = np.ones(n, dtype=np.bool_)
+    rho, _ = _kernels.profile_regret(game.predicted, movers, np.array(profile, dtype=np.int64), *game[1:])
+    costs = _costs_of(game, [profile])[:, 0]
+    return Decision(
+        profile=profile, mode="team_optimum", leader=None, equilibria=[profile], pure=converged,
+        epsilon=0.0, costs=costs, regret=float(rho), method="best_response", sweeps=sweeps,
     )

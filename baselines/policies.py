@@ -3,8 +3,10 @@ references, and learned policies (`LearnedPolicy`, re-exported here from `baseli
 
 A policy has `reset(seed=None)`, `act(observations, env) -> {agent: action}` and, after each
 `act`, an `info` dict with at least `mode`, `leader`, `messages`, `regret`, `costs` and
-`decision_time` [s]. Game-theoretic policies read the game only through the public API:
-`gt_tracking_env.model.cost_tensor(env.unwrapped.game_state())`.
+`decision_time` [s]; game policies add `method`, `sweeps` and `verified` (the profile is a pure
+equilibrium checked exactly — for the team optimum, the optimum, or by search a checked local
+optimum). Game-theoretic policies read the game only through the public API:
+`env.unwrapped.game_state()`, then `model.cost_tensor` or the profile-wise costs.
 """
 
 from __future__ import annotations
@@ -15,8 +17,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from gt_tracking_env.model import cost_tensor, realised_costs
-from gt_tracking_env.validation import check_real
+from gt_tracking_env.model import GameState, cost_tensor, realised_costs
+from gt_tracking_env.validation import check_choice, check_real
 
 from . import equilibria
 from .equilibria import Decision
@@ -41,16 +43,28 @@ def messages_for(mode: str, n_robots: int) -> int:
     return n_robots + 1 if mode == "stackelberg" else 0
 
 
-class GamePolicy:
-    """Base of the game-theoretic policies: cost tensor → decision rule → joint action.
+#: How a game policy finds its decision: "exhaustive" (every joint action of the cost tensor:
+#: exact, N <= `equilibria.MAX_PLAYERS`), "best_response" (the search of
+#: `equilibria.nash_search_details` and its kin: any N, every equilibrium checked exactly, the
+#: selection among those found) or "auto" (exhaustive up to `AUTO_EXHAUSTIVE_MAX` robots).
+METHODS = ("auto", "exhaustive", "best_response")
+#: Largest team "auto" decides exhaustively (3^8 = 6,561 joint actions, ~0.3 ms for Nash).
+AUTO_EXHAUSTIVE_MAX = 8
 
-    Subclasses define `decide(C, env) -> Decision` (the env gives access to its parameters).
-    Counters since `reset`: `steps`, `stackelberg_steps`, `messages`.
+
+class GamePolicy:
+    """Base of the game-theoretic policies: game state → decision rule → joint action.
+
+    Subclasses define `decide(C, env) -> Decision` on the cost tensor (the env gives access
+    to its parameters) and `search(state, env, previous) -> Decision` by best-response search
+    (`previous`: the last decision's profile since `reset`, a starting point). `method` picks
+    one (see `METHODS`). Counters since `reset`: `steps`, `stackelberg_steps`, `messages`.
     """
 
     name = "game"
 
-    def __init__(self) -> None:
+    def __init__(self, method: str = "auto") -> None:
+        self.method = check_choice("method", method, METHODS)
         self.info: dict[str, Any] = {}
         self.reset()
 
@@ -59,17 +73,37 @@ class GamePolicy:
         self.stackelberg_steps = 0
         self.messages = 0
         self.info = {}
+        self.previous: tuple[int, ...] | None = None
+
+    def method_for(self, n_robots: int) -> str:
+        """The method that runs for a team of `n_robots` ("exhaustive" or "best_response")."""
+        if self.method == "auto":
+            return "exhaustive" if n_robots <= AUTO_EXHAUSTIVE_MAX else "best_response"
+        if self.method == "exhaustive" and n_robots > equilibria.MAX_PLAYERS:
+            raise ValueError(
+                f"method='exhaustive' handles at most {equilibria.MAX_PLAYERS} robots (3^N joint actions), "
+                f"got N={n_robots}; use method='best_response' or 'auto'"
+            )
+        return self.method
 
     def decide(self, costs: np.ndarray, env: Any) -> Decision:
+        raise NotImplementedError
+
+    def search(self, state: GameState, env: Any, previous: tuple[int, ...] | None) -> Decision:
         raise NotImplementedError
 
     def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
         start = time.perf_counter()
         base = env.unwrapped
-        costs = cost_tensor(base.game_state())
-        decision = self.decide(costs, base)
+        state = base.game_state()
+        n = state.n_robots
+        if self.method_for(n) == "exhaustive":
+            decision = self.decide(cost_tensor(state), base)
+        else:
+            previous = self.previous if self.previous is not None and len(self.previous) == n else None
+            decision = self.search(state, base, previous)
+        self.previous = decision.profile
         elapsed = time.perf_counter() - start
-        n = costs.shape[0]
         messages = messages_for(decision.mode, n)
         self.steps += 1
         self.stackelberg_steps += decision.mode == "stackelberg"
@@ -85,6 +119,9 @@ class GamePolicy:
             "epsilon": decision.epsilon,
             "i_max": decision.i_max,
             "profile": decision.profile,
+            "method": decision.method,
+            "sweeps": decision.sweeps,
+            "verified": decision.pure,
         }
         return {agent: int(decision.profile[i]) for i, agent in enumerate(base.possible_agents)}
 
@@ -96,6 +133,9 @@ class NashPolicy(GamePolicy):
 
     def decide(self, costs: np.ndarray, env: Any) -> Decision:
         return equilibria.nash_details(costs)
+
+    def search(self, state: GameState, env: Any, previous: tuple[int, ...] | None) -> Decision:
+        return equilibria.nash_search_details(state, previous)
 
 
 #: Readings of the leader rule: "predicted" (SPEC: argmax_i I_i(S_N), the costs the game
@@ -126,12 +166,15 @@ class StackelbergPolicy(_StackelbergReadings, GamePolicy):
 
     name = "stackelberg"
 
-    def __init__(self, leader_from: str = "predicted", follower_ties: str = "leader") -> None:
+    def __init__(self, leader_from: str = "predicted", follower_ties: str = "leader", method: str = "auto") -> None:
         self._readings(leader_from, follower_ties)
-        super().__init__()
+        super().__init__(method)
 
     def decide(self, costs: np.ndarray, env: Any) -> Decision:
         return equilibria.always_stackelberg_details(costs, self._leader(env), self.follower_ties)
+
+    def search(self, state: GameState, env: Any, previous: tuple[int, ...] | None) -> Decision:
+        return equilibria.switching_search_details(state, -np.inf, self._leader(env), self.follower_ties, previous)
 
 
 class SwitchingPolicy(_StackelbergReadings, GamePolicy):
@@ -141,28 +184,39 @@ class SwitchingPolicy(_StackelbergReadings, GamePolicy):
         threshold: Ith; None (the default) reads the env's `params.Ith` at every step
             (Table 1: 7.96), so `parallel_env(params={"Ith": ...})` sets it.
         leader_from, follower_ties: readings of the Stackelberg step (see `StackelbergPolicy`).
+        method: see `METHODS`.
     """
 
     name = "switching"
 
     def __init__(self, threshold: float | None = None, leader_from: str = "predicted",
-                 follower_ties: str = "leader") -> None:
+                 follower_ties: str = "leader", method: str = "auto") -> None:
         self.threshold = None if threshold is None else check_real("threshold", threshold)
         self._readings(leader_from, follower_ties)
-        super().__init__()
+        super().__init__(method)
+
+    def _threshold(self, env: Any) -> float:
+        return env.params.Ith if self.threshold is None else self.threshold
 
     def decide(self, costs: np.ndarray, env: Any) -> Decision:
-        threshold = env.params.Ith if self.threshold is None else self.threshold
-        return equilibria.switching_details(costs, threshold, self._leader(env), self.follower_ties)
+        return equilibria.switching_details(costs, self._threshold(env), self._leader(env), self.follower_ties)
+
+    def search(self, state: GameState, env: Any, previous: tuple[int, ...] | None) -> Decision:
+        return equilibria.switching_search_details(state, self._threshold(env), self._leader(env),
+                                                   self.follower_ties, previous)
 
 
 class TeamOptimumPolicy(GamePolicy):
-    """Cooperative reference (not in the paper): the joint action minimising Σ_i I_i."""
+    """Cooperative reference (not in the paper): the joint action minimising Σ_i I_i
+    (by "best_response": a local optimum found by coordinate descent, checked)."""
 
     name = "team_optimum"
 
     def decide(self, costs: np.ndarray, env: Any) -> Decision:
         return equilibria.team_optimum_details(costs)
+
+    def search(self, state: GameState, env: Any, previous: tuple[int, ...] | None) -> Decision:
+        return equilibria.team_optimum_search_details(state, previous)
 
 
 class _FixedRulePolicy:
@@ -245,7 +299,7 @@ def make_policy(name: str) -> Policy:
         raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path> or rllib:<checkpoint>")
     try:
         policy = POLICIES[base](**settings)
-    except TypeError as err:
+    except (TypeError, ValueError) as err:
         raise ValueError(f"policy {name!r}: {err}") from None
     if settings:
         policy.name = name  # rows, traces and panels name the variant

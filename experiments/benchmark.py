@@ -219,6 +219,72 @@ def decision_latency(budget: Budget, sizes: tuple[int, ...] = (2, 3, 4, 5, 6, 7,
     return rows
 
 
+#: The decision rules by best-response search, for any N (from the game state, no tensor).
+SEARCH_RULES: dict[str, Callable[[Any], Any]] = {
+    "nash": equilibria.nash_search_details,
+    "stackelberg": lambda s: equilibria.switching_search_details(s, -np.inf),
+    "switching": lambda s: equilibria.switching_search_details(s, Params().Ith),
+    "team_optimum": equilibria.team_optimum_search_details,
+}
+
+
+def search_latency(budget: Budget, sizes: tuple[int, ...] = (3, 5, 8, 16, 32, 64)) -> list[dict[str, Any]]:
+    """Large teams: latency from `game_state()` to a joint action [µs] of the best-response
+    rules (`SEARCH_RULES`) against N, on random-scenario states, with the exhaustive Nash
+    rule beside them where the tensor exists (N <= 8 here), interleaved state by state."""
+    rows = []
+    for n in sizes:
+        states = _states(n, min(max(3, budget.decisions // 10), 30))
+        rules: dict[str, Callable[[Any], Any]] = {f"{k}_br": v for k, v in SEARCH_RULES.items()}
+        if n <= 8:
+            rules["nash_exhaustive"] = lambda s: equilibria.nash_details(cost_tensor(s))
+        times: dict[str, list[float]] = {k: [] for k in rules}
+        for rule in rules.values():
+            rule(states[0])  # compiled code loaded before timing
+        repeats = max(1, budget.decisions // (10 * len(states)))
+        for _ in range(repeats):
+            for s in states:
+                for name, rule in rules.items():
+                    t0 = time.perf_counter()
+                    rule(s)
+                    times[name].append(time.perf_counter() - t0)
+        row: dict[str, Any] = {"n_robots": n, "states": len(states)}
+        for name, values in times.items():
+            row[f"{name}_median_us"] = 1e6 * float(np.median(values))
+        row["switching_over_nash"] = row["switching_br_median_us"] / row["nash_br_median_us"]
+        row["stackelberg_over_nash"] = row["stackelberg_br_median_us"] / row["nash_br_median_us"]
+        rows.append(row)
+    return rows
+
+
+def search_figure(rows: list[dict[str, Any]], path: Path) -> Path:
+    """Median latency of the best-response rules against N (the rows of `search_latency`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = [r["n_robots"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for name in [*(f"{k}_br" for k in SEARCH_RULES), "nash_exhaustive"]:
+        pts = [(r["n_robots"], r[f"{name}_median_us"] / 1e3) for r in rows if f"{name}_median_us" in r]
+        ax.plot(*zip(*pts), "s--" if name == "nash_exhaustive" else "o-", ms=4, label=name.replace("_br", " (best response)"))
+    ax.axhline(2.0, color="0.5", ls=":", lw=1)
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xticks(n, [str(k) for k in n])
+    ax.set_xlabel("robots N")
+    ax.set_ylabel("median latency [ms], game_state() → joint action")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 # --- 3. closed-loop episodes ----------------------------------------------------------------
 
 

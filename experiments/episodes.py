@@ -65,16 +65,15 @@ def episode_specs(
 
 
 def check_policy_name(name: str, env: EnvConfig | None = None) -> None:
-    """Raise ValueError unless `name` is a baseline, or "ppo:<path>" of a PPO model that fits
-    an env made with `env`."""
+    """Raise ValueError unless `name` is a baseline (with its settings, "name(key=value,...)"),
+    or "ppo:<path>" of a PPO model that fits an env made with `env`."""
     if name.split(":", 1)[0] in LEARNED and ":" in name:
         policy = make_policy(name)  # ValueError for a missing file or one we cannot load
         instance = gt_tracking_env.parallel_env(**(env or EnvConfig()).kwargs())
         instance.reset(seed=0)
         policy._check_spaces(instance)
         return
-    if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path> or rllib:<checkpoint>")
+    make_policy(name)  # ValueError for an unknown name or setting, e.g. "nash(method=fast)"
 
 
 @dataclass

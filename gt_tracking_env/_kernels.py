@@ -57,12 +57,17 @@ def nearest_static(x: float, y: float, target: np.ndarray, obstacles: np.ndarray
 def nearest_to(q: np.ndarray, i: int, x: float, y: float, target: np.ndarray, obstacles: np.ndarray,
                gaps: np.ndarray) -> float:  # pragma: no cover
     """Eq. 15's nearest distance for robot i at (x, y): the target, the obstacles and the other
-    robots q[j] (j != i), each less its gap."""
-    nearest = nearest_static(x, y, target, obstacles, gaps)
+    robots q[j] (j != i), each less its gap.
+
+    The robots' nearest is found on squared distances with one square root at the end: the
+    same bits as the minimum of `distance(...) − gap` (sqrt and subtracting one gap are
+    monotone and correctly rounded), at a third of the cost, which is what a large team's
+    best-response search spends its time on."""
+    nearest_sq = math.inf
     for j in range(q.shape[0]):
         if j != i:
-            nearest = min(nearest, distance(x, y, q[j, 0], q[j, 1]) - gaps[0])
-    return nearest
+            nearest_sq = min(nearest_sq, (x - q[j, 0]) ** 2 + (y - q[j, 1]) ** 2)
+    return min(nearest_static(x, y, target, obstacles, gaps), math.sqrt(nearest_sq) - gaps[0])
 
 
 @njit(cache=True, nogil=True)

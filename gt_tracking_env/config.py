@@ -21,8 +21,8 @@ from .physics import check_substep_travel
 from .scenarios import ARENA_MARGIN, scenario_family
 from .validation import check_choice, check_int, check_real, is_real
 
-#: Largest team the env accepts.
-MAX_ROBOTS = 16
+#: Largest team the env accepts (the equilibrium baselines reach it by best-response search).
+MAX_ROBOTS = 64
 #: Largest number of obstacles an observation can hold (`obs_obstacles`).
 MAX_OBS_OBSTACLES = 32
 RENDER_MODES = ("human", "rgb_array")
@@ -83,7 +83,8 @@ class EnvConfig:
         render_mode: None, "human" or "rgb_array".
         init_noise: uniform start jitter, ± metres per coordinate, in [0, 1].
         params: the Table 1 parameters (a `Params`, or a dict of its fields).
-        formation: None (regular N-gon of radius 0.78 m), a radius [m], or N (x, y) slot
+        formation: None (`model.default_formation`: the N-gon of radius 0.78 m, rings of
+            robots for N > 27), a radius [m] (an N-gon), or N (x, y) slot
             offsets in the target's frame [m]; slots must keep the robots 2·Dr + 1 mm apart and
             from the target.
         substeps: physics substeps per control period (>= 2 when T0 > 0).
@@ -142,7 +143,7 @@ class EnvConfig:
     def formation_offsets(self) -> np.ndarray:
         """The slot offsets f_i in the target's frame, shape (N, 2) [m], read-only."""
         if self.formation is None:
-            offsets = model.polygon_formation(self.n_robots)
+            offsets = model.default_formation(self.n_robots, 2 * self.params.Dr + SLOT_CLEARANCE)
         elif isinstance(self.formation, float):
             offsets = model.polygon_formation(self.n_robots, self.formation)
         else:

@@ -169,7 +169,33 @@ def formation_slots(anchor: np.ndarray, heading: float, offsets: np.ndarray) -> 
     return np.asarray(anchor) + turned.view(float)
 
 
-def polygon_formation(n_robots: int, radius: float = 0.78) -> np.ndarray:
+#: Radius of the default formation's N-gon (SPEC: 0.78 m), and of its first ring for large teams.
+FORMATION_RADIUS = 0.78
+#: Spacing of the rings of a large team's default formation beyond the minimal slot gap [m]:
+#: room for a few centimetres of start jitter (`init_noise`) between neighbours.
+RING_MARGIN = 0.05
+
+
+def default_formation(n_robots: int, min_gap: float, radius: float = FORMATION_RADIUS) -> np.ndarray:
+    """[resolved] The default offsets for any N, (N, 2): SPEC's N-gon of `radius` while its
+    neighbouring slots are at least `min_gap` apart (N <= 27 with Table 1's Dr = 0.09 and
+    min_gap = 2·Dr + 1 mm); above, concentric rings of radius r, r + s, r + 2s, … with
+    s = min_gap + `RING_MARGIN`, each filled in turn with as many robots as fit s apart, the
+    last with the rest, evenly spaced, robot 0 behind the target on the first ring (N = 64:
+    rings of 21, 27 and 16 robots, the outer at 1.24 m)."""
+    if n_robots <= 1 or 2 * radius * math.sin(math.pi / n_robots) >= min_gap:
+        return polygon_formation(n_robots, radius)
+    spacing = min_gap + RING_MARGIN
+    rings, left, r = [], n_robots, radius
+    while left:
+        fits = int(math.pi / math.asin(min(1.0, spacing / (2 * r))))
+        rings.append(polygon_formation(min(fits, left), r))
+        left -= min(fits, left)
+        r += spacing
+    return np.vstack(rings)
+
+
+def polygon_formation(n_robots: int, radius: float = FORMATION_RADIUS) -> np.ndarray:
     """[resolved] Default offsets: a regular N-gon around the target, robot 0 behind, (N, 2).
 
     `f_i = r·(cos(π + 2πi/N), sin(π + 2πi/N))` in the target's frame (x forward) [m].
@@ -359,13 +385,32 @@ def profile_costs_reference(state: GameState, profile: tuple[int, ...]) -> np.nd
     return weighted_cost(terms, state.params.weights(n))
 
 
+class PredictedGame(NamedTuple):
+    """What every predicted cost I_i(d) depends on, prepared once per state (Eqs. 5-11) so
+    that the profile-wise kernels — here and in `baselines.equilibria`'s search — take it as is."""
+
+    predicted: np.ndarray  #: p̂_{i,d}, Eq. 11, shape (N, 3, 2) [m]
+    obstacles: np.ndarray  #: o_k, (M, 2) [m]
+    predicted_target: np.ndarray  #: ĝ, (2,) [m]
+    slots: np.ndarray  #: p'_i about ĝ, (N, 2) [m]
+    iref3: np.ndarray  #: Iref3_i, (N,) [m]
+    weights: np.ndarray  #: K1..K4 per robot, (N, 4)
+    gaps: np.ndarray  #: Eq. 15's gaps (robot, target, obstacle) [m]
+
+
+def predicted_game(state: GameState) -> PredictedGame:
+    """The arrays of `PredictedGame` for one state."""
+    est = state.estimates
+    return PredictedGame(predict_positions(state, est), state.obstacles, est.predicted_target, est.slots,
+                         state.iref3, state.params.weights(state.n_robots), i1_gaps(state.params))
+
+
 def profile_costs(state: GameState, profile: object) -> np.ndarray:
     """`profile_costs_reference`, compiled: I_i(d) for every robot, (N,) — equal to
     `cost_tensor(state)[(slice(None),) + d]` where the tensor exists, and O(N²) for any N."""
     d = _checked_profile(state, profile)
-    est = state.estimates
-    return _kernels.profile_costs(predict_positions(state, est), d, state.obstacles, est.predicted_target, est.slots,
-                                  state.iref3, state.params.weights(state.n_robots), i1_gaps(state.params))
+    game = predicted_game(state)
+    return _kernels.profile_costs(game.predicted, d, *game[1:])
 
 
 def deviation_costs(state: GameState, profile: object) -> np.ndarray:
@@ -373,9 +418,8 @@ def deviation_costs(state: GameState, profile: object) -> np.ndarray:
     `out[i, b] = I_i(b, d_−i)`, equal to the matching entries of `cost_tensor`. A profile is a
     pure Nash equilibrium when `out[i, d_i] <= min_b out[i, b] + tol` for every i. O(N²)."""
     d = _checked_profile(state, profile)
-    est = state.estimates
-    return _kernels.deviation_costs(predict_positions(state, est), d, state.obstacles, est.predicted_target,
-                                    est.slots, state.iref3, state.params.weights(state.n_robots), i1_gaps(state.params))
+    game = predicted_game(state)
+    return _kernels.deviation_costs(game.predicted, d, *game[1:])
 
 
 def realised_slots(state: GameState) -> np.ndarray:

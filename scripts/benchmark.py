@@ -2,7 +2,8 @@
 """Benchmark: env throughput beside peers, decision latency vs N, closed-loop episode time,
 PPO training throughput and peak memory. Prints Markdown tables; `--out` writes JSON.
 
-    python scripts/benchmark.py --out results/benchmark.json --figure docs/decision_latency.png
+    python scripts/benchmark.py --out results/benchmark.json --figure docs/decision_latency.png \
+        --search-figure docs/search_latency.png
     python scripts/benchmark.py --quick            # tiny budget (smoke test)
 """
 
@@ -18,7 +19,7 @@ from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-SECTIONS = ("env", "decisions", "episodes", "ppo", "vmas", "render")
+SECTIONS = ("env", "decisions", "large_teams", "episodes", "ppo", "vmas", "render")
 
 
 def table(rows: list[dict], title: str) -> str:
@@ -46,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sections", default=",".join(SECTIONS), help=f"comma-separated subset of {SECTIONS}")
     ap.add_argument("--out", type=Path, help="write the figures as JSON here")
     ap.add_argument("--figure", type=Path, help="plot decision latency against N here (PNG)")
+    ap.add_argument("--search-figure", type=Path, help="plot the large-team search latency against N here (PNG)")
     args = ap.parse_args(argv)
     sections = [s.strip() for s in args.sections.split(",") if s.strip()]
     unknown = sorted(set(sections) - set(SECTIONS))
@@ -67,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     steps = {
         "env": ("Raw env.step throughput (random actions)", bm.env_throughput),
         "decisions": ("Decision latency, game_state() to joint action", bm.decision_latency),
+        "large_teams": ("Large teams: best-response decision latency against N", bm.search_latency),
         "episodes": ("Closed-loop paper-scenario episode per policy", bm.episode_times),
         "ppo": ("PPO training throughput (ParallelEnvVec, 2 copies)", bm.ppo_throughput),
         "vmas": ("Batched peer: VMAS world-steps/s (torch, one thread)", bm.vmas_throughput),
@@ -82,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"missing peer: {peer} is not installed, its rows are absent ({how})")
     if args.figure and results.get("decisions"):
         print(f"wrote {bm.latency_figure(results['decisions'], args.figure)}")
+    if args.search_figure and results.get("large_teams"):
+        print(f"wrote {bm.search_figure(results['large_teams'], args.search_figure)}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=2))

@@ -70,7 +70,7 @@ def test_calls_out_of_order():
     [
         ({"scenario": "maze"}, r"scenario.*'maze'"),
         ({"n_robots": 0}, r"n_robots.*0"),
-        ({"n_robots": 17}, r"n_robots.*17"),
+        ({"n_robots": 65}, r"n_robots.*65"),
         ({"n_robots": "3"}, r"n_robots.*'3'"),
         ({"n_robots": 2.0}, r"n_robots.*2.0"),
         ({"max_cycles": 0}, r"max_cycles.*0"),

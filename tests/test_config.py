@@ -44,7 +44,7 @@ def test_command_line_overrides_reach_the_config():
     assert c.params == Params(Ith=8.4, K4=2.0) and c.n_robots == 4 and c.n_obstacles == 5
     assert env_config(base, {"scenario": "paper"}).n_obstacles == 2  # the new family's default
     assert params_overrides("K1=1:2:3") == {"K1": (1.0, 2.0, 3.0)}
-    with pytest.raises(ValueError, match=r"--n-robots must be in 1..16, got 40"):
-        env_config(base, {"n_robots": 40})
+    with pytest.raises(ValueError, match=r"--n-robots must be in 1..64, got 70"):
+        env_config(base, {"n_robots": 70})
     with pytest.raises(ValueError, match=r"Params.Ith must be finite"):
         env_config(base, {"params": {"Ith": float("inf")}})

@@ -130,7 +130,7 @@ def test_truncation_reaches_sb3_as_truncation(tmp_path):
     (["--batch-size", "100000"], "exceeds a rollout"),
     (["--gamma", "1.5"], "--gamma must be in (0, 1]"),
     (["--net-arch", "64,x"], "--net-arch"),
-    (["--n-robots", "40"], "--n-robots must be in 1..16"),
+    (["--n-robots", "70"], "--n-robots must be in 1..64"),
     (["--resume"], "no run to resume"),
     (["--colour", "red"], "unrecognized arguments"),
 ])

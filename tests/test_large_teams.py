@@ -1,0 +1,239 @@
+"""Large teams: the best-response search against its definition and the exhaustive rules, the
+policies' `method`, and the env up to 64 robots."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import gt_tracking_env
+from baselines import _kernels
+from baselines import equilibria as eq
+from baselines.policies import AUTO_EXHAUSTIVE_MAX, NashPolicy, SwitchingPolicy, TeamOptimumPolicy, make_policy
+from gt_tracking_env import EnvConfig, model
+from gt_tracking_env.config import MAX_ROBOTS, SLOT_CLEARANCE
+from test_model import make_state
+
+STATUS = {0: "converged", 1: "cycle", 2: "budget"}
+
+
+def env_states(n, scenario, episodes, steps, every=1):
+    """Game states along switching-controlled episodes (seeds 0..episodes-1)."""
+    out = []
+    for seed in range(episodes):
+        env = gt_tracking_env.parallel_env(n_robots=n, scenario=scenario, max_cycles=steps, init_noise=0.03)
+        obs, _ = env.reset(seed=seed)
+        policy = SwitchingPolicy()
+        k = 0
+        while env.agents:
+            if k % every == 0:
+                out.append(env.unwrapped.game_state())
+            obs, *_ = env.step(policy.act(obs, env))
+            k += 1
+    return out
+
+
+# --- the compiled search walks the path its definition states ------------------------------
+
+
+@pytest.mark.parametrize("n,seed", [(1, 0), (2, 1), (3, 2), (4, 3), (5, 4), (6, 5)])
+def test_best_response_path_equals_its_definition(n, seed):
+    s = make_state(n=n, seed=seed)
+    c, game = model.cost_tensor(s), model.predicted_game(s)
+    rng = np.random.default_rng(seed)
+    none = np.empty((0, n), dtype=np.int64)
+    for _ in range(8):
+        start = rng.integers(0, 3, n)
+        movers = rng.random(n) < 0.8 if n > 1 else np.ones(1, dtype=bool)
+        path, status, rho, tol = _kernels.best_response_path(game.predicted, movers, start, *game[1:], 5, none)
+        players = [int(i) for i in np.flatnonzero(movers)]
+        ref_path, ref_status = eq.best_response_reference(c, tuple(int(x) for x in start), players, 5)
+        assert [tuple(p) for p in path.tolist()] == ref_path and STATUS[status] == ref_status
+        if ref_status == "converged":  # the last sweep's regret is the exact check's
+            assert (rho, tol) == _kernels.profile_regret(game.predicted, movers, path[-1], *game[1:])
+            assert rho <= tol and eq.regret_reference(c, ref_path[-1], players) <= eq.tolerance(c)
+
+
+@pytest.mark.parametrize("n,seed", [(2, 1), (3, 2), (4, 3), (5, 4), (6, 5), (6, 6)])
+def test_nash_search_equals_its_definition(n, seed):
+    s = make_state(n=n, seed=seed)
+    c, game = model.cost_tensor(s), model.predicted_game(s)
+    for previous in (None, (0,) * n, (2,) * n):
+        starts = [tuple(int(x) for x in row) for row in eq.search_starts(game, previous=previous)]
+        found, decision, eps = eq.nash_search_reference(c, starts)
+        d = eq.nash_search_details(s, previous)
+        assert d.profile == decision and d.equilibria == (found or d.equilibria) and d.pure == bool(found)
+        assert d.method == "best_response" and d.sweeps >= len(starts) - 1
+        assert d.epsilon == pytest.approx(eps, abs=1e-12)
+        np.testing.assert_allclose(d.costs, c[(slice(None),) + d.profile], rtol=1e-12)
+
+
+games = st.integers(1, 4).flatmap(
+    lambda n: st.tuples(st.just(n), st.lists(st.integers(0, 6), min_size=n * 3**n, max_size=n * 3**n))
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(games)
+def test_searched_profiles_have_zero_regret_on_random_games(game):
+    n, values = game
+    c = np.array(values, float).reshape((n,) + (3,) * n)
+    starts = [(1,) * n, (0,) * n, (2,) * n]
+    found, decision, eps = eq.nash_search_reference(c, starts)
+    rho = eq.regrets(c)
+    for d in found:
+        assert rho[d] == 0.0
+    assert rho[decision] == eps  # the fallback reports its ε exactly
+    for start in starts:  # a converged best-response path ends at a pure equilibrium
+        path, status = eq.best_response_reference(c, start)
+        assert status != "converged" or rho[path[-1]] == 0.0
+
+
+# --- against the exhaustive rules on env states ---------------------------------------------
+
+
+@pytest.mark.parametrize("n,scenario", [(3, "paper"), (3, "random"), (5, "random"), (8, "random")])
+def test_search_agrees_with_the_exhaustive_rules_on_env_states(n, scenario):
+    states = env_states(n, scenario, episodes=2, steps=150)
+    found = pure = same_nash = same_switching = 0
+    for s in states:
+        c = model.cost_tensor(s)
+        exact, searched = eq.nash_details(c), eq.nash_search_details(s)
+        pure += exact.pure
+        found += exact.pure and searched.pure
+        same_nash += exact.profile == searched.profile
+        same_switching += (eq.switching_details(c, 7.96).profile
+                           == eq.switching_search_details(s, 7.96).profile)
+        if searched.pure:  # verified means verified: the tensor agrees
+            assert eq.regret_reference(c, searched.profile) <= eq.tolerance(c)
+    assert found == pure == len(states)  # the issue's goal: 100 % where the exhaustive rule finds one
+    assert same_nash >= 0.97 * len(states) and same_switching >= 0.97 * len(states)
+
+
+def test_stackelberg_search_keeps_eq22_and_the_leader_fixed():
+    for s in env_states(16, "random", episodes=1, steps=60, every=6):
+        nash = eq.nash_search_details(s)
+        for leader in (0, 7, 15):
+            st_ = eq.stackelberg_search_details(s, leader, nash=nash)
+            assert st_.leader == leader and st_.mode == "stackelberg"
+            if nash.pure and st_.pure:
+                assert st_.costs[leader] <= nash.costs[leader] + 1e-9  # Eq. 22 (Nash is among the starts)
+            dev = model.deviation_costs(s, st_.profile)
+            followers = [i for i in range(16) if i != leader]
+            regret = max(dev[i, st_.profile[i]] - dev[i].min() for i in followers)
+            assert regret == pytest.approx(st_.regret, abs=1e-12)
+            if st_.pure:
+                assert regret <= 1e-12 * max(1.0, np.abs(dev).max())
+
+
+@pytest.mark.parametrize("n,seed", [(3, 1), (5, 2), (6, 3)])
+def test_team_optimum_search_is_a_checked_local_optimum(n, seed):
+    s = make_state(n=n, seed=seed)
+    c = model.cost_tensor(s)
+    d = eq.team_optimum_search_details(s)
+    total = c[(slice(None),) + d.profile].sum()
+    assert d.pure and total >= c.sum(axis=0).min() - 1e-12  # no better than the global optimum
+    for i in range(n):
+        for b in range(3):
+            other = d.profile[:i] + (b,) + d.profile[i + 1:]
+            assert c[(slice(None),) + other].sum() >= total - 1e-9
+
+
+def test_team_optimum_search_at_large_n():
+    s = env_states(32, "random", episodes=1, steps=20, every=19)[-1]
+    d = eq.team_optimum_search_details(s)
+    total = model.profile_costs(s, d.profile).sum()
+    assert d.pure and total == pytest.approx(d.costs.sum())
+    for i in range(32):
+        for b in range(3):
+            other = d.profile[:i] + (b,) + d.profile[i + 1:]
+            assert model.profile_costs(s, other).sum() >= total - 1e-9
+
+
+def test_search_input_is_checked():
+    s = make_state(n=4)
+    with pytest.raises(ValueError, match="GameState"):
+        eq.nash_search_details(np.zeros((4, 3, 3, 3, 3)))
+    for bad in ((1, 1, 1), (1, 1, 1, 3), (0.0, 1.0, 1.0, 1.0), "0111"):
+        with pytest.raises(ValueError, match="previous must be 4 integer actions"):
+            eq.nash_search_details(s, previous=bad)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="max_sweeps"):
+            eq.nash_search_details(s, max_sweeps=bad)
+    with pytest.raises(ValueError, match="leader"):
+        eq.stackelberg_search_details(s, 4)
+    with pytest.raises(ValueError, match="threshold"):
+        eq.switching_search_details(s, float("nan"))
+
+
+# --- policies ---------------------------------------------------------------------------------
+
+
+def test_policy_methods():
+    assert NashPolicy().method == "auto" and NashPolicy().method_for(AUTO_EXHAUSTIVE_MAX) == "exhaustive"
+    assert NashPolicy().method_for(AUTO_EXHAUSTIVE_MAX + 1) == "best_response"
+    with pytest.raises(ValueError, match="method must be one of"):
+        NashPolicy(method="fast")
+    with pytest.raises(ValueError, match=r"policy 'switching\(method=fast\)': method must be one of"):
+        make_policy("switching(method=fast)")
+    with pytest.raises(ValueError, match="method='exhaustive' handles at most 10 robots"):
+        NashPolicy(method="exhaustive").method_for(11)
+
+
+@pytest.mark.parametrize("name", ["nash", "switching", "stackelberg", "team_optimum"])
+def test_best_response_policies_match_the_exhaustive_ones_at_n3(name):
+    env = gt_tracking_env.parallel_env(max_cycles=120)
+    exact, searched = make_policy(name), make_policy(f"{name}(method=best_response)")
+    obs, _ = env.reset(seed=0)
+    same = 0
+    while env.agents:
+        a, b = exact.act(obs, env), searched.act(obs, env)
+        assert exact.info["method"] == "exhaustive" and searched.info["method"] == "best_response"
+        assert searched.info["verified"] and searched.info["sweeps"] >= 1
+        same += a == b
+        obs, *_ = env.step(a)
+    assert same >= 0.95 * 120
+
+
+def test_64_robots_run_with_every_game_policy():
+    env = gt_tracking_env.parallel_env(n_robots=64, scenario="random", n_obstacles=6, max_cycles=25, init_noise=0.02)
+    for policy in (NashPolicy(), SwitchingPolicy(), TeamOptimumPolicy()):
+        obs, _ = env.reset(seed=4)
+        space = env.observation_space(env.agents[0])
+        while env.agents:
+            actions = policy.act(obs, env)
+            info = policy.info
+            assert info["method"] == "best_response" and info["verified"] and len(info["costs"]) == 64
+            assert info["messages"] in (0, 65) and info["decision_time"] < 1.0
+            obs, rewards, *_ = env.step(actions)
+            assert all(space.contains(o) for o in obs.values())
+            assert all(np.isfinite(r) for r in rewards.values())
+
+
+# --- the env up to 64 robots ------------------------------------------------------------------
+
+
+def test_default_formation_is_valid_for_every_team_size():
+    gap = 2 * 0.09 + SLOT_CLEARANCE
+    for n in range(1, MAX_ROBOTS + 1):
+        f = EnvConfig(n_robots=n).formation_offsets  # the config's own slot check passes
+        if n <= 27:  # SPEC's N-gon where it is valid (Table 1's Dr)
+            np.testing.assert_array_equal(f, model.polygon_formation(n))
+        pair = np.linalg.norm(f[:, None] - f[None], axis=-1) + np.eye(n) * 9
+        assert pair.min() >= gap and np.linalg.norm(f, axis=1).min() >= gap
+    radii = np.round(np.linalg.norm(EnvConfig(n_robots=64).formation_offsets, axis=1), 3)
+    assert sorted(set(radii.tolist())) == [0.78, 1.011, 1.242]
+    assert [int((radii == r).sum()) for r in (0.78, 1.011, 1.242)] == [21, 27, 16]
+    with pytest.raises(ValueError, match="n_robots must be in 1..64"):
+        EnvConfig(n_robots=65)
+
+
+@pytest.mark.parametrize("n_obstacles", [2, 12, 32])
+def test_random_scenario_places_obstacles_around_a_large_team(n_obstacles):
+    env = gt_tracking_env.parallel_env(n_robots=64, scenario="random", n_obstacles=n_obstacles, init_noise=0.02)
+    for seed in range(5):
+        obs, _ = env.reset(seed=seed)
+        s = env.unwrapped.game_state()
+        clearance = np.linalg.norm(s.positions[:, None] - s.obstacles[None], axis=-1).min()
+        assert len(s.obstacles) == n_obstacles and clearance > 0.09 + 0.1
+        assert all(env.observation_space(a).contains(o) for a, o in obs.items())
