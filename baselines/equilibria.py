@@ -21,7 +21,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from gt_tracking_env.model import MAX_TENSOR_ROBOTS, GameState, PredictedGame, predicted_game
+from gt_tracking_env.model import MAX_TENSOR_ROBOTS, GameState, PredictedGame, check_profile, predicted_game
 from gt_tracking_env.validation import is_integer, is_real
 
 from . import _kernels
@@ -491,13 +491,6 @@ def _game(state: GameState | PredictedGame) -> PredictedGame:
     return predicted_game(state)
 
 
-def _check_profile(profile: object, n: int, name: str) -> np.ndarray:
-    p = np.asarray(profile) if isinstance(profile, (tuple, list, np.ndarray)) else None
-    if p is None or p.shape != (n,) or not np.issubdtype(p.dtype, np.integer) or p.min() < 0 or p.max() > 2:
-        raise ValueError(f"{name} must be {n} integer actions in {{0, 1, 2}} (one per robot), got {profile!r}")
-    return p.astype(np.int64)
-
-
 def _check_sweeps(max_sweeps: object) -> int:
     if not is_integer(max_sweeps) or not 1 <= max_sweeps <= 10_000:
         raise ValueError(f"max_sweeps must be an integer in 1..10000, got {max_sweeps!r}")
@@ -558,7 +551,7 @@ def nash_search_details(state: GameState | PredictedGame, previous: object = Non
     (`pure=False`, ε) when none was. O(S·sweeps·N²), no 3^N: `method="best_response"`."""
     game = _game(state)
     n = game.predicted.shape[0]
-    prev = None if previous is None else _check_profile(previous, n, "previous")
+    prev = None if previous is None else check_profile(previous, n, "previous")
     movers = np.ones(n, dtype=np.bool_)
     candidates, eps, sweeps = _search(game, movers, search_starts(game, previous=prev), _check_sweeps(max_sweeps))
     costs = _costs_of(game, candidates)
@@ -586,7 +579,7 @@ def stackelberg_search_details(state: GameState | PredictedGame, leader: int, ti
     if isinstance(leader, bool) or not isinstance(leader, (int, np.integer)) or not 0 <= leader < n:
         raise ValueError(f"leader must be an integer robot index in [0, {n - 1}], got {leader!r}")
     leader = int(leader)
-    prev = None if previous is None else _check_profile(previous, n, "previous")
+    prev = None if previous is None else check_profile(previous, n, "previous")
     first = None if nash is None else np.array(nash.profile, dtype=np.int64)
     max_sweeps = _check_sweeps(max_sweeps)
     followers = [i for i in range(n) if i != leader]
@@ -642,7 +635,7 @@ def team_optimum_search_details(state: GameState | PredictedGame, previous: obje
     N·tol) — not necessarily the global one that `team_optimum_details` finds."""
     game = _game(state)
     n = game.predicted.shape[0]
-    prev = None if previous is None else _check_profile(previous, n, "previous")
+    prev = None if previous is None else check_profile(previous, n, "previous")
     max_sweeps = _check_sweeps(max_sweeps)
     found: list[tuple[float, Profile, bool]] = []
     sweeps = 0

@@ -259,10 +259,9 @@ def search_latency(budget: Budget, sizes: tuple[int, ...] = (3, 5, 8, 16, 32, 64
 
 def search_figure(rows: list[dict[str, Any]], path: Path) -> Path:
     """Median latency of the best-response rules against N (the rows of `search_latency`)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from .figures import save_figure  # matplotlib only when a figure is drawn
 
     n = [r["n_robots"] for r in rows]
     fig, ax = plt.subplots(figsize=(6.5, 4))
@@ -277,12 +276,7 @@ def search_figure(rows: list[dict[str, Any]], path: Path) -> Path:
     ax.set_ylabel("median latency [ms], game_state() → joint action")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 # --- 3. closed-loop episodes ----------------------------------------------------------------
@@ -428,10 +422,9 @@ def render_throughput(budget: Budget) -> list[dict[str, Any]]:
 def latency_figure(rows: list[dict[str, Any]], path: Path) -> Path:
     """Median decision latency [µs] against N, log scale, with 3^N for reference (the
     rows of `decision_latency`)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from .figures import save_figure  # matplotlib only when a figure is drawn
 
     n = [r["n_robots"] for r in rows]
     fig, ax = plt.subplots(figsize=(6.5, 4))
@@ -446,9 +439,4 @@ def latency_figure(rows: list[dict[str, Any]], path: Path) -> Path:
     ax.set_ylabel("median latency [µs], game_state() → joint action")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

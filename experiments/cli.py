@@ -61,7 +61,7 @@ ENV_FLAGS = {
     "max_cycles": "steps before truncation",
     "init_noise": "start jitter [m]",
     "params": "Table 1 overrides, e.g. Ith=8.4,K4=2 (per robot: K1=1:2:3)",
-    "formation": "formation radius [m] (default: the N-gon of radius 0.78 m)",
+    "formation": "formation radius [m] (default: the N-gon of radius 0.78 m; rings above 27 robots)",
     "substeps": "physics substeps per control period",
     "obs_obstacles": "obstacles in each observation (K)",
 }

@@ -73,7 +73,23 @@ def check_policy_name(name: str, env: EnvConfig | None = None) -> None:
         instance.reset(seed=0)
         policy._check_spaces(instance)
         return
-    make_policy(name)  # ValueError for an unknown name or setting, e.g. "nash(method=fast)"
+    policy = make_policy(name)  # ValueError for an unknown name or setting, e.g. "nash(method=fast)"
+    if hasattr(policy, "method_for"):  # e.g. method=exhaustive for more robots than the tensor holds
+        policy.method_for((env or EnvConfig()).n_robots)
+
+
+def split_policy_names(text: str) -> tuple[str, ...]:
+    """Comma-separated policy names, commas inside a name's settings kept:
+    "nash,switching(leader_from=realised,threshold=8)" → ("nash", "switching(...)")."""
+    names, depth, current = [], 0, ""
+    for ch in text:
+        depth += (ch == "(") - (ch == ")")
+        if ch == "," and depth == 0:
+            names.append(current)
+            current = ""
+        else:
+            current += ch
+    return tuple(n.strip() for n in [*names, current] if n.strip())
 
 
 @dataclass
@@ -113,6 +129,7 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
     positions, targets, slots, headings = [], [], [], []
     i_max, mean_cost, modes, messages, decision_time, no_pure = [], [], [], [], [], []
     lost, collisions = [], np.zeros(len(CONTACT_KINDS), dtype=np.int64)
+    lost_at = metrics.lost_distances(env.unwrapped.formation_offsets)
     frames = [half_size(env.render())] if frame_every else []
     terminated = False
     while env.agents:
@@ -129,7 +146,7 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
         no_pure.append(info.get("pure") is False)
         for a in env.possible_agents:
             collisions += [infos[a]["collisions"][k] for k in CONTACT_KINDS]
-        lost.append(max(infos[a]["distance_to_target"] for a in env.possible_agents) > metrics.LOST_DISTANCE)
+        lost.append(any(infos[a]["distance_to_target"] > limit for a, limit in zip(env.possible_agents, lost_at)))
         positions.append(state.positions)
         targets.append(state.target)
         slots.append(model.realised_slots(state))

@@ -139,7 +139,8 @@ def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
         f"Mean ± std over the episodes of each policy (the episodes column): the canonical "
         f"noise-free episode where run, and seeds {seeds} with init_noise = {cfg.init_noise} m. "
         f"I_MAX is the team's maximum realised cost per step; 'target lost' means a robot farther "
-        f"than {LOST_DISTANCE} m from the target."
+        f"than {LOST_DISTANCE} m from the target (plus how far its slot lies beyond 0.78 m, for the "
+        f"outer rings of a large team)."
     )
     atomic_write(out / "summary.md", summary_markdown(summary, claims, header))
     atomic_write(out / "summary.json", summary_json(summary, claims, config))

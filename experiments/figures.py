@@ -20,7 +20,10 @@ COLOURS = PALETTE_HEX  # the rendered frames' robot colours
 SNAPSHOTS = 6  # formation snapshots per trajectory plot
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Write a matplotlib figure as PNG (atomically, its folder made if needed) and close it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
@@ -57,7 +60,7 @@ def trajectories(traces: dict[str, dict[str, np.ndarray]], path: Path, obstacle_
         ax.axis("off")
     axes.ravel()[0].legend(fontsize=7, loc="upper left")
     fig.suptitle("Trajectories, canonical episode (black: formation snapshots, circles: slots)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 #: Policies drawn in the game-theoretic panel of `max_cost` (the paper's Fig. 5 compares them).
@@ -82,7 +85,7 @@ def max_cost(traces: dict[str, dict[str, np.ndarray]], threshold: float, dt: flo
         ax.set_title(f"Maximum cost in the team, canonical episode: {title}")
         ax.legend(fontsize=8)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def switching_mode(trace: dict[str, np.ndarray], dt: float, path: Path) -> Path:
@@ -93,7 +96,7 @@ def switching_mode(trace: dict[str, np.ndarray], dt: float, path: Path) -> Path:
     ax.set_yticks([0, 1], ["Nash", "Stackelberg"])
     ax.set_xlabel("time [s]")
     ax.set_title(f"Switching policy's mode (Stackelberg {mode.mean():.1%} of steps)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def communication(summary: dict, path: Path) -> Path:
@@ -108,7 +111,7 @@ def communication(summary: dict, path: Path) -> Path:
     ax.set_title("Communication")
     ax.legend(fontsize=8)
     plt.setp(ax.get_xticklabels(), rotation=20)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_gif(frames: np.ndarray, path: Path, fps: int = 20) -> Path:
@@ -169,4 +172,4 @@ def learning_curve(
     axes[0].legend(fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -17,11 +17,19 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from gt_tracking_env.model import FORMATION_RADIUS
 from gt_tracking_env.physics import CONTACT_KINDS
 
 #: A robot farther than this from the target [m] counts as having lost it (about twice the
-#: default formation radius of 0.78 m).
+#: default formation radius of 0.78 m); a slot farther out moves its robot's limit with it.
 LOST_DISTANCE = 1.5
+
+
+def lost_distances(formation_offsets: np.ndarray) -> np.ndarray:
+    """Each robot's target-lost distance [m], (N,): `LOST_DISTANCE`, plus how far its slot
+    lies beyond the N-gon radius of 0.78 m (the outer rings of a large team)."""
+    reach = np.linalg.norm(np.asarray(formation_offsets, dtype=float), axis=1)
+    return LOST_DISTANCE + np.maximum(0.0, reach - FORMATION_RADIUS)
 
 
 @dataclass(frozen=True)

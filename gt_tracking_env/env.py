@@ -105,12 +105,12 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
 
     ## Arguments
     The keys of `EnvConfig` (checked there; `env.config` holds the record): `scenario`
-    ("paper" | "random", or any registered family), `n_robots` (1-16, default 3),
+    ("paper" | "random", or any registered family), `n_robots` (1-64, default 3),
     `n_obstacles` (random scenario only, default 2), `max_cycles` (default 6000),
     `render_mode` (None | "human" | "rgb_array"), `init_noise` (m, in [0, 1], default 0),
     `params` (a `Params` or a dict of its fields; defaults are Table 1), `formation` (None:
-    regular N-gon of radius 0.78 m; a number: N-gon of that radius; or an (N, 2) array of
-    offsets in the target's frame), `substeps` (physics substeps per dt, default 10),
+    regular N-gon of radius 0.78 m, rings of robots above N = 27 (`model.default_formation`);
+    a number: N-gon of that radius; or an (N, 2) array of offsets in the target's frame), `substeps` (physics substeps per dt, default 10),
     `obs_obstacles` (K, default 4), `info_format` ("nested" (default) or "flat": numbers
     only, `I1`.. and `collisions_<kind>` keys, for TorchRL and BenchMARL), `camera` ("auto":
     the whole arena when it is small, else follow the team; "arena"; "follow").

@@ -172,8 +172,8 @@ def formation_slots(anchor: np.ndarray, heading: float, offsets: np.ndarray) -> 
 #: Radius of the default formation's N-gon (SPEC: 0.78 m), and of its first ring for large teams.
 FORMATION_RADIUS = 0.78
 #: Spacing of the rings of a large team's default formation beyond the minimal slot gap [m]:
-#: room for a few centimetres of start jitter (`init_noise`) between neighbours.
-RING_MARGIN = 0.05
+#: room for the evaluation's start jitter (`init_noise` 0.05 m) between neighbours.
+RING_MARGIN = 0.1
 
 
 def default_formation(n_robots: int, min_gap: float, radius: float = FORMATION_RADIUS) -> np.ndarray:
@@ -182,7 +182,7 @@ def default_formation(n_robots: int, min_gap: float, radius: float = FORMATION_R
     min_gap = 2·Dr + 1 mm); above, concentric rings of radius r, r + s, r + 2s, … with
     s = min_gap + `RING_MARGIN`, each filled in turn with as many robots as fit s apart, the
     last with the rest, evenly spaced, robot 0 behind the target on the first ring (N = 64:
-    rings of 21, 27 and 16 robots, the outer at 1.24 m)."""
+    rings of 17, 23 and 24 robots, the outer at 1.34 m)."""
     if n_robots <= 1 or 2 * radius * math.sin(math.pi / n_robots) >= min_gap:
         return polygon_formation(n_robots, radius)
     spacing = min_gap + RING_MARGIN
@@ -361,18 +361,21 @@ def cost_tensor(state: GameState) -> np.ndarray:
     return costs.reshape((n,) + (N_ACTIONS,) * n)
 
 
-def _checked_profile(state: GameState, profile: object) -> np.ndarray:
+def check_profile(profile: object, n_robots: int, name: str = "profile") -> np.ndarray:
     """A joint action as an int64 array (N,) of actions in {0, 1, 2}; ValueError otherwise."""
-    n = state.n_robots
     try:
         p = np.asarray(profile)
     except (TypeError, ValueError):
         p = np.asarray(None)
-    if p.shape != (n,) or not np.issubdtype(p.dtype, np.integer):
-        raise ValueError(f"profile must be {n} integer actions in {{0, 1, 2}} (one per robot), got {profile!r}")
+    if p.shape != (n_robots,) or not np.issubdtype(p.dtype, np.integer):
+        raise ValueError(f"{name} must be {n_robots} integer actions in {{0, 1, 2}} (one per robot), got {profile!r}")
     if p.min() < 0 or p.max() >= N_ACTIONS:
-        raise ValueError(f"profile actions must be in {{0, 1, 2}}, got {profile!r}")
+        raise ValueError(f"{name} actions must be in {{0, 1, 2}}, got {profile!r}")
     return np.ascontiguousarray(p, dtype=np.int64)
+
+
+def _checked_profile(state: GameState, profile: object) -> np.ndarray:
+    return check_profile(profile, state.n_robots)
 
 
 def profile_costs_reference(state: GameState, profile: tuple[int, ...]) -> np.ndarray:

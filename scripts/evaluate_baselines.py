@@ -20,10 +20,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 def main(argv: list[str] | None = None) -> int:
-    from baselines.equilibria import MAX_PLAYERS
     from baselines.policies import POLICIES
     from experiments.cli import OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list
-    from experiments.episodes import check_policy_name
+    from experiments.episodes import check_policy_name, split_policy_names
     from experiments.files import check_writable_folder
     from experiments.evaluation import EvaluationConfig, ResultSetError, run_evaluation
     from experiments.summaries import console_summary
@@ -55,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
 
-    policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
+    policies = split_policy_names(args.policies)
     policies += tuple(f"ppo:{path}" for path in args.ppo) + tuple(f"rllib:{path}" for path in args.rllib)
     try:
         if not policies:
@@ -66,8 +65,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume and args.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
         env = env_config(defaults.env, env_overrides(vars(args)))
-        if env.n_robots > MAX_PLAYERS:
-            raise ValueError(f"--n-robots must be in 1..{MAX_PLAYERS} for the game-theoretic policies, got {env.n_robots}")
         for name in policies:
             check_policy_name(name, env)
         if not 0 <= args.init_noise <= 1:

@@ -1,6 +1,12 @@
 """Large teams: the best-response search against its definition and the exhaustive rules, the
 policies' `method`, and the env up to 64 robots."""
 
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -11,6 +17,7 @@ from baselines import _kernels
 from baselines import equilibria as eq
 from baselines.policies import AUTO_EXHAUSTIVE_MAX, NashPolicy, SwitchingPolicy, TeamOptimumPolicy, make_policy
 from gt_tracking_env import EnvConfig, model
+from experiments import metrics
 from gt_tracking_env.config import MAX_ROBOTS, SLOT_CLEARANCE
 from test_model import make_state
 
@@ -155,7 +162,7 @@ def test_search_input_is_checked():
     with pytest.raises(ValueError, match="GameState"):
         eq.nash_search_details(np.zeros((4, 3, 3, 3, 3)))
     for bad in ((1, 1, 1), (1, 1, 1, 3), (0.0, 1.0, 1.0, 1.0), "0111"):
-        with pytest.raises(ValueError, match="previous must be 4 integer actions"):
+        with pytest.raises(ValueError, match=r"previous (must be 4 integer actions|actions must be in)"):
             eq.nash_search_details(s, previous=bad)
     for bad in (0, -1, 1.5, True):
         with pytest.raises(ValueError, match="max_sweeps"):
@@ -222,8 +229,8 @@ def test_default_formation_is_valid_for_every_team_size():
         pair = np.linalg.norm(f[:, None] - f[None], axis=-1) + np.eye(n) * 9
         assert pair.min() >= gap and np.linalg.norm(f, axis=1).min() >= gap
     radii = np.round(np.linalg.norm(EnvConfig(n_robots=64).formation_offsets, axis=1), 3)
-    assert sorted(set(radii.tolist())) == [0.78, 1.011, 1.242]
-    assert [int((radii == r).sum()) for r in (0.78, 1.011, 1.242)] == [21, 27, 16]
+    assert sorted(set(radii.tolist())) == [0.78, 1.061, 1.342]
+    assert [int((radii == r).sum()) for r in (0.78, 1.061, 1.342)] == [17, 23, 24]
     with pytest.raises(ValueError, match="n_robots must be in 1..64"):
         EnvConfig(n_robots=65)
 
@@ -237,3 +244,52 @@ def test_random_scenario_places_obstacles_around_a_large_team(n_obstacles):
         clearance = np.linalg.norm(s.positions[:, None] - s.obstacles[None], axis=-1).min()
         assert len(s.obstacles) == n_obstacles and clearance > 0.09 + 0.1
         assert all(env.observation_space(a).contains(o) for a, o in obs.items())
+
+
+# --- the study script and the evaluation at large N -------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(script, *args, check=True):
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / script), *args], capture_output=True,
+                          text=True, check=check, cwd=ROOT)
+
+
+@pytest.mark.slow
+def test_large_team_study_script(tmp_path):
+    run("large_teams.py", "agreement", "--sizes", "3,4", "--episodes", "1", "--max-cycles", "30", "--out", str(tmp_path))
+    rows = json.loads((tmp_path / "agreement.json").read_text())["rows"]
+    assert [(r["n_robots"], r["scenario"], r["states"]) for r in rows] == [
+        (3, "paper", 30), (3, "random", 30), (4, "paper", 30), (4, "random", 30)]
+    assert all(r["search_verified_where_pure_share"] == 1.0 for r in rows)
+    run("large_teams.py", "scaling", "--sizes", "3,12", "--episodes", "2", "--max-cycles", "20", "--policies",
+        "nash,switching", "--ppo", "models/ppo_n3.zip", "--out", str(tmp_path), "--figure", str(tmp_path / "s.png"))
+    rows = json.loads((tmp_path / "scaling.json").read_text())["rows"]
+    assert [(r["n_robots"], r["policy"]) for r in rows] == [
+        (3, "nash"), (3, "switching"), (3, "ppo:models/ppo_n3.zip"), (12, "nash"), (12, "switching")]
+    assert (tmp_path / "s.png").stat().st_size > 10_000
+    again = run("large_teams.py", "scaling", "--out", str(tmp_path), check=False)
+    assert again.returncode == 2 and "already holds a scaling study" in again.stderr
+    bad = run("large_teams.py", "episodes", "--sizes", "16", "--out", str(tmp_path / "x"), check=False)
+    assert bad.returncode == 2 and "at most 10" in bad.stderr
+
+
+@pytest.mark.slow
+def test_evaluation_script_at_16_robots(tmp_path):
+    run("evaluate_baselines.py", "--scenario", "random", "--n-robots", "16", "--seeds", "0", "--no-canonical",
+        "--max-cycles", "40", "--policies", "nash,switching(leader_from=realised,method=best_response)",
+        "--no-figures", "--quiet", "--out", str(tmp_path))
+    with open(tmp_path / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["policy"] for r in rows] == ["nash", "switching(leader_from=realised,method=best_response)"]
+    bad = run("evaluate_baselines.py", "--n-robots", "16", "--policies", "nash(method=exhaustive)",
+              "--out", str(tmp_path / "y"), check=False)
+    assert bad.returncode == 2 and "method='exhaustive' handles at most 10 robots" in bad.stderr
+
+
+def test_outer_rings_have_their_own_lost_distance():
+    f = EnvConfig(n_robots=64).formation_offsets
+    limits = metrics.lost_distances(f)
+    assert limits[:17] == pytest.approx(1.5) and limits[-1] == pytest.approx(1.5 + 1.342 - 0.78, abs=1e-3)
+    assert metrics.lost_distances(model.polygon_formation(3)) == pytest.approx(1.5)
