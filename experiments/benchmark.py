@@ -104,7 +104,7 @@ def env_factories() -> dict[str, Callable[[], Any]]:
     out: dict[str, Callable[[], Any]] = {
         "ours paper N=3": lambda: gt_tracking_env.parallel_env(max_cycles=big),
     }
-    for n in (3, 5, 8, 16):
+    for n in (3, 5, 8, 16, 64):
         out[f"ours random N={n}"] = lambda n=n: gt_tracking_env.parallel_env(scenario="random", n_robots=n, max_cycles=big)
     spread = simple_spread()
     if spread is not None:

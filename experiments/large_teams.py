@@ -104,15 +104,23 @@ def scaling(sizes: Sequence[int], policies: Sequence[str], seeds: Sequence[int],
             specs += [EpisodeSpec(name, f"seed-{k}", int(k), init_noise, env) for k in seeds]
     results = run_many(specs, workers)
     rows = [{"n_robots": spec.env.n_robots, **r.metrics} for spec, r in zip(specs, results)]
+    return rows, summarise_scaling(rows)
+
+
+def summarise_scaling(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per N and policy: mean and 95 % half-width of `SCALING_METRICS` over the episodes, and
+    the median decision time (an episode's mean includes the first call's loading of the
+    compiled code in a fresh worker, which the median over episodes leaves out)."""
     summary = []
-    for n in sizes:
+    for n in dict.fromkeys(r["n_robots"] for r in rows):
         for name in dict.fromkeys(r["policy"] for r in rows if r["n_robots"] == n):
             sub = [r for r in rows if r["n_robots"] == n and r["policy"] == name]
             row: dict[str, Any] = {"n_robots": n, "policy": name, "episodes": len(sub)}
             for key in SCALING_METRICS:
                 row[key], row[f"{key}_ci95"] = ci95([float(value(r, key)) for r in sub])
+            row["decision_time_ms_median"] = float(np.median([float(r["decision_time_ms"]) for r in sub]))
             summary.append(row)
-    return rows, summary
+    return summary
 
 
 def scaling_figure(summary: list[dict[str, Any]], path: Any) -> Any:
@@ -122,11 +130,14 @@ def scaling_figure(summary: list[dict[str, Any]], path: Any) -> Any:
     from .figures import save_figure  # matplotlib only when a figure is drawn
 
     panels = (("i_max_mean", "I_MAX mean"), ("formation_error_mean", "formation error [m]"),
-              ("collisions_total", "contacts per episode"), ("decision_time_ms", "decision time [ms]"))
+              ("collisions_total", "contacts per episode"), ("decision_time_ms", "decision time [ms], median"))
     fig, axes = plt.subplots(1, 4, figsize=(15, 3.6))
     for ax, (key, label) in zip(axes, panels):
         for name in dict.fromkeys(r["policy"] for r in summary):
-            pts = sorted((r["n_robots"], r[key], r[f"{key}_ci95"]) for r in summary if r["policy"] == name)
+            if key == "decision_time_ms":  # the median over episodes (see summarise_scaling)
+                pts = sorted((r["n_robots"], r["decision_time_ms_median"], 0.0) for r in summary if r["policy"] == name)
+            else:
+                pts = sorted((r["n_robots"], r[key], r[f"{key}_ci95"]) for r in summary if r["policy"] == name)
             n, y, e = zip(*pts)
             ax.errorbar(n, y, yerr=e, marker="o" if len(n) > 1 else "*", ms=4 if len(n) > 1 else 9, capsize=2,
                         label=name.split(":")[0] if ":" not in name else "ppo (N=3 model)")

@@ -90,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
         extra = {n: [f"ppo:{args.ppo}"] for n in sizes if args.ppo is not None and fits(f"ppo:{args.ppo}", n)}
         episodes, rows = lt.scaling(sizes, policies, seeds, args.max_cycles, workers=args.workers, extra=extra)
         atomic_write(out / "scaling_episodes.json", json.dumps(episodes, indent=1))
-        columns = ["n_robots", "policy", "episodes", *(c for k in lt.SCALING_METRICS for c in (k, f"{k}_ci95"))]
+        columns = ["n_robots", "policy", "episodes", *(c for k in lt.SCALING_METRICS for c in (k, f"{k}_ci95")),
+                   "decision_time_ms_median"]
         if args.figure:
             print(f"wrote {lt.scaling_figure(rows, args.figure)}")
     table = markdown(rows, columns)

@@ -14,13 +14,17 @@ pytestmark = pytest.mark.slow  # the benchmark script in a subprocess
 def test_benchmark_quick_smoke(tmp_path):
     out = tmp_path / "bench.json"
     res = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--quick", "--sections", "env,decisions,episodes",
-         "--out", str(out), "--figure", str(tmp_path / "latency.png")],
+        [sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--quick", "--sections",
+         "env,decisions,large_teams,episodes", "--out", str(out), "--figure", str(tmp_path / "latency.png"),
+         "--search-figure", str(tmp_path / "search.png")],
         capture_output=True, text=True, check=True, cwd=ROOT,
     )
     assert "Raw env.step throughput" in res.stdout and "| ours paper N=3 |" in res.stdout
     data = json.loads(out.read_text())
-    assert {"meta", "env", "decisions", "episodes"} <= set(data)
+    assert {"meta", "env", "decisions", "large_teams", "episodes"} <= set(data)
+    assert [r["n_robots"] for r in data["large_teams"]] == [3, 5, 8, 16, 32, 64]
+    assert all(r["nash_br_median_us"] > 0 and r["switching_over_nash"] > 1 for r in data["large_teams"])
+    assert (tmp_path / "search.png").stat().st_size > 0
     assert all(r["steps_per_s"] > 0 for r in data["env"])
     assert [r["n_robots"] for r in data["decisions"]] == [2, 3, 4, 5, 6, 7, 8]
     assert {r["policy"] for r in data["episodes"]} >= {"nash", "stackelberg", "switching"}
