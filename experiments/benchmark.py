@@ -265,10 +265,13 @@ def search_figure(rows: list[dict[str, Any]], path: Path) -> Path:
 
     n = [r["n_robots"] for r in rows]
     fig, ax = plt.subplots(figsize=(6.5, 4))
-    for name in [*(f"{k}_br" for k in SEARCH_RULES), "nash_exhaustive"]:
+    labels = {"nash_br": "Nash (best response)", "stackelberg_br": "Stackelberg (best response)",
+              "switching_br": "switching (best response)", "team_optimum_br": "team optimum (coordinate descent)",
+              "nash_exhaustive": "Nash (exhaustive, 3^N)"}
+    for name, label in labels.items():
         pts = [(r["n_robots"], r[f"{name}_median_us"] / 1e3) for r in rows if f"{name}_median_us" in r]
-        ax.plot(*zip(*pts), "s--" if name == "nash_exhaustive" else "o-", ms=4, label=name.replace("_br", " (best response)"))
-    ax.axhline(2.0, color="0.5", ls=":", lw=1)
+        ax.plot(*zip(*pts), "s--" if name == "nash_exhaustive" else "o-", ms=4, label=label)
+    ax.axhline(2.0, color="0.5", ls=":", lw=1, label="2 ms (the N = 64 target)")
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
     ax.set_xticks(n, [str(k) for k in n])

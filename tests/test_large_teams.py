@@ -213,7 +213,7 @@ def test_64_robots_run_with_every_game_policy():
             assert info["method"] == "best_response" and info["verified"] and len(info["costs"]) == 64
             assert info["messages"] in (0, 65) and info["decision_time"] < 1.0
             obs, rewards, *_ = env.step(actions)
-            assert all(space.contains(o) for o in obs.values())
+            assert all(space.contains(o) for o in obs.values()) and env.state_space.contains(env.state())
             assert all(np.isfinite(r) for r in rewards.values())
 
 
