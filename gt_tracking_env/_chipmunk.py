@@ -31,3 +31,82 @@ def space_handle(space: pymunk.Space):
 def positions(handles: list) -> list[tuple[float, float]]:
     """(x, y) of each body [m]."""
     return [(q.x, q.y) for q in map(get_position, handles)]
+
+
+# --- calls from compiled code (the batched engine) -----------------------------------------
+#
+# The batched engine steps thousands of spaces per call; through Python every call would cost
+# about a microsecond of overhead. Numba calls chipmunk's functions by address instead (the
+# intrinsics below emit a plain C call), and reads a body's position straight from its
+# struct. cpVect {double x, y} passed by value travels in two SSE registers on x86-64 and
+# AArch64, exactly as two doubles do, so `cpBodySetVelocity(body, v)` is called as
+# f(body, x, y). `BODY_POSITION_OFFSET` is found and checked against chipmunk's own getter at
+# import, so a pymunk with another struct layout fails loudly here, not silently later.
+
+import ctypes  # noqa: E402
+
+import numpy as np  # noqa: E402
+from llvmlite import ir  # noqa: E402
+from numba import types  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
+from pymunk._chipmunk import ffi as _ffi  # noqa: E402
+
+
+def address(cdata) -> int:
+    """The address of a chipmunk object (a body's or space's handle) or function, as an int."""
+    return int(_ffi.cast("uintptr_t", cdata))
+
+
+def function_address(name: str) -> int:
+    """The address of one of chipmunk's C functions, e.g. "cpSpaceStep"."""
+    return address(_ffi.addressof(_lib, name))
+
+
+_VOID_PTR = ir.IntType(8).as_pointer()
+
+
+@intrinsic
+def call_space_step(typingctx, function, space, dt):  # pragma: no cover - compiled
+    """cpSpaceStep(space, dt), `function` being its address."""
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.VoidType(), [_VOID_PTR, ir.DoubleType()])
+        builder.call(builder.inttoptr(args[0], fnty.as_pointer()), [builder.inttoptr(args[1], _VOID_PTR), args[2]])
+        return context.get_dummy_value()
+    return types.void(types.uintp, types.uintp, types.float64), codegen
+
+
+@intrinsic
+def call_set_vector(typingctx, function, body, x, y):  # pragma: no cover - compiled
+    """cpBodySetVelocity / cpBodySetPosition(body, (x, y)), `function` being its address."""
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.VoidType(), [_VOID_PTR, ir.DoubleType(), ir.DoubleType()])
+        builder.call(builder.inttoptr(args[0], fnty.as_pointer()),
+                     [builder.inttoptr(args[1], _VOID_PTR), args[2], args[3]])
+        return context.get_dummy_value()
+    return types.void(types.uintp, types.uintp, types.float64, types.float64), codegen
+
+
+@intrinsic
+def read_double(typingctx, at):  # pragma: no cover - compiled
+    """The double stored at address `at`."""
+    def codegen(context, builder, signature, args):
+        return builder.load(builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
+    return types.float64(types.uintp), codegen
+
+
+def _position_offset() -> int:
+    """Byte offset of cpBody.p, found by writing a position through chipmunk and finding it."""
+    body = pymunk.Body(1.0, 1.0)
+    probe = (1.2345678901234567, -7.654321098765432)
+    set_position(body._body, probe)
+    raw = np.frombuffer(ctypes.string_at(address(body._body), 256), dtype=np.float64)
+    # p comes first; the body's transform (further on) holds the position too
+    hits = [8 * k for k in range(len(raw) - 1) if raw[k] == probe[0] and raw[k + 1] == probe[1]]
+    if not hits:  # pragma: no cover - another chipmunk layout
+        raise RuntimeError(f"pymunk {pymunk.version}: cpBody's position not found in its struct; the batched "
+                           f"engine reads it directly and needs the layout of pymunk 7")
+    return hits[0]
+
+
+#: Byte offset of the position (x, y) in chipmunk's cpBody struct.
+BODY_POSITION_OFFSET = _position_offset()

@@ -157,16 +157,19 @@ def commanded_speed(
 def slot_heading(anchor: np.ndarray, target: np.ndarray, fallback: float) -> float:
     """[resolved] Direction of `anchor − target` [rad], or `fallback` when they coincide."""
     dx, dy = (np.asarray(anchor) - np.asarray(target)).tolist()
-    if math.hypot(dx, dy) < MIN_DISPLACEMENT:
+    if np.hypot(dx, dy) < MIN_DISPLACEMENT:
         return float(fallback)
     return math.atan2(dy, dx)
 
 
 def formation_slots(anchor: np.ndarray, heading: float, offsets: np.ndarray) -> np.ndarray:
     """[resolved] Desired slots p'_i = anchor + R(heading)·f_i, shape (N, 2) [m]."""
-    # R(heading)·f as the complex product (f_x + i f_y)·e^{i·heading}
-    turned = np.ascontiguousarray(offsets, dtype=float).view(complex) * complex(math.cos(heading), math.sin(heading))
-    return np.asarray(anchor) + turned.view(float)
+    # R(heading)·f written out: one rounding per product and sum, as the batched engine's
+    # compiled form computes it (numpy's complex product rounds differently)
+    c, s = math.cos(heading), math.sin(heading)
+    f = np.asarray(offsets, dtype=float)
+    turned = np.stack([f[:, 0] * c - f[:, 1] * s, f[:, 0] * s + f[:, 1] * c], axis=-1)
+    return np.asarray(anchor) + turned
 
 
 #: Radius of the default formation's N-gon (SPEC: 0.78 m), and of its first ring for large teams.
@@ -219,7 +222,7 @@ def estimate(state: GameState) -> Estimates:
     p = state.params
     g_hat = predict_target(state.target, state.prev_target)
     v_g = target_velocity(state.target, state.prev_target, p.dt)
-    target_speed = math.hypot(*v_g.tolist())
+    target_speed = float(np.hypot(v_g[0], v_g[1]))  # C's hypot, as compiled code has it (not math.hypot's)
     heading = slot_heading(g_hat, state.target, state.target_heading)
     return Estimates(
         predicted_target=g_hat,

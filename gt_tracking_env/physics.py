@@ -102,6 +102,8 @@ class World:
         positions: initial robot positions, shape (N, 2) [m].
         headings: initial robot headings, shape (N,) [rad].
         substeps: physics substeps per control period (>= 2 when T0 > 0).
+        contacts: where pymunk counts the contacts, an int64 array (N, 4) (default: a new
+            one); the batched engine passes views into one array for all its worlds.
     """
 
     def __init__(
@@ -111,6 +113,7 @@ class World:
         positions: np.ndarray,
         headings: np.ndarray,
         substeps: int = 10,
+        contacts: np.ndarray | None = None,
     ) -> None:
         self.params = params
         self.route: Route = scenario.route
@@ -119,6 +122,7 @@ class World:
         self.substeps = substeps
         #: (duration, count) of the substeps in the delay phase and the new-command phase.
         self.phases = substep_phases(params, substeps)
+        self.contacts = np.zeros((self.n_robots, len(CONTACT_KINDS)), dtype=np.int64) if contacts is None else contacts
         self.space = self._build_space(scenario, positions)
         durations = [self.phases[0][0]] * self.phases[0][1] + [self.phases[1][0]] * self.phases[1][1]
         self._substep_durations = np.array(durations)
@@ -183,7 +187,6 @@ class World:
             wall.friction = 0.0
             space.add(wall)
 
-        self.contacts = np.zeros((self.n_robots, len(CONTACT_KINDS)), dtype=np.int64)
         for column, other in enumerate((_ROBOT, _TARGET, _OBSTACLE, _WALL)):
             # the counter's state travels as the handler's data, so a copy of the space counts
             # into the copy's array

@@ -1,0 +1,198 @@
+"""Compiled (numba) step of many worlds at once: the batched engine's whole control period.
+
+`step_worlds` does for every world what the single env does in Python — Eq. 9's commanded
+speed, the unicycle chord velocities (`physics.World.command_velocities`), the target's
+velocities along its route (`World.target_velocities`), the pymunk substeps
+(`World.integrate`, through chipmunk's C functions called by address), the record of the
+new state, the realised costs (`model.realised_cost_terms`) and the observations
+(`observations.build_observations`) — with the same floating-point operations in the same
+order, so that each world's trajectory is bit-identical to a `parallel_env`'s (tested in
+tests/test_batched.py). Each world keeps its own pymunk space, so contacts are resolved and
+counted by pymunk exactly as in the single env.
+
+Timing: the chipmunk calls are the bulk (a space step with 4 bodies and 6 static shapes is
+~0.3 µs); called from Python each would cost ~1 µs more.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ._chipmunk import BODY_POSITION_OFFSET, call_set_vector, call_space_step, read_double
+from ._kernels import cost_terms, fill_observations, weighted_cost
+
+_POSITION = BODY_POSITION_OFFSET
+
+
+@njit(cache=True)
+def commanded_speeds(pos: np.ndarray, target: np.ndarray, prev_target: np.ndarray, dt: float, gain: float,
+                     kf: float, dr: float, vmax: float, g_hat: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """Eqs. 5, 6 and 9 for one world, as `model.estimate` computes them: ĝ into `g_hat` (2,),
+    each robot's commanded speed into `out` (N,)."""
+    g_hat[0] = 2.0 * target[0] - prev_target[0]
+    g_hat[1] = 2.0 * target[1] - prev_target[1]
+    target_speed = math.hypot((target[0] - prev_target[0]) / dt, (target[1] - prev_target[1]) / dt)
+    offset = kf * target_speed - dr * gain
+    for i in range(pos.shape[0]):
+        raw = math.hypot(g_hat[0] - pos[i, 0], g_hat[1] - pos[i, 1]) * gain + offset
+        out[i] = min(max(raw, 0.0), vmax)
+
+
+@njit(cache=True)
+def formation_slots(ax: float, ay: float, heading: float, offsets: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """`model.formation_slots`: anchor + R(heading)·f_i into `out` (N, 2)."""
+    c, s = math.cos(heading), math.sin(heading)
+    for i in range(offsets.shape[0]):
+        out[i, 0] = ax + (offsets[i, 0] * c - offsets[i, 1] * s)
+        out[i, 1] = ay + (offsets[i, 0] * s + offsets[i, 1] * c)
+
+
+@njit(cache=True)
+def _interp(x: float, xp: np.ndarray, fp: np.ndarray) -> float:  # pragma: no cover
+    """`np.interp` for one x within [xp[0], xp[-1]], the same arithmetic (numpy's
+    compiled_base.c: slope·(x − xp[j]) + fp[j], exact at the knots)."""
+    last = xp.shape[0] - 1
+    if x >= xp[last]:
+        return fp[last]
+    j = 0
+    while xp[j + 1] <= x:
+        j += 1
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
+
+
+@njit(cache=True)
+def step_worlds(
+    f_step: int, f_velocity: int, f_position: int,
+    spaces: np.ndarray, robots: np.ndarray, targets: np.ndarray,
+    turns: np.ndarray, omegas: np.ndarray,
+    pos: np.ndarray, prev_pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray,
+    speed: np.ndarray, tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray,
+    target_s: np.ndarray, leg: np.ndarray, last_tv: np.ndarray, has_last_tv: np.ndarray,
+    waypoints: np.ndarray, cumulative: np.ndarray, units: np.ndarray, headings: np.ndarray,
+    n_points: np.ndarray, length: np.ndarray,
+    obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
+    scalars: np.ndarray, phase_steps: np.ndarray, durations: np.ndarray, ends: np.ndarray,
+    k_obstacles: int,
+    obs: np.ndarray, terms: np.ndarray, costs: np.ndarray, distance: np.ndarray, finished: np.ndarray,
+) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
+    """One control period of every world (see the module docstring), in place.
+
+    `turns` (B, N) are the actions; `speed` (B, N) holds Eq. 9's speeds of the current state
+    and `g_hat` (B, 2) its ĝ, both updated for the new state. `scalars` = (vg, vmax, Dr, kf,
+    gain, T0, dt, ω_max); `phase_steps` = (substeps in the delay phase, in the new-command
+    phase) and `durations` their lengths, `ends` the cumulative substep ends (S + 1,)."""
+    vg, vmax, dr, kf, gain, t0, dt, omega_max = (
+        scalars[0], scalars[1], scalars[2], scalars[3], scalars[4], scalars[5], scalars[6], scalars[7])
+    n_worlds, n = pos.shape[0], pos.shape[1]
+    tail = dt - t0
+    n_sub = durations.shape[0]
+    phase_v = np.empty((2, n, 2))
+    new_head = np.empty(n)
+    omega = np.empty(n)
+    tv = np.empty((n_sub, 2))
+    slots = np.empty((n, 2))
+    tx, ty = np.empty(n_sub + 1), np.empty(n_sub + 1)
+    for w in range(n_worlds):
+        # --- command_velocities: each phase's chord velocity, the heading at the period's end
+        for i in range(n):
+            omega[i] = omegas[turns[w, i]]
+            h, v0, w0, v1, w1 = head[w, i], prev_v[w, i], prev_w[w, i], speed[w, i], omega[i]
+            h1 = h + w0 * t0
+            for k in range(2):
+                start, spd, turn, duration = (h, v0, w0, t0) if k == 0 else (h1, v1, w1, tail)
+                half = 0.5 * turn * duration
+                chord = spd * math.sin(half) / half if half != 0.0 else spd
+                phase_v[k, i, 0] = chord * math.cos(start + half)
+                phase_v[k, i, 1] = chord * math.sin(start + half)
+            new_head[i] = (h1 + w1 * tail + math.pi) % (2 * math.pi) - math.pi
+        # --- target_velocities: constant along a leg; a corner period follows the polyline
+        j = leg[w]
+        s1 = target_s[w] + vg * dt
+        if s1 < cumulative[w, j + 1]:
+            target_s[w] = s1
+            t = s1 - cumulative[w, j]
+            ux, uy = units[w, j, 0], units[w, j, 1]
+            end_x, end_y = waypoints[w, j, 0] + t * ux, waypoints[w, j, 1] + t * uy
+            for k in range(n_sub):
+                tv[k, 0], tv[k, 1] = vg * ux, vg * uy
+        else:
+            p = n_points[w]
+            for k in range(n_sub + 1):
+                s = min(target_s[w] + vg * ends[k], length[w])
+                tx[k] = _interp(s, cumulative[w, :p], waypoints[w, :p, 0])
+                ty[k] = _interp(s, cumulative[w, :p], waypoints[w, :p, 1])
+                if k == n_sub:
+                    target_s[w] = s
+            for k in range(n_sub):
+                tv[k, 0] = (tx[k + 1] - tx[k]) / durations[k]
+                tv[k, 1] = (ty[k + 1] - ty[k]) / durations[k]
+            s = min(target_s[w], length[w] - 1e-12)  # Route.segment: the leg holding s
+            j = 0
+            while j < p - 2 and cumulative[w, j + 1] <= s:
+                j += 1
+            leg[w] = j
+            end_x, end_y = tx[n_sub], ty[n_sub]
+        # --- integrate: both phases' substeps in the world's own space
+        k = 0
+        for phase in range(2):
+            for i in range(n):
+                call_set_vector(f_velocity, robots[w, i], phase_v[phase, i, 0], phase_v[phase, i, 1])
+            for _ in range(phase_steps[phase]):
+                if not has_last_tv[w] or tv[k, 0] != last_tv[w, 0] or tv[k, 1] != last_tv[w, 1]:
+                    last_tv[w, 0], last_tv[w, 1] = tv[k, 0], tv[k, 1]
+                    has_last_tv[w] = True
+                    call_set_vector(f_velocity, targets[w], tv[k, 0], tv[k, 1])
+                call_space_step(f_step, spaces[w], durations[k])
+                k += 1
+        call_set_vector(f_position, targets[w], end_x, end_y)  # pin exactly on the route
+        # --- record: t_n becomes t_{n-1}
+        for i in range(n):
+            prev_pos[w, i, 0], prev_pos[w, i, 1] = pos[w, i, 0], pos[w, i, 1]
+            pos[w, i, 0] = read_double(robots[w, i] + _POSITION)
+            pos[w, i, 1] = read_double(robots[w, i] + _POSITION + 8)
+            head[w, i] = new_head[i]
+            prev_v[w, i] = speed[w, i]
+            prev_w[w, i] = omega[i]
+        prev_tgt[w, 0], prev_tgt[w, 1] = tgt[w, 0], tgt[w, 1]
+        tgt[w, 0] = read_double(targets[w] + _POSITION)
+        tgt[w, 1] = read_double(targets[w] + _POSITION + 8)
+        finished[w] = target_s[w] >= length[w] - 1e-12
+        observe(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
+                iref3, weights, gaps, scalars, k_obstacles, slots, obs, terms, costs, distance)
+
+
+@njit(cache=True)
+def observe(
+    w: int, pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray, speed: np.ndarray,
+    tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray, leg: np.ndarray, headings: np.ndarray,
+    obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
+    scalars: np.ndarray, k_obstacles: int, slots: np.ndarray,
+    obs: np.ndarray, terms: np.ndarray, costs: np.ndarray, distance: np.ndarray,
+) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
+    """World w's reports at its current state: the realised cost terms and costs (about the
+    real target and its route heading), the distance of each robot to the target, Eq. 9's
+    speeds and ĝ for the next step, and the observations (slots about ĝ)."""
+    vg, vmax, dr, kf, gain, dt, omega_max = scalars[0], scalars[1], scalars[2], scalars[3], scalars[4], scalars[6], scalars[7]
+    n = pos.shape[1]
+    heading = headings[w, leg[w]]
+    formation_slots(tgt[w, 0], tgt[w, 1], heading, offsets, slots)
+    cost_terms(pos[w:w + 1], tgt[w], obstacles[w], slots, iref3, gaps, terms[w:w + 1])
+    for i in range(n):
+        costs[w, i] = weighted_cost(weights, i, terms[w, i, 0], terms[w, i, 1], terms[w, i, 2], terms[w, i, 3])
+        distance[w, i] = math.hypot(pos[w, i, 0] - tgt[w, 0], pos[w, i, 1] - tgt[w, 1])
+    commanded_speeds(pos[w], tgt[w], prev_tgt[w], dt, gain, kf, dr, vmax, g_hat[w], speed[w])
+    dx, dy = g_hat[w, 0] - tgt[w, 0], g_hat[w, 1] - tgt[w, 1]
+    slot_heading = heading if math.hypot(dx, dy) < 1e-9 else math.atan2(dy, dx)
+    formation_slots(g_hat[w, 0], g_hat[w, 1], slot_heading, offsets, slots)
+    v_norm, w_norm, s_norm = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        v_norm[i], w_norm[i], s_norm[i] = prev_v[w, i] / vmax, prev_w[w, i] / omega_max, speed[w, i] / vmax
+    obs[w] = 0.0
+    fill_observations(obs[w], pos[w], head[w], v_norm, w_norm, s_norm, tgt[w], g_hat[w], slots, obstacles[w],
+                      k_obstacles)

@@ -1,0 +1,259 @@
+"""`BatchedEnv`: B independent worlds of one config, stepped together in one compiled call.
+
+    env = gt_tracking_env.batched_env(n_worlds=1024, scenario="random")
+    obs, infos = env.reset(seed=0)                      # obs (B, N, D) float32
+    obs, rewards, terminations, truncations, infos = env.step(actions)   # actions (B, N) int
+
+**Design.** Each world keeps its own pymunk space, built by the same code as the single env
+(`physics.World`), so contacts between robots, target, obstacles and walls are resolved and
+counted by pymunk exactly as there. What the single env does per step in Python — Eq. 9's
+speeds, the unicycle chord velocities, the target's route, the substeps, the realised costs
+and the observations — `_batch_kernels.step_worlds` does for all worlds in one numba call,
+calling chipmunk's C functions by address (`_chipmunk.call_space_step`), with the same
+floating-point operations in the same order. Hence the seeding rule holds bit for bit:
+`reset(seed=s)` gives world k exactly what `parallel_env(**config).reset(seed=s + k)` gives,
+and the same actions give the same trajectory. Measured alternatives: one shared space
+holding every world (worlds 40 m apart) costs about as much per substep as separate spaces
+stepped from compiled code, but its broad phase orders contact pairs across worlds, which
+moves robots in contact by ~1e-6 m against the single env; separate spaces stepped from
+Python cost ~1 µs of overhead per call (about 3× slower at B = 1,024).
+
+**Episodes.** A world whose target reaches its route's end (termination) or that reaches
+`max_cycles` (truncation) resets itself within the same `step` (auto-reset, as SB3's and
+Gymnasium's same-step vector envs do): the returned observation is the new episode's first,
+and `infos["final_obs"]` (B, N, D) holds the last observation of the episode that ended, with
+`infos["_final_obs"]` (B,) saying which worlds ended. A world's next episodes continue its own
+random generator, as `reset()` without a seed does in the single env.
+
+**Infos** (a dict of arrays): `cost` (B, N) (= −reward), `I1` … `I4` (B, N), contacts begun
+in the step by kind `collisions_robot`, `collisions_target`, `collisions_obstacle`,
+`collisions_wall` (B, N), `distance_to_target` (B, N), `episode_step` (B,) and the final
+observations above.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+
+from . import _batch_kernels, _chipmunk, model
+from .config import EnvConfig
+from .env import coordinate_bound
+from .model import GameState
+from .observations import OMEGA_MAX, ObservationLayout, StateLayout, build_state
+from .physics import CONTACT_KINDS, World, substep_phases
+from .scenarios import initial_poses, scenario_family
+from .validation import check_int
+
+#: Largest batch accepted (memory: about 5 kB per world at N = 3 plus its pymunk space).
+MAX_WORLDS = 65_536
+COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
+_FUNCTIONS = tuple(_chipmunk.function_address(f) for f in ("cpSpaceStep", "cpBodySetVelocity", "cpBodySetPosition"))
+
+
+class BatchedEnv:
+    """B worlds of one `EnvConfig` (see the module docstring).
+
+    Args:
+        n_worlds: B, 1 to `MAX_WORLDS`.
+        **config: the keys of `EnvConfig` (as `parallel_env` takes them); `render_mode` must
+            be None (render one world with `parallel_env` instead).
+
+    Attributes:
+        observation_space, action_space: one robot's (as the single env's `observation_space(agent)`).
+        observation_layout, state_layout: the single env's layouts.
+    """
+
+    def __init__(self, n_worlds: int, **config: Any) -> None:
+        self.n_worlds = check_int("n_worlds", n_worlds, 1, MAX_WORLDS)
+        self.config = EnvConfig(**config)
+        if self.config.render_mode is not None:
+            raise ValueError(f"render_mode must be None for a batched env, got {self.config.render_mode!r}; "
+                             f"render one world with parallel_env(render_mode=...) instead")
+        c = self.config
+        self.n_robots, self.params = c.n_robots, c.params
+        self.family = scenario_family(c.scenario)
+        self.observation_layout = ObservationLayout(c.n_robots, c.obs_obstacles)
+        self.state_layout = StateLayout(c.n_robots, c.n_obstacles)
+        bound = coordinate_bound(c.formation_offsets, c.params)
+        self.observation_space = self.observation_layout.space(2.0 * bound)
+        self.state_space = self.state_layout.space(bound)
+        self.action_space = spaces.Discrete(3)
+        p = self.params
+        self._scalars = np.array([p.vg, p.vmax, p.Dr, p.kf, p.kp * p.vmax / (p.km * p.Dr), p.T0, p.dt, OMEGA_MAX])
+        self._offsets = np.ascontiguousarray(c.formation_offsets, dtype=float)
+        self._iref3 = p.iref3(c.n_robots)
+        self._weights = np.ascontiguousarray(p.weights(c.n_robots))
+        self._gaps = model.i1_gaps(p)
+        self._phase_split = substep_phases(p, c.substeps)
+        self._phase_steps = np.array([count for _, count in self._phase_split], dtype=np.int64)
+        self._allocate()
+        self._worlds: list[World | None] = [None] * self.n_worlds
+        self._rngs: list[np.random.Generator] = []
+
+    # --- state ----------------------------------------------------------------------------
+
+    def _allocate(self, n_points: int = 2) -> None:
+        b, n, m = self.n_worlds, self.n_robots, self.config.n_obstacles
+        f = np.float64
+        self._pos, self._prev_pos = np.zeros((b, n, 2)), np.zeros((b, n, 2))
+        self._head, self._prev_v, self._prev_w, self._speed = (np.zeros((b, n)) for _ in range(4))
+        self._tgt, self._prev_tgt, self._g_hat = np.zeros((b, 2)), np.zeros((b, 2)), np.zeros((b, 2))
+        self._target_s, self._leg = np.zeros(b), np.zeros(b, dtype=np.int64)
+        self._last_tv, self._has_last_tv = np.zeros((b, 2)), np.zeros(b, dtype=np.bool_)
+        self._obstacles = np.zeros((b, m, 2), dtype=f)
+        self._spaces = np.zeros(b, dtype=np.uintp)
+        self._robots = np.zeros((b, n), dtype=np.uintp)
+        self._targets = np.zeros(b, dtype=np.uintp)
+        self._steps = np.zeros(b, dtype=np.int64)
+        self._obs = np.zeros((b, n, self.observation_layout.size), dtype=np.float32)
+        self._terms, self._costs, self._distance = np.zeros((b, n, 4)), np.zeros((b, n)), np.zeros((b, n))
+        self._finished = np.zeros(b, dtype=np.bool_)
+        self._contacts = np.zeros((b, n, len(CONTACT_KINDS)), dtype=np.int64)
+        self._routes(n_points)
+
+    def _routes(self, n_points: int) -> None:
+        """Route arrays padded to `n_points` waypoints (grown when a longer route comes)."""
+        b = self.n_worlds
+        old = getattr(self, "_waypoints", None)
+        self._waypoints = np.zeros((b, n_points, 2))
+        self._cumulative = np.full((b, n_points), np.inf)
+        self._units, self._headings = np.zeros((b, n_points, 2)), np.zeros((b, n_points))
+        self._n_points, self._length = np.zeros(b, dtype=np.int64), np.zeros(b)
+        if old is not None:  # keep the routes already drawn
+            for w, world in enumerate(self._worlds):
+                if world is not None:
+                    self._put_route(w, world)
+
+    def _put_route(self, w: int, world: World) -> None:
+        route = world.route
+        p = len(route.waypoints)
+        if p > self._waypoints.shape[1]:
+            self._routes(p)
+        self._waypoints[w, :p], self._cumulative[w, :p] = route.waypoints, route.cumulative
+        self._cumulative[w, p:] = np.inf
+        self._units[w, :p - 1], self._headings[w, :p - 1] = route.units, route.headings
+        self._n_points[w], self._length[w] = p, route.length
+
+    def _start(self, w: int) -> None:
+        """World w's next episode from its own generator, as the single env's `reset` builds it."""
+        c, rng = self.config, self._rngs[w]
+        scenario = self.family.build(rng, c.n_obstacles, c.formation_offsets)
+        positions, headings = initial_poses(scenario, c.formation_offsets, c.params, rng, c.init_noise)
+        world = World(scenario, c.params, positions, headings, c.substeps, contacts=self._contacts[w])
+        self._worlds[w] = world
+        self._put_route(w, world)
+        self._pos[w] = self._prev_pos[w] = world.positions
+        self._head[w], self._prev_v[w], self._prev_w[w] = world.headings, 0.0, 0.0
+        self._tgt[w] = self._prev_tgt[w] = world.target
+        self._target_s[w], self._leg[w], self._has_last_tv[w], self._steps[w] = 0.0, 0, False, 0
+        self._obstacles[w] = world.obstacles
+        self._spaces[w] = _chipmunk.address(world._space_handle)
+        self._robots[w] = [_chipmunk.address(h) for h in world._robot_handles]
+        self._targets[w] = _chipmunk.address(world._target_handle)
+        self._world_durations = world._substep_durations
+        self._world_ends = world._substep_ends
+        _batch_kernels.observe(
+            w, self._pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt, self._prev_tgt,
+            self._g_hat, self._leg, self._headings, self._obstacles, self._offsets, self._iref3, self._weights,
+            self._gaps, self._scalars, c.obs_obstacles, np.empty((self.n_robots, 2)), self._obs, self._terms,
+            self._costs, self._distance,
+        )
+
+    # --- API ------------------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Every world's first observation (B, N, D) and the infos at the start; world k is
+        seeded with `seed + k` (with None, each world draws fresh entropy)."""
+        if seed is not None:
+            seed = check_int("seed", seed, 0)
+        self._rngs = [seeding.np_random(None if seed is None else seed + k)[0] for k in range(self.n_worlds)]
+        self._contacts[:] = 0
+        for w in range(self.n_worlds):
+            self._start(w)
+        return self._obs.copy(), self._infos(np.zeros(self.n_worlds, dtype=np.bool_), None)
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """One control period of every world with `actions` (B, N) integers in {0, 1, 2}."""
+        if not self._rngs:
+            raise RuntimeError("step() called before reset(); call env.reset() first")
+        turns = self._check_actions(actions)
+        self._contacts[:] = 0
+        _batch_kernels.step_worlds(
+            *_FUNCTIONS, self._spaces, self._robots, self._targets, turns, model.OMEGAS,
+            self._pos, self._prev_pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt,
+            self._prev_tgt, self._g_hat, self._target_s, self._leg, self._last_tv, self._has_last_tv,
+            self._waypoints, self._cumulative, self._units, self._headings, self._n_points, self._length,
+            self._obstacles, self._offsets, self._iref3, self._weights, self._gaps, self._scalars, self._phase_steps,
+            self._world_durations, self._world_ends, self.config.obs_obstacles,
+            self._obs, self._terms, self._costs, self._distance, self._finished,
+        )
+        self._steps += 1
+        terminated = self._finished.copy()
+        truncated = ~terminated & (self._steps >= self.config.max_cycles)
+        rewards = -self._costs
+        ended = terminated | truncated
+        final = None
+        if ended.any():
+            final = self._obs[ended].copy()
+        infos = self._infos(ended, final)  # the ended step's costs and contacts, before any reset
+        for w in np.flatnonzero(ended):
+            self._start(int(w))
+        return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        expected = (self.n_worlds, self.n_robots)
+        a = np.asarray(actions)
+        if a.shape != expected:
+            raise ValueError(f"actions must have shape (n_worlds, n_robots) = {expected}, got shape {a.shape}")
+        if a.dtype == np.bool_ or not np.issubdtype(a.dtype, np.integer):
+            raise ValueError(f"actions must be integers in {{0, 1, 2}} of shape {expected}, got dtype {a.dtype}")
+        if a.size and (a.min() < 0 or a.max() > 2):
+            bad = a[(a < 0) | (a > 2)][0]
+            raise ValueError(f"actions must be in {{0, 1, 2}}, got {bad} (shape {expected})")
+        return np.ascontiguousarray(a, dtype=np.int64)
+
+    def _infos(self, ended: np.ndarray, final: np.ndarray | None) -> dict[str, np.ndarray]:
+        infos: dict[str, np.ndarray] = {"cost": self._costs.copy()}
+        for k, name in enumerate(COST_TERM_NAMES):
+            infos[name] = self._terms[:, :, k].copy()
+        for k, kind in enumerate(CONTACT_KINDS):
+            infos[f"collisions_{kind}"] = self._contacts[:, :, k].copy()
+        infos["distance_to_target"] = self._distance.copy()
+        infos["episode_step"] = self._steps.copy()
+        final_obs = np.zeros_like(self._obs)
+        if final is not None:
+            final_obs[ended] = final
+        infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
+        return infos
+
+    def game_states(self) -> list[GameState]:
+        """Each world's `GameState` at t_n (what `env.unwrapped.game_state()` gives a single env)."""
+        if not self._rngs:
+            raise RuntimeError("game_states() called before reset(); call env.reset() first")
+        out = []
+        for w, world in enumerate(self._worlds):
+            out.append(GameState(
+                positions=self._pos[w].copy(), prev_positions=self._prev_pos[w].copy(), headings=self._head[w].copy(),
+                prev_v=self._prev_v[w].copy(), prev_omega=self._prev_w[w].copy(), target=self._tgt[w].copy(),
+                prev_target=self._prev_tgt[w].copy(), target_heading=float(self._headings[w, self._leg[w]]),
+                obstacles=world.obstacles, params=self.params, formation_offsets=self.config.formation_offsets,
+                iref3=self._iref3,
+            ))
+        return out
+
+    def state(self) -> np.ndarray:
+        """Every world's global state vector (B, state_layout.size), as `env.state()`."""
+        return np.stack([build_state(s) for s in self.game_states()])
+
+    def close(self) -> None:
+        self._worlds = [None] * self.n_worlds
+
+
+def batched_env(n_worlds: int, **config: Any) -> BatchedEnv:
+    """B worlds of one config stepped together (`BatchedEnv`); the config keys are `parallel_env`'s."""
+    return BatchedEnv(n_worlds, **config)

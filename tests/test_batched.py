@@ -1,0 +1,137 @@
+"""The batched engine: bit-identical to the single env under the seeding rule (contacts and
+auto-resets included), its infos, game states and input checks."""
+
+import numpy as np
+import pytest
+
+import gt_tracking_env
+from gt_tracking_env import batched_env
+from gt_tracking_env.physics import CONTACT_KINDS
+
+CONFIGS = {
+    "paper-3": dict(scenario="paper", n_robots=3, init_noise=0.05),
+    "random-1": dict(scenario="random", n_robots=1, n_obstacles=8, init_noise=0.05, max_cycles=700),
+    # slots 0.35 m apart around the target: robots bump into each other and the target
+    "random-3-crowded": dict(scenario="random", n_robots=3, n_obstacles=12, init_noise=0.05, formation=0.2,
+                             max_cycles=450),
+    "random-8": dict(scenario="random", n_robots=8, n_obstacles=4, init_noise=0.05, max_cycles=300),
+}
+
+
+def stacked(d, agents):
+    return np.stack([d[a] for a in agents])
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_worlds_equal_single_envs_seeded_s_plus_k(name):
+    cfg, n_worlds, seed, steps = CONFIGS[name], 3, 20, 1000
+    batch = batched_env(n_worlds, **cfg)
+    envs = [gt_tracking_env.parallel_env(**cfg) for _ in range(n_worlds)]
+    obs, infos = batch.reset(seed=seed)
+    for k, env in enumerate(envs):
+        single, single_infos = env.reset(seed=seed + k)
+        assert np.array_equal(obs[k], stacked(single, env.possible_agents))
+        assert np.array_equal(infos["cost"][k], [single_infos[a]["cost"] for a in env.possible_agents])
+    rng = np.random.default_rng(1)
+    contacts = resets = 0
+    worst = 0.0
+    for _ in range(steps):
+        actions = rng.integers(0, 3, (n_worlds, cfg["n_robots"]))
+        obs, rewards, terminated, truncated, infos = batch.step(actions)
+        for k, env in enumerate(envs):
+            agents = env.possible_agents
+            o, r, te, tr, i = env.step({a: int(actions[k, j]) for j, a in enumerate(agents)})
+            assert terminated[k] == te[agents[0]] and truncated[k] == tr[agents[0]]
+            assert np.array_equal(rewards[k], [r[a] for a in agents])
+            for kind in CONTACT_KINDS:
+                assert np.array_equal(infos[f"collisions_{kind}"][k], [i[a]["collisions"][kind] for a in agents])
+            assert np.array_equal(infos["distance_to_target"][k], [i[a]["distance_to_target"] for a in agents])
+            contacts += sum(sum(i[a]["collisions"].values()) for a in agents)
+            if te[agents[0]] or tr[agents[0]]:
+                assert infos["_final_obs"][k] and np.array_equal(infos["final_obs"][k], stacked(o, agents))
+                resets += 1
+                o, _ = env.reset()  # the world's next episode continues its own generator
+            else:
+                assert not infos["_final_obs"][k]
+                positions = env.unwrapped.game_state().positions
+                worst = max(worst, float(np.abs(batch.game_states()[k].positions - positions).max()))
+            assert np.array_equal(obs[k], stacked(o, agents))
+    assert worst <= 1e-9  # the issue's bound; in fact 0.0: the same operations in the same order
+    if name in ("random-3-crowded", "random-8"):
+        assert contacts > 0, "the configuration meant to cause contacts caused none"
+    if name in ("random-1", "random-3-crowded", "random-8"):
+        assert resets >= 3
+
+
+def test_game_states_equal_the_single_envs():
+    cfg = CONFIGS["random-8"]
+    batch = batched_env(2, **cfg)
+    batch.reset(seed=5)
+    env = gt_tracking_env.parallel_env(**cfg)
+    env.reset(seed=6)
+    actions = np.random.default_rng(0).integers(0, 3, (2, 8))
+    for _ in range(40):
+        batch.step(actions)
+        env.step({a: int(actions[1, j]) for j, a in enumerate(env.possible_agents)})
+    mine, theirs = batch.game_states()[1], env.unwrapped.game_state()
+    for field in ("positions", "prev_positions", "headings", "prev_v", "prev_omega", "target", "prev_target",
+                  "obstacles", "formation_offsets", "iref3"):
+        assert np.array_equal(getattr(mine, field), getattr(theirs, field)), field
+    assert mine.target_heading == theirs.target_heading
+    np.testing.assert_array_equal(batch.state()[1], env.state())
+    assert batch.state_space.contains(batch.state()[0])
+
+
+def test_infos_and_spaces():
+    batch = batched_env(4, scenario="random", n_robots=3, max_cycles=5)
+    obs, infos = batch.reset(seed=0)
+    assert obs.shape == (4, 3, batch.observation_layout.size) and obs.dtype == np.float32
+    assert all(batch.observation_space.contains(o) for o in obs.reshape(-1, obs.shape[-1]))
+    keys = {"cost", "I1", "I2", "I3", "I4", "distance_to_target", "episode_step", "final_obs", "_final_obs",
+            *(f"collisions_{k}" for k in CONTACT_KINDS)}
+    assert set(infos) == keys
+    for _ in range(5):
+        obs, rewards, terminated, truncated, infos = batch.step(np.ones((4, 3), dtype=np.int64))
+    assert rewards.shape == (4, 3) and np.array_equal(rewards, -infos["cost"])
+    assert truncated.all() and not terminated.any() and infos["_final_obs"].all()
+    assert np.array_equal(infos["episode_step"], [5] * 4)  # the step that ended; the worlds restarted
+    np.testing.assert_allclose(infos["cost"], 1.8 * infos["I1"] + 7 * infos["I2"] + 11 * infos["I3"] + 2 * infos["I4"])
+    _, _, _, truncated, infos = batch.step(np.ones((4, 3), dtype=np.int64))
+    assert not truncated.any() and np.array_equal(infos["episode_step"], [1] * 4)
+
+
+def test_unseeded_worlds_differ():
+    batch = batched_env(3, scenario="random")
+    batch.reset()
+    starts = [s.target.tolist() + s.obstacles.ravel().tolist() for s in batch.game_states()]
+    assert len({tuple(s) for s in starts}) == 3
+
+
+@pytest.mark.parametrize("actions,match", [
+    (np.ones((2, 2), dtype=int), r"shape \(n_worlds, n_robots\) = \(2, 3\), got shape \(2, 2\)"),
+    (np.ones(6, dtype=int), r"got shape \(6,\)"),
+    (np.ones((2, 3)), "dtype float64"),
+    (np.ones((2, 3), dtype=bool), "dtype bool"),
+    (np.full((2, 3), 3), r"in \{0, 1, 2\}, got 3"),
+    (np.full((2, 3), -1), r"got -1"),
+    ([[0, 1, "x"], [0, 1, 2]], "dtype <U21"),
+])
+def test_bad_actions_are_refused(actions, match):
+    batch = batched_env(2)
+    batch.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        batch.step(actions)
+
+
+def test_bad_construction_and_order():
+    for bad in (0, -1, 1.5, True, 70_000, "4"):
+        with pytest.raises(ValueError, match="n_worlds"):
+            batched_env(bad)
+    with pytest.raises(ValueError, match="render_mode must be None"):
+        batched_env(2, render_mode="rgb_array")
+    with pytest.raises(ValueError, match="n_robots"):
+        batched_env(2, n_robots=0)
+    with pytest.raises(RuntimeError, match="before reset"):
+        batched_env(2).step(np.ones((2, 3), dtype=int))
+    with pytest.raises(ValueError, match="seed"):
+        batched_env(2).reset(seed=-1)
