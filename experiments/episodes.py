@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 import gt_tracking_env
+from baselines.batch import BatchPolicy
 from baselines.policies import LEARNED, POLICIES, make_policy
 from gt_tracking_env import EnvConfig, model
 from gt_tracking_env.physics import CONTACT_KINDS
@@ -108,6 +109,83 @@ def half_size(frame: np.ndarray) -> np.ndarray:
     return ((f[0::2, 0::2] + f[1::2, 0::2] + f[0::2, 1::2] + f[1::2, 1::2] + 2) // 4).astype(np.uint8)
 
 
+class EpisodeRecorder:
+    """Collects one episode's per-step reports and turns them into its metrics row (and
+    traces): the one place the metrics of `METRICS` are computed from an episode, whether it
+    ran in a single env (`run_episode`) or as a world of a batched env (`run_batched`)."""
+
+    def __init__(self, spec: EpisodeSpec, formation_offsets: np.ndarray, params: Any, scenario: Any) -> None:
+        self.spec, self.params, self.scenario = spec, params, scenario
+        self.n = len(formation_offsets)
+        self.lost_at = metrics.lost_distances(formation_offsets)
+        self.positions, self.targets, self.slots = [], [], []
+        self.i_max, self.mean_cost, self.modes, self.messages, self.decision_time, self.no_pure = [], [], [], [], [], []
+        self.lost, self.collisions = [], np.zeros(len(CONTACT_KINDS), dtype=np.int64)
+        self.terminated = False
+
+    def step(self, costs: np.ndarray, contacts: np.ndarray, distances: np.ndarray, state: Any,
+             info: dict[str, Any], terminated: bool) -> None:
+        """One step's reports: each robot's cost (N,), contacts begun by kind (N, 4), distance
+        to the target (N,), the new `GameState`, the policy's info and the env's termination."""
+        self.i_max.append(costs.max())
+        self.mean_cost.append(costs.mean())
+        self.modes.append(info.get("mode") == "stackelberg")
+        self.messages.append(int(info.get("messages", 0)))
+        self.decision_time.append(float(info.get("decision_time", 0.0)))
+        self.no_pure.append(info.get("pure") is False)
+        self.collisions += contacts.sum(axis=0)
+        self.lost.append(bool(np.any(distances > self.lost_at)))
+        self.positions.append(state.positions)
+        self.targets.append(state.target)
+        self.slots.append(model.realised_slots(state))
+        self.terminated = terminated
+
+    def result(self, frames: list | None = None) -> EpisodeResult:
+        spec, p, n = self.spec, self.params, self.n
+        pos, tgt, slt = np.array(self.positions), np.array(self.targets), np.array(self.slots)
+        i_max_a = np.array(self.i_max)
+        ferr = metrics.formation_errors(pos, slt)
+        reversed_ = metrics.order_reversed(pos, slt)
+        steps = len(self.i_max)
+        row: dict[str, Any] = {
+            "policy": spec.policy,
+            "episode": spec.episode,
+            "seed": spec.seed,
+            "init_noise": spec.init_noise,
+            "steps": steps,
+            "completed": bool(self.terminated),
+            "i_max_mean": float(i_max_a.mean()),
+            "i_max_p95": float(np.percentile(i_max_a, 95)),
+            "i_max_max": float(i_max_a.max()),
+            "mean_cost": float(np.mean(self.mean_cost)),
+            "formation_error_mean": float(ferr.mean()),
+            "formation_error_final": float(ferr[-1]),
+            "reversal_steps": int(reversed_.sum()),
+            "final_order_ok": bool(not reversed_[-1]),
+            "angular_reversal_steps": int(metrics.sustained(
+                metrics.angular_order_differs(pos, slt, tgt), metrics.ANGULAR_REVERSAL_MIN_STEPS).sum()),
+            **{f"collisions_{k}": int(self.collisions[j]) for j, k in enumerate(CONTACT_KINDS)},
+            "min_clearance": float(metrics.min_clearances(pos, tgt, self.scenario.obstacles, p.Dr,
+                                                          p.obstacle_radius).min()),
+            "lost_steps": int(np.sum(self.lost)),
+            "stackelberg_steps": int(np.sum(self.modes)),
+            "messages": int(np.sum(self.messages)),
+            "comm_ratio": metrics.communication_ratio(int(np.sum(self.messages)), steps, n),
+            "no_pure_nash_steps": int(np.sum(self.no_pure)),
+            "decision_time_ms": 1e3 * float(np.mean(self.decision_time)),
+        }
+        traces: dict[str, np.ndarray] = {}
+        if spec.record:
+            traces = {
+                "positions": pos.astype(np.float32), "target": tgt.astype(np.float32),
+                "slots": slt.astype(np.float32), "i_max": i_max_a, "stackelberg": np.array(self.modes),
+                "route": self.scenario.waypoints, "obstacles": self.scenario.obstacles,
+            }
+        if frames is not None:
+            traces["frames"] = np.array(frames)
+        return EpisodeResult(row, traces)
+
+
 def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> EpisodeResult:
     """Run one closed-loop episode and measure it.
 
@@ -125,79 +203,78 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
         policy = make_policy(spec.policy)
     obs, _ = env.reset(seed=spec.seed)
     policy.reset(seed=spec.seed)
-    n, p = env.n_robots, env.params
-    positions, targets, slots, headings = [], [], [], []
-    i_max, mean_cost, modes, messages, decision_time, no_pure = [], [], [], [], [], []
-    lost, collisions = [], np.zeros(len(CONTACT_KINDS), dtype=np.int64)
-    lost_at = metrics.lost_distances(env.unwrapped.formation_offsets)
-    frames = [half_size(env.render())] if frame_every else []
-    terminated = False
+    recorder = EpisodeRecorder(spec, env.unwrapped.formation_offsets, env.params, env.scenario)
+    agents = env.possible_agents
+    frames = [half_size(env.render())] if frame_every else None
     while env.agents:
         actions = policy.act(obs, env)
         info = policy.info
         obs, rewards, terms, _, infos = env.step(actions)
-        state = env.game_state()
-        costs = np.array([-rewards[a] for a in env.possible_agents])
-        i_max.append(costs.max())
-        mean_cost.append(costs.mean())
-        modes.append(info.get("mode") == "stackelberg")
-        messages.append(int(info.get("messages", 0)))
-        decision_time.append(float(info.get("decision_time", 0.0)))
-        no_pure.append(info.get("pure") is False)
-        for a in env.possible_agents:
-            collisions += [infos[a]["collisions"][k] for k in CONTACT_KINDS]
-        lost.append(any(infos[a]["distance_to_target"] > limit for a, limit in zip(env.possible_agents, lost_at)))
-        positions.append(state.positions)
-        targets.append(state.target)
-        slots.append(model.realised_slots(state))
-        headings.append(state.headings)
-        terminated = all(terms.values())
-        if frame_every and len(positions) % frame_every == 0:
+        recorder.step(
+            np.array([-rewards[a] for a in agents]),
+            np.array([[infos[a]["collisions"][k] for k in CONTACT_KINDS] for a in agents]),
+            np.array([infos[a]["distance_to_target"] for a in agents]),
+            env.game_state(), info, all(terms.values()),
+        )
+        if frames is not None and len(recorder.positions) % frame_every == 0:
             env.set_overlay({"policy": policy.name, **info})
             frames.append(half_size(env.render()))
     env.close()
+    return recorder.result(frames)
 
-    pos, tgt, slt = np.array(positions), np.array(targets), np.array(slots)
-    i_max_a = np.array(i_max)
-    ferr = metrics.formation_errors(pos, slt)
-    reversed_ = metrics.order_reversed(pos, slt)
-    steps = len(i_max)
-    row: dict[str, Any] = {
-        "policy": spec.policy,
-        "episode": spec.episode,
-        "seed": spec.seed,
-        "init_noise": spec.init_noise,
-        "steps": steps,
-        "completed": bool(terminated),
-        "i_max_mean": float(i_max_a.mean()),
-        "i_max_p95": float(np.percentile(i_max_a, 95)),
-        "i_max_max": float(i_max_a.max()),
-        "mean_cost": float(np.mean(mean_cost)),
-        "formation_error_mean": float(ferr.mean()),
-        "formation_error_final": float(ferr[-1]),
-        "reversal_steps": int(reversed_.sum()),
-        "final_order_ok": bool(not reversed_[-1]),
-        "angular_reversal_steps": int(metrics.sustained(
-            metrics.angular_order_differs(pos, slt, tgt), metrics.ANGULAR_REVERSAL_MIN_STEPS).sum()),
-        **{f"collisions_{k}": int(collisions[j]) for j, k in enumerate(CONTACT_KINDS)},
-        "min_clearance": float(metrics.min_clearances(pos, tgt, env.scenario.obstacles, p.Dr, p.obstacle_radius).min()),
-        "lost_steps": int(np.sum(lost)),
-        "stackelberg_steps": int(np.sum(modes)),
-        "messages": int(np.sum(messages)),
-        "comm_ratio": metrics.communication_ratio(int(np.sum(messages)), steps, n),
-        "no_pure_nash_steps": int(np.sum(no_pure)),
-        "decision_time_ms": 1e3 * float(np.mean(decision_time)),
-    }
-    traces: dict[str, np.ndarray] = {}
-    if spec.record:
-        traces = {
-            "positions": pos.astype(np.float32), "target": tgt.astype(np.float32),
-            "slots": slt.astype(np.float32), "i_max": i_max_a, "stackelberg": np.array(modes),
-            "route": env.scenario.waypoints, "obstacles": env.scenario.obstacles,
-        }
-    if frame_every:
-        traces["frames"] = np.array(frames)
-    return EpisodeResult(row, traces)
+
+def run_batched(
+    specs: Sequence[EpisodeSpec],
+    on_done: Callable[[EpisodeSpec, EpisodeResult], None] | None = None,
+) -> list[EpisodeResult]:
+    """`run_episode` for many specs in one process, on the batched engine: the specs of one
+    policy, start jitter and env config whose seeds are consecutive run as the worlds of one
+    `batched_env` (its seeding rule makes world k the episode of seed s + k), decided by one
+    `BatchPolicy`, each world until its first episode ends. The rows equal `run_episode`'s,
+    the decision time aside (tested). Results in the order of `specs`."""
+    results: list[EpisodeResult | None] = [None] * len(specs)
+    groups: dict[tuple, list[int]] = {}
+    for k, spec in enumerate(specs):
+        groups.setdefault((spec.policy, spec.init_noise, spec.env), []).append(k)
+    for (name, init_noise, env), members in groups.items():
+        members.sort(key=lambda k: specs[k].seed)
+        runs: list[list[int]] = []
+        for k in members:  # consecutive seeds make one batch
+            if runs and specs[k].seed == specs[runs[-1][-1]].seed + 1:
+                runs[-1].append(k)
+            else:
+                runs.append([k])
+        for run in runs:
+            for k, result in zip(run, _run_batch(name, init_noise, env, [specs[k] for k in run])):
+                results[k] = result
+                if on_done:
+                    on_done(specs[k], result)
+    return [r for r in results if r is not None]
+
+
+def _run_batch(name: str, init_noise: float, env: EnvConfig, run: list[EpisodeSpec]) -> list[EpisodeResult]:
+    batch = gt_tracking_env.batched_env(len(run), **env.replace(init_noise=init_noise).kwargs())
+    obs, _ = batch.reset(seed=run[0].seed)
+    controller = BatchPolicy(name, len(run))
+    controller.reset(seed=run[0].seed)  # policy k gets seed s + k, as run_episode seeds it
+    recorders = [EpisodeRecorder(spec, env.formation_offsets, env.params, batch.scenario(k))
+                 for k, spec in enumerate(run)]
+    out: list[EpisodeResult | None] = [None] * len(run)
+    active = np.ones(len(run), dtype=bool)
+    while active.any():
+        actions = controller.act(obs, batch, worlds=np.flatnonzero(active))
+        obs, rewards, terminated, truncated, infos = batch.step(actions)
+        contacts = np.stack([infos[f"collisions_{kind}"] for kind in CONTACT_KINDS], axis=-1)
+        for k in np.flatnonzero(active):
+            ended = bool(terminated[k] or truncated[k])
+            state = batch.final_game_states[k] if ended else batch.game_states()[k]
+            recorders[k].step(-rewards[k], contacts[k], infos["distance_to_target"][k], state, controller.infos[k],
+                              bool(terminated[k]))
+            if ended:
+                active[k] = False
+                out[k] = recorders[k].result()
+    batch.close()
+    return [r for r in out if r is not None]
 
 
 def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:

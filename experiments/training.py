@@ -27,12 +27,13 @@ from . import figures
 from .files import atomic_write
 from .metrics import TRAINING_METRICS
 from .run_records import CURVE, EVALUATIONS, RUN_RECORDS, evaluate_policy, read_evaluations, write_evaluations
-from .vector import ParallelEnvVec, SubprocParallelEnvVec
+from .vector import BatchedVecEnv, ParallelEnvVec, SubprocParallelEnvVec
 
 CHECKPOINTS = "checkpoints"
 
 
-def make_vec_env(env_config: EnvConfig, n_envs: int, n_workers: int = 0, reward_scale: float = 1.0) -> VecEnv:
+def make_vec_env(env_config: EnvConfig, n_envs: int, n_workers: int = 0, reward_scale: float = 1.0,
+                 batched: bool = False) -> VecEnv:
     """`n_envs` copies of the env, each robot one slot, wrapped in SB3's `VecMonitor`.
 
     Args:
@@ -40,7 +41,13 @@ def make_vec_env(env_config: EnvConfig, n_envs: int, n_workers: int = 0, reward_
         n_envs: env copies (slots = n_envs × n_robots).
         n_workers: 0 steps all copies in this process; k > 0 spreads them over k processes.
         reward_scale: factor on the rewards PPO sees.
+        batched: the copies as the worlds of one batched env (`BatchedVecEnv`), stepped in one
+            compiled call (no workers).
     """
+    if batched:
+        if n_workers:
+            raise ValueError(f"a batched vec env steps in this process; n_workers must be 0, got {n_workers}")
+        return VecMonitor(BatchedVecEnv(gt_tracking_env.batched_env(n_envs, **env_config.kwargs()), reward_scale))
     fns = [functools.partial(gt_tracking_env.parallel_env, **env_config.kwargs()) for _ in range(n_envs)]
     if n_workers:
         venv: VecEnv = SubprocParallelEnvVec(fns, n_workers=n_workers, reward_scale=reward_scale)

@@ -9,8 +9,9 @@ Each agent of each copy is one slot of the vector env, so one policy is shared b
 also pass this env's truncation through, but its `ConcatVecEnv` has no `seed`, so
 `PPO(seed=...)` fails on it. It needs no pickling. It requires every agent to act at every step and all agents to finish together —
 true of this env and of MPE's simple_spread. `SubprocParallelEnvVec` runs the copies in worker
-processes (one `ParallelEnvVec` each) with the same slots, seeds and results. Needs the
-`train` extra.
+processes (one `ParallelEnvVec` each) with the same slots, seeds and results.
+`BatchedVecEnv` gives the same slots over the batched engine (`gt_tracking_env.batched_env`),
+every world stepped in one compiled call. Needs the `train` extra.
 """
 
 from __future__ import annotations
@@ -128,6 +129,73 @@ class ParallelEnvVec(VecEnv):
             getattr(self.envs[i // self.n_agents], method_name)(*method_args, **method_kwargs)
             for i in self._get_indices(indices)
         ]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+class BatchedVecEnv(VecEnv):
+    """SB3 `VecEnv` over a `gt_tracking_env.BatchedEnv`: B × N slots, slot k·N + i being robot
+    i of world k (one shared policy, as `ParallelEnvVec`), all worlds stepped in one call.
+
+    Finished worlds reset in the same step (the batched env's auto-reset); their slots get
+    `terminal_observation` and `TimeLimit.truncated` in `infos`, so SB3 bootstraps truncated
+    episodes. `VecEnv.seed(s)` (which `PPO(seed=s)` calls) seeds world k with s + k. Other
+    slots' infos are empty: per-robot costs are in `batch.last_infos` (arrays).
+    """
+
+    def __init__(self, batch: Any, reward_scale: float = 1.0) -> None:
+        self.reward_scale = check_real("reward_scale", reward_scale, gt=0)
+        self.batch = batch
+        self.n_worlds, self.n_agents = batch.n_worlds, batch.n_robots
+        super().__init__(self.n_worlds * self.n_agents, batch.observation_space, batch.action_space)
+        self._actions: np.ndarray | None = None
+        self.last_infos: dict[str, np.ndarray] = {}
+
+    def set_seeds_and_options(self, seeds: list, options: list) -> None:
+        self._seeds, self._options = list(seeds), list(options)
+
+    def reset(self) -> np.ndarray:
+        if any(self._options):
+            raise ValueError("BatchedVecEnv takes no reset options (set init_noise in the config)")
+        obs, self.last_infos = self.batch.reset(seed=self._seeds[0])
+        self._reset_seeds()
+        self._reset_options()
+        return obs.reshape(self.num_envs, -1)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = check_actions(actions, self.num_envs).reshape(self.n_worlds, self.n_agents)
+
+    def step_wait(self):
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        obs, rewards, terminated, truncated, infos = self.batch.step(self._actions)
+        self._actions, self.last_infos = None, infos
+        ended = terminated | truncated
+        slot_infos: list[dict] = [{} for _ in range(self.num_envs)]
+        for k in np.flatnonzero(ended):
+            for i in range(self.n_agents):
+                slot_infos[k * self.n_agents + i] = {
+                    "terminal_observation": infos["final_obs"][k, i], "TimeLimit.truncated": bool(truncated[k]),
+                }
+        return (
+            obs.reshape(self.num_envs, -1),
+            (self.reward_scale * rewards).astype(np.float32).ravel(),
+            np.repeat(ended, self.n_agents),
+            slot_infos,
+        )
+
+    def close(self) -> None:
+        self.batch.close()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return [getattr(self.batch, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise ValueError(f"BatchedVecEnv cannot set {attr_name!r} per slot: its worlds share one config")
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        raise ValueError(f"BatchedVecEnv cannot call {method_name!r} per slot: its worlds are stepped together")
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]

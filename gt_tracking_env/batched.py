@@ -70,6 +70,7 @@ class BatchedEnv:
 
     def __init__(self, n_worlds: int, **config: Any) -> None:
         self.n_worlds = check_int("n_worlds", n_worlds, 1, MAX_WORLDS)
+        self.render_mode = None
         self.config = EnvConfig(**config)
         if self.config.render_mode is not None:
             raise ValueError(f"render_mode must be None for a batched env, got {self.config.render_mode!r}; "
@@ -93,6 +94,10 @@ class BatchedEnv:
         self._phase_steps = np.array([count for _, count in self._phase_split], dtype=np.int64)
         self._allocate()
         self._worlds: list[World | None] = [None] * self.n_worlds
+        self._scenarios: list[Any] = [None] * self.n_worlds
+        self._states: list[GameState] | None = None
+        #: The terminal `GameState` of each world that ended in the last `step` (before its reset).
+        self.final_game_states: dict[int, GameState] = {}
         self._rngs: list[np.random.Generator] = []
 
     # --- state ----------------------------------------------------------------------------
@@ -145,7 +150,8 @@ class BatchedEnv:
         scenario = self.family.build(rng, c.n_obstacles, c.formation_offsets)
         positions, headings = initial_poses(scenario, c.formation_offsets, c.params, rng, c.init_noise)
         world = World(scenario, c.params, positions, headings, c.substeps, contacts=self._contacts[w])
-        self._worlds[w] = world
+        self._worlds[w], self._scenarios[w] = world, scenario
+        self._states = None
         self._put_route(w, world)
         self._pos[w] = self._prev_pos[w] = world.positions
         self._head[w], self._prev_v[w], self._prev_w[w] = world.headings, 0.0, 0.0
@@ -183,6 +189,7 @@ class BatchedEnv:
             raise RuntimeError("step() called before reset(); call env.reset() first")
         turns = self._check_actions(actions)
         self._contacts[:] = 0
+        self._states = None
         _batch_kernels.step_worlds(
             *_FUNCTIONS, self._spaces, self._robots, self._targets, turns, model.OMEGAS,
             self._pos, self._prev_pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt,
@@ -201,6 +208,8 @@ class BatchedEnv:
         if ended.any():
             final = self._obs[ended].copy()
         infos = self._infos(ended, final)  # the ended step's costs and contacts, before any reset
+        self._states = None
+        self.final_game_states = {int(w): self.game_state(int(w)) for w in np.flatnonzero(ended)}
         for w in np.flatnonzero(ended):
             self._start(int(w))
         return self._obs.copy(), rewards, terminated, truncated, infos
@@ -232,19 +241,35 @@ class BatchedEnv:
         return infos
 
     def game_states(self) -> list[GameState]:
-        """Each world's `GameState` at t_n (what `env.unwrapped.game_state()` gives a single env)."""
+        """Each world's `GameState` at t_n (what `env.unwrapped.game_state()` gives a single env);
+        built once per step and shared."""
         if not self._rngs:
             raise RuntimeError("game_states() called before reset(); call env.reset() first")
-        out = []
-        for w, world in enumerate(self._worlds):
-            out.append(GameState(
-                positions=self._pos[w].copy(), prev_positions=self._prev_pos[w].copy(), headings=self._head[w].copy(),
-                prev_v=self._prev_v[w].copy(), prev_omega=self._prev_w[w].copy(), target=self._tgt[w].copy(),
-                prev_target=self._prev_tgt[w].copy(), target_heading=float(self._headings[w, self._leg[w]]),
-                obstacles=world.obstacles, params=self.params, formation_offsets=self.config.formation_offsets,
-                iref3=self._iref3,
-            ))
-        return out
+        if self._states is None:
+            self._states = [self.game_state(w) for w in range(self.n_worlds)]
+        return self._states
+
+    def game_state(self, w: int) -> GameState:
+        """World w's `GameState` at t_n (a new snapshot; `game_states()` shares them)."""
+        return GameState(
+            positions=self._pos[w].copy(), prev_positions=self._prev_pos[w].copy(), headings=self._head[w].copy(),
+            prev_v=self._prev_v[w].copy(), prev_omega=self._prev_w[w].copy(), target=self._tgt[w].copy(),
+            prev_target=self._prev_tgt[w].copy(), target_heading=float(self._headings[w, self._leg[w]]),
+            obstacles=self._worlds[w].obstacles, params=self.params, formation_offsets=self.config.formation_offsets,
+            iref3=self._iref3,
+        )
+
+    def world(self, w: int) -> WorldView:
+        """World w seen through the parts of the ParallelEnv API that controllers use
+        (`unwrapped`, `possible_agents`, `params`, `game_state()`, the spaces), so that any
+        policy of `baselines.policies` can act on it."""
+        if isinstance(w, bool) or not isinstance(w, (int, np.integer)) or not 0 <= w < self.n_worlds:
+            raise ValueError(f"world must be an index in 0..{self.n_worlds - 1}, got {w!r}")
+        return WorldView(self, int(w))
+
+    def scenario(self, w: int) -> Any:
+        """World w's current scenario (route, obstacles, arena)."""
+        return self._scenarios[w]
 
     def state(self) -> np.ndarray:
         """Every world's global state vector (B, state_layout.size), as `env.state()`."""
@@ -252,6 +277,31 @@ class BatchedEnv:
 
     def close(self) -> None:
         self._worlds = [None] * self.n_worlds
+
+
+class WorldView:
+    """One world of a `BatchedEnv` as a controller sees a single env (read-only)."""
+
+    def __init__(self, batch: BatchedEnv, w: int) -> None:
+        self.batch, self.index = batch, w
+        self.possible_agents = [f"robot_{i}" for i in range(batch.n_robots)]
+        self.params, self.n_robots = batch.params, batch.n_robots
+
+    @property
+    def unwrapped(self) -> WorldView:
+        return self
+
+    def game_state(self) -> GameState:
+        return self.batch.game_states()[self.index]
+
+    def state(self) -> np.ndarray:
+        return build_state(self.game_state())
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.batch.observation_space
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self.batch.action_space
 
 
 def batched_env(n_worlds: int, **config: Any) -> BatchedEnv:

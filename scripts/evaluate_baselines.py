@@ -43,6 +43,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--init-noise", type=float, default=defaults.init_noise, help="start jitter [m]")
     ap.add_argument("--no-canonical", action="store_true", help="skip the noise-free episode")
     ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--batched", action="store_true",
+                    help="run each policy's seeded episodes as the worlds of one batched env, in this process "
+                         "(the same rows, faster for many seeds; --workers is ignored)")
     ap.add_argument("--out", type=Path, default=defaults.out)
     ap.add_argument("--no-figures", action="store_true")
     ap.add_argument("--gif", action="store_true", help="also write an animation of one episode per policy")
@@ -82,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = args.seeds if args.seeds is not None else tuple(range(args.episodes))
     cfg = EvaluationConfig(
         out=args.out, policies=policies, env=env, seeds=seeds, init_noise=args.init_noise,
-        canonical=not args.no_canonical, workers=args.workers, figures=not args.no_figures,
+        canonical=not args.no_canonical, workers=args.workers, batched=args.batched, figures=not args.no_figures,
         gif=args.gif, mp4=args.mp4, resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
     )
     try:

@@ -53,6 +53,7 @@ class Args:
                                     "the paper-scenario evaluation uses the same N, params and formation)")
     n_envs: int = arg(8, "env copies (slots = n_envs x n_robots)")
     n_workers: int = arg(0, "0: step the copies in this process; k: in k worker processes")
+    batched: bool = arg(False, "step the copies as the worlds of one batched env (one compiled call; no workers)")
     # PPO
     reward_scale: float = arg(0.01, "factor on rewards (costs are 10-100 per step)")
     learning_rate: float = arg(3e-4, "Adam step size")
@@ -171,6 +172,8 @@ def args_json(args: Args) -> str:
 def check(a: Args) -> None:
     if a.seed < 0 or a.n_workers < 0:
         raise ValueError(f"--seed and --n-workers must be >= 0, got {a.seed}, {a.n_workers}")
+    if a.batched and a.n_workers:
+        raise ValueError(f"--batched steps every copy in this process; --n-workers must be 0, got {a.n_workers}")
     if a.n_workers > a.n_envs:
         raise ValueError(f"--n-workers must be at most --n-envs ({a.n_envs}), got {a.n_workers}")
     for name in ("reward_scale", "learning_rate", "clip_range"):
@@ -223,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"cannot write the run folder {str(out)!r}: {err}")
 
     torch.set_num_threads(args.torch_threads)
-    venv = training.make_vec_env(args.env, args.n_envs, args.n_workers, args.reward_scale)
+    venv = training.make_vec_env(args.env, args.n_envs, args.n_workers, args.reward_scale, args.batched)
     tensorboard_log = None
     if args.tensorboard:
         try:

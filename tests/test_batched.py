@@ -135,3 +135,54 @@ def test_bad_construction_and_order():
         batched_env(2).step(np.ones((2, 3), dtype=int))
     with pytest.raises(ValueError, match="seed"):
         batched_env(2).reset(seed=-1)
+
+
+# --- controllers for every world, and whole evaluations on the batched engine --------------
+
+
+@pytest.mark.parametrize("name,cfg", [
+    ("switching", CONFIGS["paper-3"]),
+    ("nash(method=best_response)", dict(scenario="random", n_robots=9, init_noise=0.05)),
+    ("team_optimum", CONFIGS["random-3-crowded"]),
+])
+def test_batch_policy_equals_per_world_policies(name, cfg):
+    from baselines.batch import BatchPolicy
+    from baselines.policies import make_policy
+
+    batch = batched_env(3, **cfg)
+    controller = BatchPolicy(name, 3)
+    obs, _ = batch.reset(seed=4)
+    controller.reset(seed=4)
+    envs, policies = [gt_tracking_env.parallel_env(**cfg) for _ in range(3)], [make_policy(name) for _ in range(3)]
+    single = [e.reset(seed=4 + k)[0] for k, e in enumerate(envs)]
+    for _ in range(60):
+        actions = controller.act(obs, batch)
+        for k, (env, policy) in enumerate(zip(envs, policies)):
+            joint = policy.act(single[k], env)
+            assert actions[k].tolist() == [joint[a] for a in env.possible_agents]
+            assert controller.infos[k]["mode"] == policy.info["mode"]
+            single[k] = env.step(joint)[0]
+        obs, *_ = batch.step(actions)
+    with pytest.raises(ValueError, match="batch has 3 worlds; this BatchPolicy serves 2"):
+        BatchPolicy(name, 2).act(obs, batch)
+
+
+def test_batched_evaluation_rows_equal_the_sequential_ones():
+    from dataclasses import replace
+
+    from experiments.episodes import EpisodeSpec, run_batched, run_episode
+    from gt_tracking_env import EnvConfig
+
+    env = EnvConfig(scenario="random", n_robots=3, n_obstacles=6, max_cycles=250)
+    specs = [EpisodeSpec(p, f"seed-{k}", k, 0.05, env) for p in ("nash", "random") for k in (3, 4, 5, 7)]
+    specs.append(EpisodeSpec("switching", "canonical", 0, 0.0, replace(env, max_cycles=120), record=True))
+    done = []
+    batched = run_batched(specs, on_done=lambda spec, result: done.append(spec))
+    assert len(done) == len(specs)
+    for spec, result in zip(specs, batched):
+        expected = run_episode(spec)
+        mine = {k: v for k, v in result.metrics.items() if k != "decision_time_ms"}
+        theirs = {k: v for k, v in expected.metrics.items() if k != "decision_time_ms"}
+        assert mine == theirs, spec
+        for key in expected.traces:
+            np.testing.assert_array_equal(result.traces[key], expected.traces[key])

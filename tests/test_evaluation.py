@@ -329,3 +329,15 @@ def test_dominant_actions_by_hand():
     # player 0: action 0 always best (dominant); player 1: best reply depends on player 0
     c = np.stack([np.array([[0.0, 0.0], [1.0, 1.0]]), np.array([[0.0, 1.0], [1.0, 0.0]])])
     assert dominant_robots(c) == 1
+
+
+@pytest.mark.slow
+def test_batched_evaluation_script_gives_the_same_rows(short_run, tmp_path):
+    run_script("--policies", "nash,stackelberg,switching,straight", "--seeds", "0,1", "--max-cycles", "300",
+               "--batched", "--no-figures", "--out", str(tmp_path), "--quiet")
+
+    def rows(folder):
+        with open(folder / "metrics.csv") as f:
+            return [{k: v for k, v in r.items() if k != "decision_time_ms"} for r in csv.DictReader(f)]
+
+    assert rows(tmp_path) == rows(short_run)

@@ -120,3 +120,52 @@ def test_fractional_actions_are_refused():
     with pytest.raises(ValueError, match=r"shape \(6,\)"):
         venv.step(np.ones(5, dtype=int))
     venv.step(np.ones(6))  # whole floats are fine
+
+
+# --- the batched engine behind SB3 ---------------------------------------------------------
+
+
+def test_batched_vec_env_slots_seeds_and_truncation():
+    from experiments.vector import BatchedVecEnv
+
+    venv = BatchedVecEnv(gt_tracking_env.batched_env(3, scenario="random", max_cycles=4, init_noise=0.02))
+    assert venv.num_envs == 9
+    venv.seed(11)
+    obs = venv.reset()
+    assert obs.shape == (9, 29) and obs.dtype == np.float32
+    single = gt_tracking_env.parallel_env(scenario="random", max_cycles=4, init_noise=0.02)
+    first, _ = single.reset(seed=12)  # world 1 is seeded 11 + 1; its robots are slots 3, 4, 5
+    np.testing.assert_array_equal(obs[3:6], np.stack([first[a] for a in single.possible_agents]))
+    actions = np.tile([0, 1, 2], 3)
+    for step in range(4):
+        obs, rew, done, infos = venv.step(actions)
+        o, r, *_ = single.step(dict(zip(single.possible_agents, [0, 1, 2])))
+    assert done.all() and rew.dtype == np.float32
+    assert all(i["TimeLimit.truncated"] is True for i in infos)
+    np.testing.assert_array_equal(np.stack([i["terminal_observation"] for i in infos[3:6]]),
+                                  np.stack([o[a] for a in single.possible_agents]))
+    np.testing.assert_allclose(rew[3:6], [r[a] for a in single.possible_agents], rtol=1e-6)
+    with pytest.raises(ValueError, match=r"shape \(9,\)"):
+        venv.step(np.ones(8, dtype=int))
+    with pytest.raises(ValueError, match="whole numbers"):
+        venv.step(np.full(9, 0.5))
+
+
+@pytest.mark.slow
+def test_ppo_trains_on_the_batched_vec_env_reproducibly():
+    import torch
+    from stable_baselines3 import PPO
+
+    from experiments.training import make_vec_env
+    from gt_tracking_env import EnvConfig
+
+    torch.set_num_threads(1)
+    params = []
+    for _ in range(2):
+        venv = make_vec_env(EnvConfig(scenario="random", max_cycles=50), 4, batched=True)
+        model = PPO("MlpPolicy", venv, n_steps=32, batch_size=96, n_epochs=1, seed=3, verbose=0)
+        model.learn(2 * 4 * 3 * 32)
+        params.append(torch.cat([p.detach().ravel() for p in model.policy.parameters()]))
+    assert torch.equal(params[0], params[1])
+    with pytest.raises(ValueError, match="n_workers must be 0"):
+        make_vec_env(EnvConfig(), 4, n_workers=2, batched=True)
