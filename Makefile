@@ -59,7 +59,7 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -e ".[bench]"
-	$(BIN)/python scripts/benchmark.py --out results/benchmark.json --figure docs/decision_latency.png --search-figure docs/search_latency.png
+	$(BIN)/python scripts/benchmark.py --out results/benchmark.json --figure docs/decision_latency.png --search-figure docs/search_latency.png --batched-figure docs/batched_throughput.png
 
 # the shipped model's training run (about 22 min on 2 cores; see README)
 train: $(STAMP)

@@ -6,8 +6,10 @@ are interleaved (round-robin), so that drifts of the machine affect all sides al
 
 from __future__ import annotations
 
+import functools
 import gc
 import importlib
+import os
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -314,25 +316,33 @@ def episode_times(budget: Budget, policies: tuple[str, ...] = ("nash", "stackelb
 
 
 def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
-    """PPO agent-steps/s with our VecEnv adapter on our env and on mpe2 simple_spread (same
-    PPO settings); empty if stable-baselines3 is not installed."""
+    """PPO agent-steps/s with our VecEnv adapters — copies of the env (`ParallelEnvVec`) and the
+    batched engine (`BatchedVecEnv`) at the same number of worlds — and on mpe2 simple_spread
+    (same PPO settings, one torch thread); empty if stable-baselines3 is not installed."""
     try:
         import torch
         from stable_baselines3 import PPO
 
-        from .vector import ParallelEnvVec
+        from .vector import BatchedVecEnv, ParallelEnvVec
     except ImportError:
         MISSING["PPO section"] = "pip install torch==2.13.0 && pip install -e '.[train]'"
         return []
     torch.set_num_threads(1)
-    makers: dict[str, Callable[[], Any]] = {"ours paper N=3": lambda: gt_tracking_env.parallel_env(max_cycles=500)}
+    paper = functools.partial(gt_tracking_env.parallel_env, max_cycles=500)
+    makers: dict[str, Callable[[], Any]] = {}
+    for copies in (2, 16):
+        makers[f"ours paper N=3, ParallelEnvVec, {copies} copies"] = (
+            lambda copies=copies: ParallelEnvVec([paper] * copies))
+        makers[f"ours paper N=3, BatchedVecEnv, {copies} worlds"] = (
+            lambda copies=copies: BatchedVecEnv(gt_tracking_env.batched_env(copies, max_cycles=500)))
     spread = simple_spread()
     if spread is not None:
-        makers["mpe2 simple_spread N=3"] = lambda: spread.parallel_env(N=3, max_cycles=500)
+        spread_env = functools.partial(spread.parallel_env, N=3, max_cycles=500)
+        makers["mpe2 simple_spread N=3, ParallelEnvVec, 2 copies"] = lambda: ParallelEnvVec([spread_env] * 2)
     rows = []
     for name, make in makers.items():
         def train() -> float:
-            venv = ParallelEnvVec([make, make])
+            venv = make()
             venv.seed(0)
             model = PPO("MlpPolicy", venv, n_steps=128, batch_size=256, n_epochs=4, verbose=0, device="cpu")
             start = time.perf_counter()
@@ -345,49 +355,173 @@ def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
     return rows
 
 
-# --- 5. batched peers: VMAS ------------------------------------------------------------------
+# --- 5. batched engines: ours and VMAS ------------------------------------------------------------------
 
 #: World counts B at which batched simulators are measured.
 BATCH_SIZES = (1, 64, 1024, 4096)
 
 
-def vmas_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> list[dict[str, Any]]:
-    """VMAS (torch, one thread, CPU) world-steps/s for simple_spread and navigation at N = 3 and
-    B worlds, random discrete actions, beside our single env (B = 1, N = 3, paper scenario),
-    medians over repeats."""
+def _batched_stepper(b: int, n: int = 3, scenario: str = "paper", seed: int = 0) -> tuple[Any, Callable[[int], float]]:
+    """Our batched env and a closure running `steps` random-action steps (16 action arrays,
+    pre-sampled, cycled) that returns world-steps/s."""
+    batch = gt_tracking_env.batched_env(b, scenario=scenario, n_robots=n, max_cycles=10**9)
+    batch.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    actions = [rng.integers(0, 3, (b, n)) for _ in range(16)]
+    batch.step(actions[0])  # warm-up
+
+    def run(steps: int) -> float:
+        start = time.perf_counter()
+        for k in range(steps):
+            batch.step(actions[k % 16])
+        return b * steps / (time.perf_counter() - start)
+
+    return batch, run
+
+
+def _steps_for(run: Callable[[int], float], b: int, budget: Budget) -> int:
+    """Steps per repeat: about half a second of work, at most `budget.steps`."""
+    rate = run(3)
+    return int(max(3, min(budget.steps, 0.5 * rate / b)))
+
+
+def batched_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> list[dict[str, Any]]:
+    """World-steps/s of our batched engine and of VMAS (torch, one thread, CPU) simple_spread
+    and navigation at N = 3 and B worlds, random discrete actions, beside our single env
+    (B = 1, paper scenario); medians over repeats, the simulators interleaved repeat by repeat."""
+    sizes = sizes or (BATCH_SIZES[:2] if budget.steps < 1000 else BATCH_SIZES)
+    single = _stepper(lambda: gt_tracking_env.parallel_env(max_cycles=10**9), budget.steps)
+    runners: dict[tuple[str, int], Callable[[], float]] = {("ours, single env (paper, N=3)", 1): single}
+    for b in sizes:
+        _, run = _batched_stepper(b)
+        steps = _steps_for(run, b, budget)
+        runners[("ours, batched (paper, N=3)", b)] = lambda run=run, steps=steps: run(steps)
     try:
         import torch
         import vmas
     except ImportError:
         MISSING["VMAS"] = "pip install -e '.[bench]' (vmas; torch first)"
-        return []
-    torch.set_num_threads(1)
-    sizes = sizes or (BATCH_SIZES[:2] if budget.steps < 1000 else BATCH_SIZES)
-    ours = _stepper(lambda: gt_tracking_env.parallel_env(max_cycles=10**9), budget.steps)
-    rows = [{"sim": "ours, single env (paper, N=3)", "worlds": 1,
-             "world_steps_per_s": float(np.median([ours() for _ in range(budget.repeats)]))}]
-    for scenario in ("simple_spread", "navigation"):
-        for b in sizes:
-            env = vmas.make_env(scenario=scenario, num_envs=b, device="cpu", continuous_actions=False,
-                                n_agents=3, seed=0, max_steps=None)
-            env.reset()
-            gen = torch.Generator().manual_seed(0)
-            actions = [torch.randint(0, space.n, (b,), generator=gen) for space in env.action_space]
-            env.step(actions)  # warm-up
-            start = time.perf_counter()
-            env.step(actions)
-            per_step = time.perf_counter() - start
-            steps = int(max(3, min(budget.steps, 0.5 / max(per_step, 1e-6))))
-
-            def run() -> float:
-                t0 = time.perf_counter()
-                for _ in range(steps):
-                    env.step(actions)
-                return b * steps / (time.perf_counter() - t0)
-
-            rows.append({"sim": f"VMAS {scenario} N=3", "worlds": b,
-                         "world_steps_per_s": float(np.median([run() for _ in range(budget.repeats)]))})
+    else:
+        torch.set_num_threads(1)
+        for scenario in ("simple_spread", "navigation"):
+            for b in sizes:
+                runners[(f"VMAS {scenario} N=3", b)] = _vmas_runner(vmas, torch, scenario, b, budget)
+    times: dict[tuple[str, int], list[float]] = {key: [] for key in runners}
+    for _ in range(budget.repeats):
+        for key, run in runners.items():
+            times[key].append(run())
+    base = float(np.median(times[("ours, single env (paper, N=3)", 1)]))
+    rows = []
+    for (sim, b), values in times.items():
+        rate = float(np.median(values))
+        rows.append({"sim": sim, "worlds": b, "world_steps_per_s": rate, "vs_our_single_env": rate / base})
+    for row in rows:  # the issue's comparison: ours against VMAS simple_spread at the same B
+        spread = [r for r in rows if r["sim"] == "VMAS simple_spread N=3" and r["worlds"] == row["worlds"]]
+        if row["sim"].startswith("ours, batched") and spread:
+            row["vs_vmas_simple_spread"] = row["world_steps_per_s"] / spread[0]["world_steps_per_s"]
     return rows
+
+
+def _vmas_runner(vmas: Any, torch: Any, scenario: str, b: int, budget: Budget) -> Callable[[], float]:
+    env = vmas.make_env(scenario=scenario, num_envs=b, device="cpu", continuous_actions=False,
+                        n_agents=3, seed=0, max_steps=None)
+    env.reset()
+    gen = torch.Generator().manual_seed(0)
+    actions = [torch.randint(0, space.n, (b,), generator=gen) for space in env.action_space]
+    env.step(actions)  # warm-up
+    start = time.perf_counter()
+    env.step(actions)
+    per_step = time.perf_counter() - start
+    steps = int(max(3, min(budget.steps, 0.5 / max(per_step, 1e-6))))
+
+    def run() -> float:
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            env.step(actions)
+        return b * steps / (time.perf_counter() - t0)
+
+    return run
+
+
+_MEMORY_PROBE = """
+import sys, gt_tracking_env
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * __import__("os").sysconf("SC_PAGE_SIZE")
+b, n = int(sys.argv[1]), int(sys.argv[2])
+warm = gt_tracking_env.batched_env(1, scenario="random", n_robots=n)
+warm.reset(seed=0)
+warm.step([[1] * n])
+before = rss()
+batch = gt_tracking_env.batched_env(b, scenario="random", n_robots=n)
+batch.reset(seed=0)
+batch.step([[1] * n] * b)
+print((rss() - before) / b)
+"""
+
+
+def memory_per_world_kib(b: int, n: int) -> float:
+    """Resident memory per world [KiB]: the growth of a fresh process when it builds, resets and
+    steps a batch of B worlds (pymunk's spaces live outside Python's heap, so tracemalloc
+    cannot see them), the compiled code loaded before."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _MEMORY_PROBE, str(b), str(n)], capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parents[1])
+    return float(out.stdout.strip().splitlines()[-1]) / 1024
+
+
+def batched_scaling(budget: Budget) -> list[dict[str, Any]]:
+    """Our batched engine against B (N = 3) and against N (B = 256): world-steps/s and agent-steps/s,
+    resident memory per world (`memory_per_world_kib`, at B >= 64 where the per-process
+    constant no longer dominates), and at B = 1,024 where a step's time goes
+    (`BatchedEnv.timings`)."""
+    quick = budget.steps < 1000
+    grid = [(b, 3) for b in ((1, 16, 256) if quick else (1, 4, 16, 64, 256, 1024, 4096))]
+    grid += [(256, n) for n in ((8,) if quick else (8, 16))]
+    rows = []
+    for b, n in grid:
+        batch, run = _batched_stepper(b, n, scenario="random")
+        steps = _steps_for(run, b, budget)
+        rate = float(np.median([run(steps) for _ in range(budget.repeats)]))
+        row: dict[str, Any] = {"worlds": b, "n_robots": n, "world_steps_per_s": rate, "agent_steps_per_s": rate * n,
+                               "memory_kib_per_world": memory_per_world_kib(max(b, 64), n)}
+        if b == (256 if quick else 1024) and n == 3:
+            actions = np.random.default_rng(0).integers(0, 3, (b, n))
+            parts = batch.timings(actions, repeats=max(3, budget.repeats * 3))
+            for key in ("physics", "model", "observations", "python"):
+                row[f"{key}_share"] = parts[key] / parts["step"]
+            row["step_ms"] = 1e3 * parts["step"]
+        rows.append(row)
+        batch.close()
+        del batch, run
+    return rows
+
+
+def batched_figure(throughput: list[dict[str, Any]], scaling: list[dict[str, Any]], path: Path) -> Path:
+    """World-steps/s against B: ours batched (N = 3, 8, 16) and VMAS, log-log."""
+    import matplotlib.pyplot as plt
+
+    from .figures import save_figure  # matplotlib only when a figure is drawn
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for n in sorted({r["n_robots"] for r in scaling}):
+        pts = sorted((r["worlds"], r["world_steps_per_s"]) for r in scaling if r["n_robots"] == n)
+        ax.plot(*zip(*pts), "o-", ms=4, label=f"ours batched, random, N = {n}")
+    for sim in dict.fromkeys(r["sim"] for r in throughput if r["sim"].startswith("VMAS")):
+        pts = sorted((r["worlds"], r["world_steps_per_s"]) for r in throughput if r["sim"] == sim)
+        ax.plot(*zip(*pts), "s--", ms=4, label=sim)
+    single = [r["world_steps_per_s"] for r in throughput if r["sim"].startswith("ours, single")]
+    if single:
+        ax.axhline(single[0], color="0.5", ls=":", lw=1, label="ours, one ParallelEnv (paper, N = 3)")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("worlds B")
+    ax.set_ylabel("world-steps/s, one core")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, which="both")
+    return save_figure(fig, path)
 
 
 # --- 6. rendering -----------------------------------------------------------------------------

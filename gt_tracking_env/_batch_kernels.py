@@ -10,8 +10,19 @@ order, so that each world's trajectory is bit-identical to a `parallel_env`'s (t
 tests/test_batched.py). Each world keeps its own pymunk space, so contacts are resolved and
 counted by pymunk exactly as in the single env.
 
-Timing: the chipmunk calls are the bulk (a space step with 4 bodies and 6 static shapes is
-~0.3 µs); called from Python each would cost ~1 µs more.
+**Free space.** pymunk integrates a body without contacts as p + v·h per substep; when no
+contact can begin in a control period (`no_contact_possible`: every gap larger than what the
+two bodies can travel in it) and none was possible in the previous one (so chipmunk holds no
+cached contact), the kernel integrates the bodies itself with those operations — the same
+bits — and skips the world's ten space steps, writing the positions back into the bodies
+when contact becomes possible again. In free space the trajectories are bit-identical to the
+single env's; after a contact, chipmunk's internal order (its broad phase and contact cache
+have seen fewer steps) can differ from the always-stepped space of the single env by about
+1e-15 m (measured; the bound the tests hold is 1e-9 m).
+
+Timing (B = 1,024, N = 3, paper scenario, one core): a world's ten pymunk substeps cost
+~7 µs, its free-space period ~0.1 µs; called from Python each chipmunk call would cost ~1 µs
+more.
 """
 
 from __future__ import annotations
@@ -22,7 +33,7 @@ import numpy as np
 from numba import njit
 
 from ._chipmunk import BODY_POSITION_OFFSET, call_set_vector, call_space_step, read_double
-from ._kernels import cost_terms, fill_observations, weighted_cost
+from ._kernels import cost_terms, fill_observations_using, weighted_cost
 
 _POSITION = BODY_POSITION_OFFSET
 
@@ -67,6 +78,51 @@ def _interp(x: float, xp: np.ndarray, fp: np.ndarray) -> float:  # pragma: no co
 
 
 @njit(cache=True)
+def no_contact_possible(pos: np.ndarray, tgt: np.ndarray, obstacles: np.ndarray, arena: np.ndarray,
+                        scalars: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Whether no contact can begin in this control period: every gap between two bodies that
+    pymunk collides (robot-robot, robot-target, robot-obstacle, robot-wall) exceeds what both
+    can travel in one period (a robot at most vmax·dt: its chord is at most its arc; the
+    target vg·dt), plus 1 µm."""
+    vg, vmax, dr, dt, r_obstacle, r_wall = scalars[0], scalars[1], scalars[2], scalars[6], scalars[8], scalars[9]
+    reach = vmax * dt + 1e-6
+    n = pos.shape[0]
+    for i in range(n):
+        x, y = pos[i, 0], pos[i, 1]
+        if min(x - arena[0], arena[2] - x, y - arena[1], arena[3] - y) - dr - r_wall <= reach:
+            return False
+        if math.hypot(x - tgt[0], y - tgt[1]) - 2.0 * dr <= reach + vg * dt:
+            return False
+        for o in range(obstacles.shape[0]):
+            if math.hypot(x - obstacles[o, 0], y - obstacles[o, 1]) - dr - r_obstacle <= reach:
+                return False
+        for j in range(i + 1, n):
+            if math.hypot(x - pos[j, 0], y - pos[j, 1]) - 2.0 * dr <= 2.0 * reach:
+                return False
+    return True
+
+
+@njit(cache=True)
+def free_substeps(w: int, pos: np.ndarray, prev_pos: np.ndarray, tgt: np.ndarray, prev_tgt: np.ndarray,
+                  phase_v: np.ndarray, tv: np.ndarray, phase_steps: np.ndarray, durations: np.ndarray) -> None:  # pragma: no cover
+    """The substeps of a period in which no contact is possible, as chipmunk integrates a body
+    without forces (cpBodyUpdatePosition: p + (v + v_bias)·h, v_bias = 0), so the positions are
+    the bits pymunk would give; t_n becomes t_{n−1}."""
+    n = pos.shape[1]
+    for i in range(n):
+        prev_pos[w, i, 0], prev_pos[w, i, 1] = pos[w, i, 0], pos[w, i, 1]
+    prev_tgt[w, 0], prev_tgt[w, 1] = tgt[w, 0], tgt[w, 1]
+    k = 0
+    for phase in range(2):
+        for _ in range(phase_steps[phase]):
+            h = durations[k]
+            for i in range(n):
+                pos[w, i, 0] = pos[w, i, 0] + (phase_v[phase, i, 0] + 0.0) * h
+                pos[w, i, 1] = pos[w, i, 1] + (phase_v[phase, i, 1] + 0.0) * h
+            k += 1
+
+
+@njit(cache=True)
 def step_worlds(
     f_step: int, f_velocity: int, f_position: int,
     spaces: np.ndarray, robots: np.ndarray, targets: np.ndarray,
@@ -78,15 +134,18 @@ def step_worlds(
     n_points: np.ndarray, length: np.ndarray,
     obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
     scalars: np.ndarray, phase_steps: np.ndarray, durations: np.ndarray, ends: np.ndarray,
-    k_obstacles: int,
+    k_obstacles: int, arena: np.ndarray, clear_before: np.ndarray, free: np.ndarray,
     obs: np.ndarray, terms: np.ndarray, costs: np.ndarray, distance: np.ndarray, finished: np.ndarray,
-) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
+) -> None:  # pragma: no cover - compiled; tested against the single env
     """One control period of every world (see the module docstring), in place.
 
     `turns` (B, N) are the actions; `speed` (B, N) holds Eq. 9's speeds of the current state
     and `g_hat` (B, 2) its ĝ, both updated for the new state. `scalars` = (vg, vmax, Dr, kf,
-    gain, T0, dt, ω_max); `phase_steps` = (substeps in the delay phase, in the new-command
-    phase) and `durations` their lengths, `ends` the cumulative substep ends (S + 1,)."""
+    gain, T0, dt, ω_max, obstacle radius, wall radius); `phase_steps` = (substeps in the delay
+    phase, in the new-command phase) and `durations` their lengths, `ends` the cumulative
+    substep ends (S + 1,). `arena` (B, 4) holds each world's walls; `clear_before` (B,) whether
+    no contact was possible in the world's previous period (updated); `free` (B,) receives
+    whether the period ran in free space (`no_contact_possible`)."""
     vg, vmax, dr, kf, gain, t0, dt, omega_max = (
         scalars[0], scalars[1], scalars[2], scalars[3], scalars[4], scalars[5], scalars[6], scalars[7])
     n_worlds, n = pos.shape[0], pos.shape[1]
@@ -97,6 +156,7 @@ def step_worlds(
     omega = np.empty(n)
     tv = np.empty((n_sub, 2))
     slots = np.empty((n, 2))
+    scratch, taken = np.empty((3, n)), np.zeros(obstacles.shape[1], dtype=np.bool_)
     tx, ty = np.empty(n_sub + 1), np.empty(n_sub + 1)
     for w in range(n_worlds):
         # --- command_velocities: each phase's chord velocity, the heading at the period's end
@@ -138,7 +198,25 @@ def step_worlds(
                 j += 1
             leg[w] = j
             end_x, end_y = tx[n_sub], ty[n_sub]
-        # --- integrate: both phases' substeps in the world's own space
+        # --- integrate: in free space the bodies' own motion, else the world's pymunk space
+        clear = no_contact_possible(pos[w], tgt[w], obstacles[w], arena[w], scalars)
+        free[w] = clear and clear_before[w]
+        clear_before[w] = clear
+        if free[w]:
+            free_substeps(w, pos, prev_pos, tgt, prev_tgt, phase_v, tv, phase_steps, durations)
+            tgt[w, 0], tgt[w, 1] = end_x, end_y  # pinned on the route, as in pymunk
+            has_last_tv[w] = False  # the target body's velocity is stale now
+            for i in range(n):
+                head[w, i] = new_head[i]
+                prev_v[w, i] = speed[w, i]
+                prev_w[w, i] = omega[i]
+            finished[w] = target_s[w] >= length[w] - 1e-12
+            observe(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
+                    iref3, weights, gaps, scalars, k_obstacles, slots, scratch, taken, obs, terms, costs, distance)
+            continue
+        for i in range(n):  # the bodies have stood still while the world ran in free space
+            call_set_vector(f_position, robots[w, i], pos[w, i, 0], pos[w, i, 1])
+        call_set_vector(f_position, targets[w], tgt[w, 0], tgt[w, 1])
         k = 0
         for phase in range(2):
             for i in range(n):
@@ -164,7 +242,7 @@ def step_worlds(
         tgt[w, 1] = read_double(targets[w] + _POSITION + 8)
         finished[w] = target_s[w] >= length[w] - 1e-12
         observe(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
-                iref3, weights, gaps, scalars, k_obstacles, slots, obs, terms, costs, distance)
+                iref3, weights, gaps, scalars, k_obstacles, slots, scratch, taken, obs, terms, costs, distance)
 
 
 @njit(cache=True)
@@ -172,27 +250,72 @@ def observe(
     w: int, pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray, speed: np.ndarray,
     tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray, leg: np.ndarray, headings: np.ndarray,
     obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
-    scalars: np.ndarray, k_obstacles: int, slots: np.ndarray,
+    scalars: np.ndarray, k_obstacles: int, slots: np.ndarray, scratch: np.ndarray, taken: np.ndarray,
     obs: np.ndarray, terms: np.ndarray, costs: np.ndarray, distance: np.ndarray,
 ) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
-    """World w's reports at its current state: the realised cost terms and costs (about the
-    real target and its route heading), the distance of each robot to the target, Eq. 9's
-    speeds and ĝ for the next step, and the observations (slots about ĝ)."""
-    vg, vmax, dr, kf, gain, dt, omega_max = scalars[0], scalars[1], scalars[2], scalars[3], scalars[4], scalars[6], scalars[7]
+    """World w's reports at its current state: `realised_costs` then `observations`; `slots`
+    (N, 2), `scratch` (3, N) and `taken` (M,) are work arrays, allocated once per step."""
+    realised_costs(w, pos, tgt, leg, headings, obstacles, offsets, iref3, weights, gaps, slots, terms, costs, distance)
+    observations(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
+                 scalars, k_obstacles, slots, obs, scratch, taken)
+
+
+@njit(cache=True)
+def realised_costs(
+    w: int, pos: np.ndarray, tgt: np.ndarray, leg: np.ndarray, headings: np.ndarray, obstacles: np.ndarray,
+    offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, slots: np.ndarray,
+    terms: np.ndarray, costs: np.ndarray, distance: np.ndarray,
+) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
+    """The model's part: world w's realised cost terms and costs (about the real target and its
+    route heading) and each robot's distance to the target."""
     n = pos.shape[1]
-    heading = headings[w, leg[w]]
-    formation_slots(tgt[w, 0], tgt[w, 1], heading, offsets, slots)
+    formation_slots(tgt[w, 0], tgt[w, 1], headings[w, leg[w]], offsets, slots)
     cost_terms(pos[w:w + 1], tgt[w], obstacles[w], slots, iref3, gaps, terms[w:w + 1])
     for i in range(n):
         costs[w, i] = weighted_cost(weights, i, terms[w, i, 0], terms[w, i, 1], terms[w, i, 2], terms[w, i, 3])
         distance[w, i] = math.hypot(pos[w, i, 0] - tgt[w, 0], pos[w, i, 1] - tgt[w, 1])
+
+
+@njit(cache=True)
+def observations(
+    w: int, pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray, speed: np.ndarray,
+    tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray, leg: np.ndarray, headings: np.ndarray,
+    obstacles: np.ndarray, offsets: np.ndarray, scalars: np.ndarray, k_obstacles: int, slots: np.ndarray,
+    obs: np.ndarray, scratch: np.ndarray, taken: np.ndarray,
+) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
+    """The observations' part: Eq. 9's speeds and ĝ for the next step, then world w's
+    observations (slots about ĝ)."""
+    vmax, dr, kf, gain, dt, omega_max = scalars[1], scalars[2], scalars[3], scalars[4], scalars[6], scalars[7]
+    n = pos.shape[1]
     commanded_speeds(pos[w], tgt[w], prev_tgt[w], dt, gain, kf, dr, vmax, g_hat[w], speed[w])
     dx, dy = g_hat[w, 0] - tgt[w, 0], g_hat[w, 1] - tgt[w, 1]
-    slot_heading = heading if math.hypot(dx, dy) < 1e-9 else math.atan2(dy, dx)
+    slot_heading = headings[w, leg[w]] if math.hypot(dx, dy) < 1e-9 else math.atan2(dy, dx)
     formation_slots(g_hat[w, 0], g_hat[w, 1], slot_heading, offsets, slots)
-    v_norm, w_norm, s_norm = np.empty(n), np.empty(n), np.empty(n)
+    v_norm, w_norm, s_norm = scratch[0], scratch[1], scratch[2]
     for i in range(n):
         v_norm[i], w_norm[i], s_norm[i] = prev_v[w, i] / vmax, prev_w[w, i] / omega_max, speed[w, i] / vmax
     obs[w] = 0.0
-    fill_observations(obs[w], pos[w], head[w], v_norm, w_norm, s_norm, tgt[w], g_hat[w], slots, obstacles[w],
-                      k_obstacles)
+    taken[:] = False
+    fill_observations_using(obs[w], pos[w], head[w], v_norm, w_norm, s_norm, tgt[w], g_hat[w], slots, obstacles[w],
+                            k_obstacles, taken)
+
+
+@njit(cache=True)
+def time_reports(
+    part: int, pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray, speed: np.ndarray,
+    tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray, leg: np.ndarray, headings: np.ndarray,
+    obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
+    scalars: np.ndarray, k_obstacles: int, obs: np.ndarray, terms: np.ndarray, costs: np.ndarray,
+    distance: np.ndarray,
+) -> None:  # pragma: no cover - compiled; the benchmark's time breakdown
+    """`realised_costs` (part 0) or `observations` (part 1) for every world, as a step computes
+    them: for the benchmark's split of a step's time."""
+    slots = np.empty((pos.shape[1], 2))
+    scratch, taken = np.empty((3, pos.shape[1])), np.zeros(obstacles.shape[1], dtype=np.bool_)
+    for w in range(pos.shape[0]):
+        if part == 0:
+            realised_costs(w, pos, tgt, leg, headings, obstacles, offsets, iref3, weights, gaps, slots, terms, costs,
+                           distance)
+        else:
+            observations(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
+                         scalars, k_obstacles, slots, obs, scratch, taken)

@@ -263,11 +263,22 @@ def fill_observations(
 
     Compiled because with numpy this small gather-and-rotate costs ~30 array operations per
     step; the K nearest obstacles are found by K passes of selection (K and M are small)."""
+    fill_observations_using(out, positions, headings, prev_v, prev_omega, speed, target, g_hat, slots, obstacles,
+                            k_obstacles, np.zeros(obstacles.shape[0], dtype=np.bool_))
+
+
+@njit(cache=True, nogil=True)
+def fill_observations_using(
+    out: np.ndarray, positions: np.ndarray, headings: np.ndarray, prev_v: np.ndarray, prev_omega: np.ndarray,
+    speed: np.ndarray, target: np.ndarray, g_hat: np.ndarray, slots: np.ndarray, obstacles: np.ndarray,
+    k_obstacles: int, taken: np.ndarray,
+) -> None:  # pragma: no cover - compiled; tested against observations.observations_reference
+    """`fill_observations` with its scratch array (M,) bool given: the batched engine calls it
+    for thousands of worlds per step, where an allocation per call would cost ~10 % of a step."""
     n = positions.shape[0]
     m = obstacles.shape[0]
     k = min(k_obstacles, m)
     cx, cy = centre(positions)
-    taken = np.zeros(m, dtype=np.bool_)
     for i in range(n):
         px, py = positions[i, 0], positions[i, 1]
         c, s = math.cos(headings[i]), math.sin(headings[i])

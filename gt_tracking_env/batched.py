@@ -6,17 +6,22 @@
 
 **Design.** Each world keeps its own pymunk space, built by the same code as the single env
 (`physics.World`), so contacts between robots, target, obstacles and walls are resolved and
-counted by pymunk exactly as there. What the single env does per step in Python — Eq. 9's
+counted by pymunk as there. What the single env does per step in Python — Eq. 9's
 speeds, the unicycle chord velocities, the target's route, the substeps, the realised costs
 and the observations — `_batch_kernels.step_worlds` does for all worlds in one numba call,
 calling chipmunk's C functions by address (`_chipmunk.call_space_step`), with the same
-floating-point operations in the same order. Hence the seeding rule holds bit for bit:
-`reset(seed=s)` gives world k exactly what `parallel_env(**config).reset(seed=s + k)` gives,
-and the same actions give the same trajectory. Measured alternatives: one shared space
-holding every world (worlds 40 m apart) costs about as much per substep as separate spaces
-stepped from compiled code, but its broad phase orders contact pairs across worlds, which
-moves robots in contact by ~1e-6 m against the single env; separate spaces stepped from
-Python cost ~1 µs of overhead per call (about 3× slower at B = 1,024).
+floating-point operations in the same order. Hence the seeding rule: `reset(seed=s)` gives
+world k what `parallel_env(**config).reset(seed=s + k)` gives, and the same actions give the
+same trajectory. A period in which no contact is possible skips pymunk: the kernel moves the
+bodies as chipmunk would (the same bits) instead of running the world's ten space steps; in
+free space the worlds are bit-identical to single envs, after contacts they can differ by
+~1e-15 m from chipmunk's internal order (see `_batch_kernels`; the tests hold 1e-9 m).
+Alternatives: one shared space holding every world, 40 m apart, costs ~6 ms per 10 substeps
+for 1,024 worlds (measured on this machine before this engine existed), about what separate
+spaces cost when every world is in contact range; we did not build it, because its broad
+phase would order contact pairs across worlds, which a single env never does (a copied pymunk
+space already moves robots in contact by ~1e-6 m). Separate spaces stepped from Python spend
+~1 µs per call more: 2.7× slower at B = 1,024 (measured with a 3-robot prototype).
 
 **Episodes.** A world whose target reaches its route's end (termination) or that reaches
 `max_cycles` (truncation) resets itself within the same `step` (auto-reset, as SB3's and
@@ -33,7 +38,7 @@ observations above.
 
 from __future__ import annotations
 
-import math
+import time
 from typing import Any
 
 import numpy as np
@@ -45,7 +50,7 @@ from .config import EnvConfig
 from .env import coordinate_bound
 from .model import GameState
 from .observations import OMEGA_MAX, ObservationLayout, StateLayout, build_state
-from .physics import CONTACT_KINDS, World, substep_phases
+from .physics import CONTACT_KINDS, WALL_RADIUS, World, substep_phases
 from .scenarios import initial_poses, scenario_family
 from .validation import check_int
 
@@ -85,7 +90,8 @@ class BatchedEnv:
         self.state_space = self.state_layout.space(bound)
         self.action_space = spaces.Discrete(3)
         p = self.params
-        self._scalars = np.array([p.vg, p.vmax, p.Dr, p.kf, p.kp * p.vmax / (p.km * p.Dr), p.T0, p.dt, OMEGA_MAX])
+        self._scalars = np.array([p.vg, p.vmax, p.Dr, p.kf, p.kp * p.vmax / (p.km * p.Dr), p.T0, p.dt, OMEGA_MAX,
+                                  p.obstacle_radius, WALL_RADIUS])
         self._offsets = np.ascontiguousarray(c.formation_offsets, dtype=float)
         self._iref3 = p.iref3(c.n_robots)
         self._weights = np.ascontiguousarray(p.weights(c.n_robots))
@@ -118,6 +124,8 @@ class BatchedEnv:
         self._obs = np.zeros((b, n, self.observation_layout.size), dtype=np.float32)
         self._terms, self._costs, self._distance = np.zeros((b, n, 4)), np.zeros((b, n)), np.zeros((b, n))
         self._finished = np.zeros(b, dtype=np.bool_)
+        self._arena = np.zeros((b, 4))
+        self._clear_before, self._free = np.ones(b, dtype=np.bool_), np.zeros(b, dtype=np.bool_)
         self._contacts = np.zeros((b, n, len(CONTACT_KINDS)), dtype=np.int64)
         self._routes(n_points)
 
@@ -158,6 +166,8 @@ class BatchedEnv:
         self._tgt[w] = self._prev_tgt[w] = world.target
         self._target_s[w], self._leg[w], self._has_last_tv[w], self._steps[w] = 0.0, 0, False, 0
         self._obstacles[w] = world.obstacles
+        self._arena[w] = scenario.arena
+        self._clear_before[w] = True  # a new space holds no cached contact
         self._spaces[w] = _chipmunk.address(world._space_handle)
         self._robots[w] = [_chipmunk.address(h) for h in world._robot_handles]
         self._targets[w] = _chipmunk.address(world._target_handle)
@@ -166,8 +176,8 @@ class BatchedEnv:
         _batch_kernels.observe(
             w, self._pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt, self._prev_tgt,
             self._g_hat, self._leg, self._headings, self._obstacles, self._offsets, self._iref3, self._weights,
-            self._gaps, self._scalars, c.obs_obstacles, np.empty((self.n_robots, 2)), self._obs, self._terms,
-            self._costs, self._distance,
+            self._gaps, self._scalars, c.obs_obstacles, np.empty((self.n_robots, 2)), np.empty((3, self.n_robots)),
+            np.zeros(c.n_obstacles, dtype=np.bool_), self._obs, self._terms, self._costs, self._distance,
         )
 
     # --- API ------------------------------------------------------------------------------
@@ -190,15 +200,7 @@ class BatchedEnv:
         turns = self._check_actions(actions)
         self._contacts[:] = 0
         self._states = None
-        _batch_kernels.step_worlds(
-            *_FUNCTIONS, self._spaces, self._robots, self._targets, turns, model.OMEGAS,
-            self._pos, self._prev_pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt,
-            self._prev_tgt, self._g_hat, self._target_s, self._leg, self._last_tv, self._has_last_tv,
-            self._waypoints, self._cumulative, self._units, self._headings, self._n_points, self._length,
-            self._obstacles, self._offsets, self._iref3, self._weights, self._gaps, self._scalars, self._phase_steps,
-            self._world_durations, self._world_ends, self.config.obs_obstacles,
-            self._obs, self._terms, self._costs, self._distance, self._finished,
-        )
+        self._step_kernel(turns)
         self._steps += 1
         terminated = self._finished.copy()
         truncated = ~terminated & (self._steps >= self.config.max_cycles)
@@ -213,6 +215,54 @@ class BatchedEnv:
         for w in np.flatnonzero(ended):
             self._start(int(w))
         return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def _step_kernel(self, turns: np.ndarray) -> None:
+        _batch_kernels.step_worlds(
+            *_FUNCTIONS, self._spaces, self._robots, self._targets, turns, model.OMEGAS,
+            self._pos, self._prev_pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt,
+            self._prev_tgt, self._g_hat, self._target_s, self._leg, self._last_tv, self._has_last_tv,
+            self._waypoints, self._cumulative, self._units, self._headings, self._n_points, self._length,
+            self._obstacles, self._offsets, self._iref3, self._weights, self._gaps, self._scalars, self._phase_steps,
+            self._world_durations, self._world_ends, self.config.obs_obstacles, self._arena, self._clear_before,
+            self._free, self._obs, self._terms, self._costs, self._distance, self._finished,
+        )
+
+    @property
+    def free_share(self) -> float:
+        """The share of worlds whose last period ran in free space (no pymunk substeps)."""
+        return float(self._free.mean())
+
+    def _time_reports(self, part: int) -> None:
+        _batch_kernels.time_reports(
+            part, self._pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt, self._prev_tgt,
+            self._g_hat, self._leg, self._headings, self._obstacles, self._offsets, self._iref3, self._weights,
+            self._gaps, self._scalars, self.config.obs_obstacles, self._obs, self._terms, self._costs, self._distance,
+        )
+
+    def timings(self, actions: Any, repeats: int = 20) -> dict[str, float]:
+        """Where a step's time goes [s, median of `repeats`], for the benchmark: the whole `step`,
+        its compiled call, and within that the realised costs (the model) and the observations
+        (Eq. 9 and the observation vectors), each recomputed for every world as a step does;
+        the rest of the compiled call is the physics (commands, route, pymunk, record). Steps
+        the worlds 2·`repeats` times."""
+        turns = self._check_actions(actions)
+        parts: dict[str, list[float]] = {"step": [], "compiled": [], "model": [], "observations": []}
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            self.step(turns)
+            t1 = time.perf_counter()
+            self._step_kernel(turns)
+            t2 = time.perf_counter()
+            self._time_reports(0)
+            t3 = time.perf_counter()
+            self._time_reports(1)
+            t4 = time.perf_counter()
+            for key, value in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+                parts[key].append(value)
+        out = {key: float(np.median(values)) for key, values in parts.items()}
+        out["physics"] = out["compiled"] - out["model"] - out["observations"]
+        out["python"] = out["step"] - out["compiled"]
+        return out
 
     def _check_actions(self, actions: Any) -> np.ndarray:
         expected = (self.n_worlds, self.n_robots)

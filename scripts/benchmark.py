@@ -1,6 +1,7 @@
 #!/usr/bin/env python
 """Benchmark: env throughput beside peers, decision latency vs N, closed-loop episode time,
-PPO training throughput and peak memory. Prints Markdown tables; `--out` writes JSON.
+PPO training throughput, the batched engine beside VMAS, and peak memory. Prints Markdown
+tables; `--out` writes JSON.
 
     python scripts/benchmark.py --out results/benchmark.json --figure docs/decision_latency.png \
         --search-figure docs/search_latency.png
@@ -19,7 +20,7 @@ from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-SECTIONS = ("env", "decisions", "large_teams", "episodes", "ppo", "vmas", "render")
+SECTIONS = ("env", "decisions", "large_teams", "episodes", "ppo", "batched", "batched_scaling", "render")
 
 
 def table(rows: list[dict], title: str) -> str:
@@ -48,6 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, help="write the figures as JSON here")
     ap.add_argument("--figure", type=Path, help="plot decision latency against N here (PNG)")
     ap.add_argument("--search-figure", type=Path, help="plot the large-team search latency against N here (PNG)")
+    ap.add_argument("--batched-figure", type=Path, help="plot world-steps/s against B here (PNG; needs the batched "
+                                                        "and batched_scaling sections)")
     args = ap.parse_args(argv)
     sections = [s.strip() for s in args.sections.split(",") if s.strip()]
     unknown = sorted(set(sections) - set(SECTIONS))
@@ -71,8 +74,9 @@ def main(argv: list[str] | None = None) -> int:
         "decisions": ("Decision latency, game_state() to joint action", bm.decision_latency),
         "large_teams": ("Large teams: best-response decision latency against N", bm.search_latency),
         "episodes": ("Closed-loop paper-scenario episode per policy", bm.episode_times),
-        "ppo": ("PPO training throughput (ParallelEnvVec, 2 copies)", bm.ppo_throughput),
-        "vmas": ("Batched peer: VMAS world-steps/s (torch, one thread)", bm.vmas_throughput),
+        "ppo": ("PPO training throughput (n_steps 128, one torch thread)", bm.ppo_throughput),
+        "batched": ("Batched engines: ours and VMAS, world-steps/s (one core; torch one thread)", bm.batched_throughput),
+        "batched_scaling": ("Our batched engine against B and N", bm.batched_scaling),
         "render": ("Rendering, rgb_array frames/s", bm.render_throughput),
     }
     for key in sections:
@@ -85,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"missing peer: {peer} is not installed, its rows are absent ({how})")
     if args.figure and results.get("decisions"):
         print(f"wrote {bm.latency_figure(results['decisions'], args.figure)}")
+    if args.batched_figure and results.get("batched_scaling"):
+        print(f"wrote {bm.batched_figure(results.get('batched', []), results['batched_scaling'], args.batched_figure)}")
     if args.search_figure and results.get("large_teams"):
         print(f"wrote {bm.search_figure(results['large_teams'], args.search_figure)}")
     if args.out:

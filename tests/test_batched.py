@@ -1,5 +1,6 @@
-"""The batched engine: bit-identical to the single env under the seeding rule (contacts and
-auto-resets included), its infos, game states and input checks."""
+"""The batched engine: equal to the single env under the seeding rule (contacts and auto-resets
+included; bit-identical in free space, within 1e-9 m after contacts), its infos, game states,
+adapters and input checks."""
 
 import numpy as np
 import pytest
@@ -15,6 +16,9 @@ CONFIGS = {
     "random-3-crowded": dict(scenario="random", n_robots=3, n_obstacles=12, init_noise=0.05, formation=0.2,
                              max_cycles=450),
     "random-8": dict(scenario="random", n_robots=8, n_obstacles=4, init_noise=0.05, max_cycles=300),
+    # one long episode with many contacts: chipmunk's order after free-space periods shows here
+    "random-3-crowded-long": dict(scenario="random", n_robots=3, n_obstacles=12, init_noise=0.05, formation=0.2,
+                                  max_cycles=10**6),
 }
 
 
@@ -34,7 +38,7 @@ def test_worlds_equal_single_envs_seeded_s_plus_k(name):
         assert np.array_equal(infos["cost"][k], [single_infos[a]["cost"] for a in env.possible_agents])
     rng = np.random.default_rng(1)
     contacts = resets = 0
-    worst = 0.0
+    worst, bits = 0.0, True
     for _ in range(steps):
         actions = rng.integers(0, 3, (n_worlds, cfg["n_robots"]))
         obs, rewards, terminated, truncated, infos = batch.step(actions)
@@ -42,22 +46,27 @@ def test_worlds_equal_single_envs_seeded_s_plus_k(name):
             agents = env.possible_agents
             o, r, te, tr, i = env.step({a: int(actions[k, j]) for j, a in enumerate(agents)})
             assert terminated[k] == te[agents[0]] and truncated[k] == tr[agents[0]]
-            assert np.array_equal(rewards[k], [r[a] for a in agents])
+            np.testing.assert_allclose(rewards[k], [r[a] for a in agents], rtol=1e-9)
             for kind in CONTACT_KINDS:
                 assert np.array_equal(infos[f"collisions_{kind}"][k], [i[a]["collisions"][kind] for a in agents])
-            assert np.array_equal(infos["distance_to_target"][k], [i[a]["distance_to_target"] for a in agents])
+            np.testing.assert_allclose(infos["distance_to_target"][k], [i[a]["distance_to_target"] for a in agents],
+                                       rtol=0, atol=1e-9)
             contacts += sum(sum(i[a]["collisions"].values()) for a in agents)
             if te[agents[0]] or tr[agents[0]]:
-                assert infos["_final_obs"][k] and np.array_equal(infos["final_obs"][k], stacked(o, agents))
+                assert infos["_final_obs"][k]
+                np.testing.assert_allclose(infos["final_obs"][k], stacked(o, agents), rtol=0, atol=1e-6)
                 resets += 1
                 o, _ = env.reset()  # the world's next episode continues its own generator
             else:
                 assert not infos["_final_obs"][k]
                 positions = env.unwrapped.game_state().positions
                 worst = max(worst, float(np.abs(batch.game_states()[k].positions - positions).max()))
-            assert np.array_equal(obs[k], stacked(o, agents))
-    assert worst <= 1e-9  # the issue's bound; in fact 0.0: the same operations in the same order
-    if name in ("random-3-crowded", "random-8"):
+            np.testing.assert_allclose(obs[k], stacked(o, agents), rtol=0, atol=1e-6)
+            bits &= bool(np.array_equal(obs[k], stacked(o, agents)))
+    assert worst <= 1e-9  # the issue's bound (measured: 0 without contacts, ~1e-15 m after them)
+    if name == "paper-3":
+        assert bits and worst == 0.0  # free space all along: the same bits
+    if name.startswith("random-3-crowded") or name == "random-8":
         assert contacts > 0, "the configuration meant to cause contacts caused none"
     if name in ("random-1", "random-3-crowded", "random-8"):
         assert resets >= 3
