@@ -392,8 +392,9 @@ def batched_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> 
     sizes = sizes or (BATCH_SIZES[:2] if budget.steps < 1000 else BATCH_SIZES)
     single = _stepper(lambda: gt_tracking_env.parallel_env(max_cycles=10**9), budget.steps)
     runners: dict[tuple[str, int], Callable[[], float]] = {("ours, single env (paper, N=3)", 1): single}
+    batches = {}
     for b in sizes:
-        _, run = _batched_stepper(b)
+        batches[b], run = _batched_stepper(b)
         steps = _steps_for(run, b, budget)
         runners[("ours, batched (paper, N=3)", b)] = lambda run=run, steps=steps: run(steps)
     try:
@@ -414,7 +415,10 @@ def batched_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> 
     rows = []
     for (sim, b), values in times.items():
         rate = float(np.median(values))
-        rows.append({"sim": sim, "worlds": b, "world_steps_per_s": rate, "vs_our_single_env": rate / base})
+        row = {"sim": sim, "worlds": b, "world_steps_per_s": rate, "vs_our_single_env": rate / base}
+        if sim.startswith("ours, batched"):
+            row["free_space_share"] = batches[b].free_share  # periods that skipped pymunk, last step
+        rows.append(row)
     for row in rows:  # the issue's comparison: ours against VMAS simple_spread at the same B
         spread = [r for r in rows if r["sim"] == "VMAS simple_spread N=3" and r["worlds"] == row["worlds"]]
         if row["sim"].startswith("ours, batched") and spread:
@@ -500,19 +504,19 @@ def batched_scaling(budget: Budget) -> list[dict[str, Any]]:
 
 
 def batched_figure(throughput: list[dict[str, Any]], scaling: list[dict[str, Any]], path: Path) -> Path:
-    """World-steps/s against B: ours batched (N = 3, 8, 16) and VMAS, log-log."""
+    """Left: world-steps/s against B, ours batched (N = 3) beside VMAS, log-log. Right: ours
+    against N at B = 256, world-steps/s and agent-steps/s."""
     import matplotlib.pyplot as plt
 
     from .figures import save_figure  # matplotlib only when a figure is drawn
 
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for n in sorted({r["n_robots"] for r in scaling}):
-        pts = sorted((r["worlds"], r["world_steps_per_s"]) for r in scaling if r["n_robots"] == n)
-        ax.plot(*zip(*pts), "o-", ms=4, label=f"ours batched, random, N = {n}")
-    for sim in dict.fromkeys(r["sim"] for r in throughput if r["sim"].startswith("VMAS")):
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
+    pts = sorted((r["worlds"], r["world_steps_per_s"]) for r in scaling if r["n_robots"] == 3)
+    ax.plot(*zip(*pts), "o-", ms=4, label="ours batched (random scenario, N = 3)")
+    for sim in dict.fromkeys(r["sim"] for r in throughput if r["sim"] != "ours, single env (paper, N=3)"):
         pts = sorted((r["worlds"], r["world_steps_per_s"]) for r in throughput if r["sim"] == sim)
         ax.plot(*zip(*pts), "s--", ms=4, label=sim)
-    single = [r["world_steps_per_s"] for r in throughput if r["sim"].startswith("ours, single")]
+    single = [r["world_steps_per_s"] for r in throughput if r["sim"] == "ours, single env (paper, N=3)"]
     if single:
         ax.axhline(single[0], color="0.5", ls=":", lw=1, label="ours, one ParallelEnv (paper, N = 3)")
     ax.set_xscale("log", base=2)
@@ -521,6 +525,17 @@ def batched_figure(throughput: list[dict[str, Any]], scaling: list[dict[str, Any
     ax.set_ylabel("world-steps/s, one core")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both")
+    at = max({r["worlds"] for r in scaling if r["n_robots"] != 3} or {0})
+    rows = sorted((r["n_robots"], r["world_steps_per_s"], r["agent_steps_per_s"]) for r in scaling if r["worlds"] == at)
+    if rows:
+        n, worlds, agents = zip(*rows)
+        bx.plot(n, worlds, "o-", ms=4, label="world-steps/s")
+        bx.plot(n, agents, "o--", ms=4, label="agent-steps/s")
+        bx.set_yscale("log")
+        bx.set_xticks(n, [str(k) for k in n])
+        bx.set_xlabel(f"robots N (B = {at})")
+        bx.legend(fontsize=8)
+        bx.grid(alpha=0.3, which="both")
     return save_figure(fig, path)
 
 

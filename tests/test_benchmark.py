@@ -44,3 +44,22 @@ def test_mpe2_is_found_under_its_current_or_previous_name():
     from experiments import benchmark as bm
 
     assert bm.simple_spread().__name__ in ("mpe2.simple_spread_v4", "mpe2.simple_spread_v3")
+
+
+def test_benchmark_batched_sections(tmp_path):
+    out = tmp_path / "bench.json"
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--quick", "--sections", "batched,batched_scaling",
+         "--out", str(out), "--batched-figure", str(tmp_path / "batched.png")],
+        capture_output=True, text=True, check=True, cwd=ROOT,
+    )
+    data = json.loads(out.read_text())
+    ours = [r for r in data["batched"] if r["sim"] == "ours, batched (paper, N=3)"]
+    assert [r["worlds"] for r in ours] == [1, 64] and all(r["world_steps_per_s"] > 0 for r in ours)
+    assert all(0 <= r["free_space_share"] <= 1 for r in ours)
+    scaling = data["batched_scaling"]
+    assert {(r["worlds"], r["n_robots"]) for r in scaling} == {(1, 3), (16, 3), (256, 3), (256, 8)}
+    assert all(r["memory_kib_per_world"] > 0 for r in scaling)
+    shares = next(r for r in scaling if "physics_share" in r)
+    assert abs(sum(shares[f"{k}_share"] for k in ("physics", "model", "observations", "python")) - 1) < 1e-9
+    assert (tmp_path / "batched.png").stat().st_size > 0 and "Batched engines" in res.stdout
