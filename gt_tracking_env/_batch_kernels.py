@@ -1,28 +1,28 @@
-"""Compiled (numba) step of many worlds at once: the batched engine's whole control period.
+"""Compiled (numba) step of many worlds at once: the engine's whole control period.
 
-`step_worlds` does for every world what the single env does in Python — Eq. 9's commanded
-speed, the unicycle chord velocities (`physics.World.command_velocities`), the target's
-velocities along its route (`World.target_velocities`), the pymunk substeps
-(`World.integrate`, through chipmunk's C functions called by address), the record of the
-new state, the realised costs (`model.realised_cost_terms`) and the observations
+`step_worlds` does for every world what `physics.World.step` and the model do in Python —
+Eq. 9's commanded speed, the unicycle chord velocities (`World.command_velocities`), the
+target's velocities along its route (`World.target_velocities`), the pymunk substeps
+(`World.integrate`, through chipmunk's C functions called by address), the record of the new
+state, the realised costs (`model.realised_cost_terms`) and the observations
 (`observations.build_observations`) — with the same floating-point operations in the same
-order, so that each world's trajectory is bit-identical to a `parallel_env`'s (tested in
-tests/test_batched.py). Each world keeps its own pymunk space, so contacts are resolved and
-counted by pymunk exactly as in the single env.
+order (tested against them in tests/test_batched.py). Each world keeps its own pymunk space,
+so contacts are resolved and counted by pymunk. The single env and `BatchedEnv` both step
+through it.
 
 **Free space.** pymunk integrates a body without contacts as p + v·h per substep; when no
 contact can begin in a control period (`no_contact_possible`: every gap larger than what the
 two bodies can travel in it) and none was possible in the previous one (so chipmunk holds no
 cached contact), the kernel integrates the bodies itself with those operations — the same
 bits — and skips the world's ten space steps, writing the positions back into the bodies
-when contact becomes possible again. In free space the trajectories are bit-identical to the
-single env's; after a contact, chipmunk's internal order (its broad phase and contact cache
-have seen fewer steps) can differ from the always-stepped space of the single env by about
-1e-15 m (measured; the bound the tests hold is 1e-9 m).
+when contact becomes possible again. In free space the trajectories are bit-identical to
+`World`'s; after a contact, chipmunk's internal order (its broad phase and contact cache have
+seen fewer steps) can differ from `World`'s always-stepped space by about 1e-15 m
+(measured; the bound the tests hold is 1e-9 m).
 
-Timing (B = 1,024, N = 3, paper scenario, one core): a world's ten pymunk substeps cost
-~7 µs, its free-space period ~0.1 µs; called from Python each chipmunk call would cost ~1 µs
-more.
+Timing (B = 1,024, N = 3, one core): a world's ten pymunk substeps cost ~7 µs; in free space
+its whole period, reports included, ~2 µs. Called from Python each chipmunk call would cost
+~1 µs more.
 """
 
 from __future__ import annotations

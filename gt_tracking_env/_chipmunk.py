@@ -3,7 +3,8 @@
 `Body.velocity`'s setter costs ~1.5 µs through pymunk's typing mixin, and `Space.step` adds
 ~0.8 µs of bookkeeping for objects added or removed inside callbacks; the world never does
 that, so after one checked `space.step(0)` it steps chipmunk directly with the same C calls.
-This is what keeps an env step near 75 µs at N = 3 (see docs/performance.md).
+`World` (the readable physics) steps through these; the engine calls the same functions
+from compiled code (below).
 """
 
 from __future__ import annotations

@@ -4,18 +4,20 @@
     obs, infos = env.reset(seed=0)                      # obs (B, N, D) float32
     obs, rewards, terminations, truncations, infos = env.step(actions)   # actions (B, N) int
 
-**Design.** Each world keeps its own pymunk space, built by the same code as the single env
-(`physics.World`), so contacts between robots, target, obstacles and walls are resolved and
-counted by pymunk as there. What the single env does per step in Python — Eq. 9's
-speeds, the unicycle chord velocities, the target's route, the substeps, the realised costs
-and the observations — `_batch_kernels.step_worlds` does for all worlds in one numba call,
-calling chipmunk's C functions by address (`_chipmunk.call_space_step`), with the same
-floating-point operations in the same order. Hence the seeding rule: `reset(seed=s)` gives
-world k what `parallel_env(**config).reset(seed=s + k)` gives, and the same actions give the
-same trajectory. A period in which no contact is possible skips pymunk: the kernel moves the
-bodies as chipmunk would (the same bits) instead of running the world's ten space steps; in
-free space the worlds are bit-identical to single envs, after contacts they can differ by
-~1e-15 m from chipmunk's internal order (see `_batch_kernels`; the tests hold 1e-9 m).
+**Design.** Each world keeps its own pymunk space, built by the same code as
+`physics.World`, so contacts between robots, target, obstacles and walls are resolved and
+counted by pymunk. What `World.step` and the model do per step in Python — Eq. 9's speeds,
+the unicycle chord velocities, the target's route, the substeps, the realised costs and the
+observations — `_batch_kernels.step_worlds` does for all worlds in one numba call, calling
+chipmunk's C functions by address (`_chipmunk.call_space_step`), with the same floating-point
+operations in the same order. A period in which no contact is possible skips pymunk: the
+kernel moves the bodies as chipmunk would (the same bits) instead of running the world's ten
+space steps. The single env (`parallel_env`) is this engine with one world, so the seeding
+rule holds bit for bit: `reset(seed=s)` gives world k what
+`parallel_env(**config).reset(seed=s + k)` gives, and the same actions give the same
+trajectory. Against the readable physics (`World` stepping pymunk at every substep) the
+engine is bit-identical in free space; after contacts chipmunk's internal order (its broad
+phase and contact cache have seen fewer steps) can differ by ~1e-15 m (tests hold 1e-9 m).
 Alternatives: one shared space holding every world, 40 m apart, costs ~6 ms per 10 substeps
 for 1,024 worlds (measured on this machine before this engine existed), about what separate
 spaces cost when every world is in contact range; we did not build it, because its broad
@@ -46,8 +48,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from . import _batch_kernels, _chipmunk, model
-from .config import EnvConfig
-from .env import coordinate_bound
+from .config import EnvConfig, coordinate_bound
 from .model import GameState
 from .observations import OMEGA_MAX, ObservationLayout, StateLayout, build_state
 from .physics import CONTACT_KINDS, WALL_RADIUS, World, substep_phases
@@ -153,10 +154,16 @@ class BatchedEnv:
         self._n_points[w], self._length[w] = p, route.length
 
     def _start(self, w: int) -> None:
-        """World w's next episode from its own generator, as the single env's `reset` builds it."""
-        c, rng = self.config, self._rngs[w]
+        """World w's next episode from its own generator."""
+        self.start_world(w, self._rngs[w], self.config.init_noise)
+
+    def start_world(self, w: int, rng: np.random.Generator, init_noise: float) -> None:
+        """World w's next episode drawn from `rng` with start jitter `init_noise`: the scenario,
+        the start poses, a new pymunk space and the reports of the start (what the single env's
+        `reset` does; it calls this on its one-world engine)."""
+        c = self.config
         scenario = self.family.build(rng, c.n_obstacles, c.formation_offsets)
-        positions, headings = initial_poses(scenario, c.formation_offsets, c.params, rng, c.init_noise)
+        positions, headings = initial_poses(scenario, c.formation_offsets, c.params, rng, init_noise)
         world = World(scenario, c.params, positions, headings, c.substeps, contacts=self._contacts[w])
         self._worlds[w], self._scenarios[w] = world, scenario
         self._states = None
@@ -216,6 +223,16 @@ class BatchedEnv:
             self._start(int(w))
         return self._obs.copy(), rewards, terminated, truncated, infos
 
+    def advance(self, turns: np.ndarray) -> np.ndarray:
+        """One control period of every world with checked actions `turns` (B, N) int64 and no
+        auto-reset: returns the contacts begun (B, N, 4), a view; the reports are in place.
+        What the single env steps its one-world engine with."""
+        self._contacts[:] = 0
+        self._states = None
+        self._step_kernel(turns)
+        self._steps += 1
+        return self._contacts
+
     def _step_kernel(self, turns: np.ndarray) -> None:
         _batch_kernels.step_worlds(
             *_FUNCTIONS, self._spaces, self._robots, self._targets, turns, model.OMEGAS,
@@ -226,6 +243,31 @@ class BatchedEnv:
             self._world_durations, self._world_ends, self.config.obs_obstacles, self._arena, self._clear_before,
             self._free, self._obs, self._terms, self._costs, self._distance, self._finished,
         )
+
+    @property
+    def finished(self) -> np.ndarray:
+        """Whether each world's target has reached its route's end (B,), a read-only view."""
+        return _read_only(self._finished)
+
+    @property
+    def observations(self) -> np.ndarray:
+        """The current observations (B, N, D), a read-only view (`step` returns copies)."""
+        return _read_only(self._obs)
+
+    @property
+    def costs(self) -> np.ndarray:
+        """Each robot's realised cost I_i (B, N), a read-only view."""
+        return _read_only(self._costs)
+
+    @property
+    def terms(self) -> np.ndarray:
+        """The realised cost terms I1..I4 (B, N, 4), a read-only view."""
+        return _read_only(self._terms)
+
+    @property
+    def distance(self) -> np.ndarray:
+        """Each robot's distance to the target (B, N), a read-only view."""
+        return _read_only(self._distance)
 
     @property
     def free_share(self) -> float:
@@ -301,10 +343,11 @@ class BatchedEnv:
 
     def game_state(self, w: int) -> GameState:
         """World w's `GameState` at t_n (a new snapshot; `game_states()` shares them)."""
+        f = _frozen_copy
         return GameState(
-            positions=self._pos[w].copy(), prev_positions=self._prev_pos[w].copy(), headings=self._head[w].copy(),
-            prev_v=self._prev_v[w].copy(), prev_omega=self._prev_w[w].copy(), target=self._tgt[w].copy(),
-            prev_target=self._prev_tgt[w].copy(), target_heading=float(self._headings[w, self._leg[w]]),
+            positions=f(self._pos[w]), prev_positions=f(self._prev_pos[w]), headings=f(self._head[w]),
+            prev_v=f(self._prev_v[w]), prev_omega=f(self._prev_w[w]), target=f(self._tgt[w]),
+            prev_target=f(self._prev_tgt[w]), target_heading=float(self._headings[w, self._leg[w]]),
             obstacles=self._worlds[w].obstacles, params=self.params, formation_offsets=self.config.formation_offsets,
             iref3=self._iref3,
         )
@@ -352,6 +395,18 @@ class WorldView:
 
     def action_space(self, agent: str) -> spaces.Discrete:
         return self.batch.action_space
+
+
+def _frozen_copy(a: np.ndarray) -> np.ndarray:
+    out = a.copy()
+    out.flags.writeable = False
+    return out
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
 
 
 def batched_env(n_worlds: int, **config: Any) -> BatchedEnv:

@@ -8,6 +8,7 @@ included — reaches them all. `to_dict` / `from_dict` give its JSON form.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -18,7 +19,7 @@ import numpy as np
 from . import model
 from .params import Params
 from .physics import check_substep_travel
-from .scenarios import ARENA_MARGIN, scenario_family
+from .scenarios import ARENA_MARGIN, SCENARIOS, scenario_family
 from .validation import check_choice, check_int, check_real, is_real
 
 #: Largest team the env accepts (the equilibrium baselines reach it by best-response search).
@@ -200,3 +201,14 @@ class EnvConfig:
 def check_init_noise(value: Any) -> float:
     """The start jitter [m], finite, in [0, 1]."""
     return check_real("init_noise", value, ge=0, le=1, unit="m")
+
+
+def coordinate_bound(formation_offsets: np.ndarray, params: Params) -> float:
+    """Largest |coordinate| [m] anything the env reports can have, for finite space bounds.
+
+    One bound for every registered scenario family (so a policy trained on "random" runs on
+    "paper"): the largest family extent, plus the formation's reach, one period of target
+    motion and half a metre of margin. A family with a larger extent widens every space.
+    """
+    reach = float(np.max(np.linalg.norm(formation_offsets, axis=1))) + 2 * params.vg * params.dt + 0.5
+    return float(math.ceil(max(family.extent() for family in SCENARIOS.values()) + reach))

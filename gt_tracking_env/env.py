@@ -1,9 +1,9 @@
-"""The PettingZoo API: a thin `ParallelEnv` over the config record, scenario, physics and model."""
+"""The PettingZoo API: a thin `ParallelEnv` over the config record and the engine (the
+batched engine with one world: physics, model reports and observations in one compiled call)."""
 
 from __future__ import annotations
 
 import copy
-import math
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -15,17 +15,16 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
 from . import model
-from .config import RENDER_MODES, EnvConfig, check_init_noise
+from .batched import BatchedEnv
+from .config import RENDER_MODES, EnvConfig, check_init_noise, coordinate_bound
 from .validation import check_int
 from .model import GameState
-from .observations import ObservationLayout, StateLayout, build_observations, build_state
-from .params import Params
-from .physics import CONTACT_KINDS, World
-from .scenarios import SCENARIOS, Scenario, initial_poses, scenario_family
+from .observations import ObservationLayout, StateLayout, build_state
+from .physics import CONTACT_KINDS
+from .scenarios import Scenario, scenario_family
 
 COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
 FLAT_COLLISION_KEYS = tuple(f"collisions_{kind}" for kind in CONTACT_KINDS)
-_OMEGAS = model.OMEGAS.tolist()
 
 
 def _check_action(agent: str, action: Any) -> int:
@@ -43,17 +42,6 @@ def _check_action(agent: str, action: Any) -> int:
     if not 0 <= value <= 2:
         raise ValueError(f"action for {agent!r} must be in {{0, 1, 2}}, got {action!r}")
     return int(value)
-
-
-def coordinate_bound(formation_offsets: np.ndarray, params: Params) -> float:
-    """Largest |coordinate| [m] anything the env reports can have, for finite space bounds.
-
-    One bound for every registered scenario family (so a policy trained on "random" runs on
-    "paper"): the largest family extent, plus the formation's reach, one period of target
-    motion and half a metre of margin. A family with a larger extent widens every space.
-    """
-    reach = float(np.max(np.linalg.norm(formation_offsets, axis=1))) + 2 * params.vg * params.dt + 0.5
-    return float(math.ceil(max(family.extent() for family in SCENARIOS.values()) + reach))
 
 
 class TargetTrackingEnv(ParallelEnv, EzPickle):
@@ -190,7 +178,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self.state_space = self.state_layout.space(self.coordinate_bound)
 
         self.np_random, self.np_random_seed = seeding.np_random(None)
-        self._world: World | None = None
+        # the physics, the model's reports and the observations: the batched engine, one world
+        self._engine = BatchedEnv(1, **config.replace(render_mode=None).kwargs())
         self._scenario: Scenario | None = None
         self._renderer = None
         self._step_count = 0
@@ -201,7 +190,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
 
     # --- copying -----------------------------------------------------------------------
 
-    _EPISODE_STATE = ("_world", "_scenario", "_state", "_renderer")
+    _EPISODE_STATE = ("_engine", "_scenario", "_state", "_renderer")
 
     def __getstate__(self) -> dict[str, Any]:
         """`copy.deepcopy(env)` and pickle continue the episode exactly.
@@ -210,12 +199,13 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         another order, which moves robots in contact by ~1e-6 m at the next step), so the copy
         keeps the episode's start (the random generator as it was at `reset`, the start jitter)
         and every action since, and replays them: bit-identical, at one step's cost per step
-        played (about 75 µs at N = 3). An open renderer is left behind."""
+        played (about 35 µs at N = 3). An open renderer is left behind."""
         return {k: v for k, v in self.__dict__.items() if k not in self._EPISODE_STATE}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._world = self._scenario = self._state = self._renderer = None
+        self._scenario = self._state = self._renderer = None
+        self._engine = BatchedEnv(1, **self.config.replace(render_mode=None).kwargs())
         episode = state.get("_episode")
         if episode is not None:
             self._start_episode(copy.deepcopy(episode["rng"]), episode["init_noise"])
@@ -271,7 +261,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         return observations, infos
 
     def step(self, actions: Mapping[str, Any]):
-        if self._world is None:
+        if self._state is None:
             raise RuntimeError("step() called before reset(); call env.reset() first")
         if not self.agents:
             raise RuntimeError("step() called after the episode ended; call env.reset() to start a new one")
@@ -289,7 +279,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self._step_count += 1
 
         state = self._state
-        terminated = self._world.target_finished
+        terminated = bool(self._engine.finished[0])
         truncated = (not terminated) and self._step_count >= self.max_cycles
         observations = self._observations(state)
         costs, infos = self._infos(state, contacts, truncated)
@@ -305,16 +295,14 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
 
     def _start_episode(self, rng: np.random.Generator, init_noise: float) -> None:
         """A new scenario and world from `rng`, and the first `GameState`."""
-        scenario = self.scenario_family.build(rng, self.n_obstacles, self.formation_offsets)
-        positions, headings = initial_poses(scenario, self.formation_offsets, self.params, rng, init_noise)
-        self._scenario = scenario
-        self._world = World(scenario, self.params, positions, headings, self.substeps)
+        self._engine.start_world(0, rng, init_noise)
+        self._scenario = self._engine.scenario(0)
         self._snapshot()
 
     def _advance(self, turns: list[int]) -> np.ndarray:
         """One control period: the speed Eq. 9 commands (as the robots estimate it) with the
-        chosen turn rates (Eq. 8); returns the contacts that began in it."""
-        contacts = self._world.step(self._state.estimates.speed, [_OMEGAS[d] for d in turns])
+        chosen turn rates (Eq. 8), on the one-world engine; returns the contacts that began."""
+        contacts = self._engine.advance(np.array([turns], dtype=np.int64))[0].copy()
         self._snapshot()
         return contacts
 
@@ -323,12 +311,10 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         the terms I1..I4, contacts by kind, distance to the target and `TimeLimit.truncated`,
         nested (`cost_terms`, `collisions` dicts) or flat (`I1`, `collisions_robot`, ...) as
         `info_format` says."""
-        terms = model.realised_cost_terms(state)
-        costs = model.weighted_cost(terms, self.weights).tolist()
-        offset = state.positions - state.target
-        distance = np.hypot(offset[:, 0], offset[:, 1]).tolist()
+        engine = self._engine  # its reports are `model.realised_cost_terms` etc. of this state
+        costs = engine.costs[0].tolist()
         infos = {}
-        rows = zip(self.possible_agents, costs, terms.tolist(), contacts.tolist(), distance)
+        rows = zip(self.possible_agents, costs, engine.terms[0].tolist(), contacts.tolist(), engine.distance[0].tolist())
         if self.info_format == "nested":
             for a, cost, term, contact, dist in rows:
                 infos[a] = {
@@ -348,7 +334,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         return costs, infos
 
     def _observations(self, state: GameState) -> dict[str, np.ndarray]:
-        obs = build_observations(state, self.observation_layout)
+        obs = self._engine.observations[0].copy()  # `build_observations(state, layout)`, computed by the engine
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}
 
     def state(self) -> np.ndarray:
@@ -363,14 +349,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
 
     def _snapshot(self) -> GameState:
         """The world's kinematics with the episode's constants, as the next `GameState`."""
-        assert self._world is not None
-        self._state = GameState(
-            *self._world.kinematics(),
-            obstacles=self._world.obstacles,
-            params=self.params,
-            formation_offsets=self.formation_offsets,
-            iref3=self.iref3,
-        )
+        self._state = self._engine.game_state(0)
         return self._state
 
     @property
@@ -380,10 +359,9 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         assert self._scenario is not None
         return self._scenario
 
-    def _require_reset(self, what: str) -> World:
-        if self._world is None:
+    def _require_reset(self, what: str) -> None:
+        if self._state is None:
             raise RuntimeError(f"{what}() called before reset(); call env.reset() first")
-        return self._world
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:

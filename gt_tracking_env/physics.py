@@ -9,7 +9,9 @@ kinematic disc moving at `vg` along its route; obstacles and arena walls are sta
 `World` owns the robots' whole kinematic state (current and previous positions, headings,
 previous commands, target and previous target) and hands it out as one `Kinematics`
 snapshot. Its `step` reads as named stages, as mpe2's `World.step` does:
-`command_velocities` → `target_velocities` → `integrate` → `record`.
+`command_velocities` → `target_velocities` → `integrate` → `record`. It is the readable
+definition of the physics: the env steps the compiled form (`_batch_kernels.step_worlds`,
+which builds each world's space with `World` and is tested equal to its `step`).
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
-"""The batched engine: equal to the single env under the seeding rule (contacts and auto-resets
-included; bit-identical in free space, within 1e-9 m after contacts), its infos, game states,
-adapters and input checks."""
+"""The batched engine: against the readable physics (`physics.World` stepped stage by stage,
+the model's functions, the observation builder) — bit-identical in free space, within 1e-9 m
+after contacts —, the seeding rule against single envs (one engine: bit for bit, contacts and
+auto-resets included), its infos, game states, adapters and input checks."""
 
 import numpy as np
 import pytest
@@ -38,7 +39,7 @@ def test_worlds_equal_single_envs_seeded_s_plus_k(name):
         assert np.array_equal(infos["cost"][k], [single_infos[a]["cost"] for a in env.possible_agents])
     rng = np.random.default_rng(1)
     contacts = resets = 0
-    worst, bits = 0.0, True
+    worst = 0.0
     for _ in range(steps):
         actions = rng.integers(0, 3, (n_worlds, cfg["n_robots"]))
         obs, rewards, terminated, truncated, infos = batch.step(actions)
@@ -46,30 +47,100 @@ def test_worlds_equal_single_envs_seeded_s_plus_k(name):
             agents = env.possible_agents
             o, r, te, tr, i = env.step({a: int(actions[k, j]) for j, a in enumerate(agents)})
             assert terminated[k] == te[agents[0]] and truncated[k] == tr[agents[0]]
-            np.testing.assert_allclose(rewards[k], [r[a] for a in agents], rtol=1e-9)
+            assert np.array_equal(rewards[k], [r[a] for a in agents])
             for kind in CONTACT_KINDS:
                 assert np.array_equal(infos[f"collisions_{kind}"][k], [i[a]["collisions"][kind] for a in agents])
-            np.testing.assert_allclose(infos["distance_to_target"][k], [i[a]["distance_to_target"] for a in agents],
-                                       rtol=0, atol=1e-9)
+            assert np.array_equal(infos["distance_to_target"][k], [i[a]["distance_to_target"] for a in agents])
             contacts += sum(sum(i[a]["collisions"].values()) for a in agents)
             if te[agents[0]] or tr[agents[0]]:
-                assert infos["_final_obs"][k]
-                np.testing.assert_allclose(infos["final_obs"][k], stacked(o, agents), rtol=0, atol=1e-6)
+                assert infos["_final_obs"][k] and np.array_equal(infos["final_obs"][k], stacked(o, agents))
                 resets += 1
                 o, _ = env.reset()  # the world's next episode continues its own generator
             else:
                 assert not infos["_final_obs"][k]
                 positions = env.unwrapped.game_state().positions
                 worst = max(worst, float(np.abs(batch.game_states()[k].positions - positions).max()))
-            np.testing.assert_allclose(obs[k], stacked(o, agents), rtol=0, atol=1e-6)
-            bits &= bool(np.array_equal(obs[k], stacked(o, agents)))
-    assert worst <= 1e-9  # the issue's bound (measured: 0 without contacts, ~1e-15 m after them)
-    if name == "paper-3":
-        assert bits and worst == 0.0  # free space all along: the same bits
+            assert np.array_equal(obs[k], stacked(o, agents))
+    assert worst == 0.0  # the single env runs on this engine: the same bits (the issue's bound is 1e-9 m)
     if name.startswith("random-3-crowded") or name == "random-8":
         assert contacts > 0, "the configuration meant to cause contacts caused none"
     if name in ("random-1", "random-3-crowded", "random-8"):
         assert resets >= 3
+
+
+class ReferenceWorld:
+    """One world stepped by the readable physics, as the env stepped it before the engine:
+    `physics.World`'s stages (pymunk at every substep), Eq. 9 from `GameState.estimates`,
+    `observations.build_observations` and `model.realised_costs`."""
+
+    def __init__(self, cfg, seed):
+        from gymnasium.utils import seeding
+
+        from gt_tracking_env import EnvConfig
+        from gt_tracking_env.observations import ObservationLayout
+        from gt_tracking_env.physics import World
+        from gt_tracking_env.scenarios import initial_poses, scenario_family
+
+        self.c = c = EnvConfig(**cfg)
+        self.rng = seeding.np_random(seed)[0]
+        self.layout = ObservationLayout(c.n_robots, c.obs_obstacles)
+        self.family, self.World, self.initial_poses = scenario_family(c.scenario), World, initial_poses
+        self.start()
+
+    def start(self):
+        c = self.c
+        scenario = self.family.build(self.rng, c.n_obstacles, c.formation_offsets)
+        positions, headings = self.initial_poses(scenario, c.formation_offsets, c.params, self.rng, c.init_noise)
+        self.world = self.World(scenario, c.params, positions, headings, c.substeps)
+        self.steps = 0
+
+    def state(self):
+        from gt_tracking_env.model import GameState
+
+        c = self.c
+        return GameState(*self.world.kinematics(), obstacles=self.world.obstacles, params=c.params,
+                         formation_offsets=c.formation_offsets, iref3=c.params.iref3(c.n_robots))
+
+    def step(self, turns):
+        from gt_tracking_env import model
+        from gt_tracking_env.observations import build_observations
+
+        contacts = self.world.step(self.state().estimates.speed, [model.OMEGAS[d] for d in turns])
+        self.steps += 1
+        state = self.state()
+        ended = self.world.target_finished or self.steps >= self.c.max_cycles
+        return build_observations(state, self.layout), model.realised_costs(state), contacts, ended
+
+
+@pytest.mark.parametrize("name", ["paper-3", "random-3-crowded-long", "random-8"])
+def test_engine_equals_the_readable_physics(name):
+    cfg, n_worlds, seed = CONFIGS[name], 3, 20
+    batch = batched_env(n_worlds, **cfg)
+    batch.reset(seed=seed)
+    refs = [ReferenceWorld(cfg, seed + k) for k in range(n_worlds)]
+    rng = np.random.default_rng(1)
+    worst, contacts, identical = 0.0, 0, True
+    for _ in range(1000):
+        actions = rng.integers(0, 3, (n_worlds, cfg["n_robots"]))
+        obs, rewards, terminated, truncated, infos = batch.step(actions)
+        for k, ref in enumerate(refs):
+            ref_obs, ref_costs, ref_contacts, ended = ref.step(actions[k])
+            assert ended == (terminated[k] or truncated[k])
+            contacts += int(ref_contacts.sum())
+            if ended:
+                np.testing.assert_allclose(infos["final_obs"][k], ref_obs, rtol=0, atol=1e-6)
+                ref.start()
+                continue
+            positions = batch.game_states()[k].positions
+            worst = max(worst, float(np.abs(positions - ref.world.positions).max()))
+            np.testing.assert_allclose(obs[k], ref_obs, rtol=0, atol=1e-6)
+            np.testing.assert_allclose(-rewards[k], ref_costs, rtol=1e-9)
+            identical &= bool(np.array_equal(positions, ref.world.positions) and np.array_equal(obs[k], ref_obs))
+    assert worst <= 1e-9  # the issue's bound: after contacts chipmunk's internal order may differ (~1e-15 m)
+    if name == "paper-3":
+        assert identical and contacts == 0  # free space all along: the same bits
+    else:
+        assert contacts > 0
 
 
 def test_game_states_equal_the_single_envs():
@@ -195,3 +266,29 @@ def test_batched_evaluation_rows_equal_the_sequential_ones():
         assert mine == theirs, spec
         for key in expected.traces:
             np.testing.assert_array_equal(result.traces[key], expected.traces[key])
+
+
+@pytest.mark.parametrize("cfg", [
+    dict(scenario="random", n_obstacles=0, obs_obstacles=0),
+    dict(scenario="random", params={"T0": 0.0}, substeps=4),
+    dict(scenario="random", n_robots=64, n_obstacles=3, init_noise=0.02, max_cycles=60),
+    dict(scenario="paper", params={"Ith": 8.0, "K1": 2.0}, formation=[[-0.6, 0.0], [0.0, 0.6], [0.0, -0.6]]),
+], ids=["no-obstacles", "no-delay", "64-robots", "params-formation"])
+def test_other_configs_follow_the_single_env(cfg):
+    batch = batched_env(2, **cfg)
+    obs, _ = batch.reset(seed=3)
+    envs = [gt_tracking_env.parallel_env(**cfg) for _ in range(2)]
+    for k, env in enumerate(envs):
+        env.reset(seed=3 + k)
+    rng = np.random.default_rng(0)
+    for _ in range(150):
+        actions = rng.integers(0, 3, (2, batch.n_robots))
+        obs, rewards, terminated, truncated, _ = batch.step(actions)
+        for k, env in enumerate(envs):
+            o, r, te, tr, _ = env.step({a: int(actions[k, j]) for j, a in enumerate(env.possible_agents)})
+            assert terminated[k] == te["robot_0"] and truncated[k] == tr["robot_0"]
+            if te["robot_0"] or tr["robot_0"]:
+                o, _ = env.reset()
+            else:
+                assert np.abs(batch.game_states()[k].positions - env.unwrapped.game_state().positions).max() <= 1e-9
+            np.testing.assert_allclose(obs[k], stacked(o, env.possible_agents), rtol=0, atol=1e-6)
