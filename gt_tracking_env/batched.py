@@ -107,6 +107,10 @@ class BatchedEnv:
         self.final_game_states: dict[int, GameState] = {}
         self._rngs: list[np.random.Generator] = []
 
+    def __getstate__(self) -> dict[str, Any]:
+        raise TypeError("a BatchedEnv cannot be copied or pickled (its worlds are live pymunk spaces); build another "
+                        "with batched_env(n_worlds, **env.config.kwargs()) and reset it with the same seed")
+
     # --- state ----------------------------------------------------------------------------
 
     def _allocate(self, n_points: int = 2) -> None:

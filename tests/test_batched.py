@@ -215,6 +215,13 @@ def test_bad_construction_and_order():
         batched_env(2).step(np.ones((2, 3), dtype=int))
     with pytest.raises(ValueError, match="seed"):
         batched_env(2).reset(seed=-1)
+    import copy
+    import pickle
+
+    with pytest.raises(TypeError, match="cannot be copied or pickled"):
+        copy.deepcopy(batched_env(2))
+    with pytest.raises(TypeError, match="cannot be copied or pickled"):
+        pickle.dumps(batched_env(2))
 
 
 # --- controllers for every world, and whole evaluations on the batched engine --------------
