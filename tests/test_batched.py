@@ -231,6 +231,7 @@ def test_bad_construction_and_order():
     ("switching", CONFIGS["paper-3"]),
     ("nash(method=best_response)", dict(scenario="random", n_robots=9, init_noise=0.05)),
     ("team_optimum", CONFIGS["random-3-crowded"]),
+    ("stackelberg(leader_from=realised)", CONFIGS["random-8"]),
 ])
 def test_batch_policy_equals_per_world_policies(name, cfg):
     from baselines.batch import BatchPolicy
