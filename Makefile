@@ -55,7 +55,7 @@ test-rllib: $(RLLIB_STAMP)
 
 # the shipped PPO model gets its own row beside the baselines (same seeds)
 demo: $(STAMP)
-	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo models/ppo_n3.zip --out results/paper --overwrite
+	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo models/ppo_n3.zip --out results/paper --overwrite --batched
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -e ".[bench]"

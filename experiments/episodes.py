@@ -226,14 +226,17 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
 def run_batched(
     specs: Sequence[EpisodeSpec],
     on_done: Callable[[EpisodeSpec, EpisodeResult], None] | None = None,
+    workers: int = 1,
 ) -> list[EpisodeResult]:
-    """`run_episode` for many specs in one process, on the batched engine: the specs of one
-    policy, start jitter and env config whose seeds are consecutive run as the worlds of one
-    `batched_env` (its seeding rule makes world k the episode of seed s + k), decided by one
-    `BatchPolicy`, each world until its first episode ends. The rows equal `run_episode`'s,
-    the decision time aside (tested). Results in the order of `specs`."""
+    """`run_episode` for many specs on the batched engine: the specs of one policy, start
+    jitter and env config whose seeds are consecutive run as the worlds of one `batched_env`
+    (its seeding rule makes world k the episode of seed s + k), decided by one `BatchPolicy`,
+    each world until its first episode ends; with workers > 1 the batches are spread over a
+    process pool. The rows equal `run_episode`'s, the decision time aside (tested). Results
+    in the order of `specs`."""
     results: list[EpisodeResult | None] = [None] * len(specs)
     groups: dict[tuple, list[int]] = {}
+    batches: list[tuple[str, float, EnvConfig, list[int]]] = []
     for k, spec in enumerate(specs):
         groups.setdefault((spec.policy, spec.init_noise, spec.env), []).append(k)
     for (name, init_noise, env), members in groups.items():
@@ -244,11 +247,25 @@ def run_batched(
                 runs[-1].append(k)
             else:
                 runs.append([k])
-        for run in runs:
-            for k, result in zip(run, _run_batch(name, init_noise, env, [specs[k] for k in run])):
-                results[k] = result
-                if on_done:
-                    on_done(specs[k], result)
+        batches.extend((name, init_noise, env, run) for run in runs)
+
+    def finish(run: list[int], batch_results: list[EpisodeResult]) -> None:
+        for k, result in zip(run, batch_results):
+            results[k] = result
+            if on_done:
+                on_done(specs[k], result)
+
+    batches.sort(key=lambda batch: -len(batch[3]))  # the largest first: the pool's workers finish together
+    if workers <= 1:
+        for name, init_noise, env, run in batches:
+            finish(run, _run_batch(name, init_noise, env, [specs[k] for k in run]))
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
+            futures = {pool.submit(_run_batch, name, init_noise, env, [specs[k] for k in run]): run
+                       for name, init_noise, env, run in batches}
+            for fut in as_completed(futures):
+                finish(futures[fut], fut.result())
     return [r for r in results if r is not None]
 
 

@@ -124,7 +124,7 @@ def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
         bar.update(1)
 
     if cfg.batched:  # each policy's seeded episodes as the worlds of one batched env
-        run_batched(todo, on_done=on_done)
+        run_batched(todo, on_done=on_done, workers=cfg.workers)
     else:
         run_many(todo, workers=cfg.workers, on_done=on_done)
     bar.close()

@@ -44,8 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-canonical", action="store_true", help="skip the noise-free episode")
     ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--batched", action="store_true",
-                    help="run each policy's seeded episodes as the worlds of one batched env, in this process "
-                         "(the same rows, faster for many seeds; --workers is ignored)")
+                    help="run each policy's seeded episodes as the worlds of one batched env (the same rows; "
+                         "the batches spread over --workers processes)")
     ap.add_argument("--out", type=Path, default=defaults.out)
     ap.add_argument("--no-figures", action="store_true")
     ap.add_argument("--gif", action="store_true", help="also write an animation of one episode per policy")
