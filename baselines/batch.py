@@ -67,7 +67,7 @@ class BatchPolicy:
         actions = np.ones((self.n_worlds, batch.n_robots), dtype=np.int64)
         if self.shared is not None:
             return self._act_shared(observations, batch, list(chosen), actions)
-        agents = [f"robot_{i}" for i in range(batch.n_robots)]
+        agents = batch.possible_agents
         for k in chosen:
             policy = self.policies[k]
             joint = policy.act(dict(zip(agents, observations[k])), batch.world(k))

@@ -335,10 +335,17 @@ def pure_nash_equilibria(costs: np.ndarray) -> list[Profile]:
 def _select_among(c: np.ndarray, flat: np.ndarray, tol: float, players: list[int] | None = None) -> int:
     """`_select` with the Eq. 23 scores computed only for the candidates: `flat` holds their
     flat indices (ascending) into the profiles of the cost tensor c (N, ...)."""
-    if len(flat) == 1 or (players is not None and not players):
-        return int(flat[0])  # a single candidate, or nobody to score: the smallest candidate
-    rows = c.reshape(c.shape[0], -1) if players is None else c.reshape(c.shape[0], -1)[players]
-    return int(flat[_kernels.best_scored(np.ascontiguousarray(rows[:, flat]), tol)])  # C: one specialisation
+    return int(flat[_best_column(c.reshape(c.shape[0], -1)[:, flat], players, tol)])
+
+
+def _best_column(costs: np.ndarray, players: list[int] | None, tol: float) -> int:
+    """Eq. 23 among the columns of costs (N, K) over `players` (default all), ties within
+    `tol` → the first (columns are in ascending profile order); with one column or nobody to
+    score, the first."""
+    if costs.shape[1] == 1 or (players is not None and not players):
+        return 0
+    rows = costs if players is None else costs[players]
+    return int(_kernels.best_scored(np.ascontiguousarray(rows), tol))  # C order: one specialisation
 
 
 def _select(scores: np.ndarray, mask: np.ndarray, tol: float) -> int:
@@ -514,8 +521,12 @@ def search_starts(game: PredictedGame, fixed: dict[int, int] | None = None,
     starts = np.array(rows, dtype=np.int64)
     for i, b in (fixed or {}).items():
         starts[:, i] = b
-    distinct = list(dict.fromkeys(map(bytes, starts)))  # first occurrences, in order
-    return starts[[list(map(bytes, starts)).index(row) for row in distinct]]
+    keep, seen = [], set()
+    for k, row in enumerate(starts):  # first occurrences, in order
+        if row.tobytes() not in seen:
+            seen.add(row.tobytes())
+            keep.append(k)
+    return starts[keep]
 
 
 def _search(game: PredictedGame, movers: np.ndarray, starts: np.ndarray, max_sweeps: int):
@@ -536,11 +547,8 @@ def _costs_of(game: PredictedGame, profiles: list[Profile]) -> np.ndarray:
 
 
 def _eq23(costs: np.ndarray, players: list[int] | None) -> int:
-    """Eq. 23 among the columns of costs (N, K), ties → the first (columns sorted)."""
-    if costs.shape[1] == 1 or (players is not None and not players):
-        return 0
-    rows = costs if players is None else costs[players]
-    return int(_kernels.best_scored(np.ascontiguousarray(rows), _tolerance(float(np.abs(costs).max()))))
+    """`_best_column` with the tolerance of the candidates' own costs."""
+    return _best_column(costs, players, _tolerance(float(np.abs(costs).max())))
 
 
 def nash_search_details(state: GameState | PredictedGame, previous: object = None,

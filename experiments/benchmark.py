@@ -427,24 +427,23 @@ def batched_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> 
 
 
 def _vmas_runner(vmas: Any, torch: Any, scenario: str, b: int, budget: Budget) -> Callable[[], float]:
+    """A closure stepping VMAS `scenario` with B worlds (random discrete actions held fixed)
+    for about half a second, returning world-steps/s."""
     env = vmas.make_env(scenario=scenario, num_envs=b, device="cpu", continuous_actions=False,
                         n_agents=3, seed=0, max_steps=None)
     env.reset()
     gen = torch.Generator().manual_seed(0)
     actions = [torch.randint(0, space.n, (b,), generator=gen) for space in env.action_space]
     env.step(actions)  # warm-up
-    start = time.perf_counter()
-    env.step(actions)
-    per_step = time.perf_counter() - start
-    steps = int(max(3, min(budget.steps, 0.5 / max(per_step, 1e-6))))
 
-    def run() -> float:
+    def run(steps: int) -> float:
         t0 = time.perf_counter()
         for _ in range(steps):
             env.step(actions)
         return b * steps / (time.perf_counter() - t0)
 
-    return run
+    steps = _steps_for(run, b, budget)
+    return lambda: run(steps)
 
 
 _MEMORY_PROBE = """

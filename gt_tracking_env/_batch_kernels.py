@@ -103,15 +103,12 @@ def no_contact_possible(pos: np.ndarray, tgt: np.ndarray, obstacles: np.ndarray,
 
 
 @njit(cache=True)
-def free_substeps(w: int, pos: np.ndarray, prev_pos: np.ndarray, tgt: np.ndarray, prev_tgt: np.ndarray,
-                  phase_v: np.ndarray, tv: np.ndarray, phase_steps: np.ndarray, durations: np.ndarray) -> None:  # pragma: no cover
-    """The substeps of a period in which no contact is possible, as chipmunk integrates a body
-    without forces (cpBodyUpdatePosition: p + (v + v_bias)·h, v_bias = 0), so the positions are
-    the bits pymunk would give; t_n becomes t_{n−1}."""
+def free_substeps(w: int, pos: np.ndarray, phase_v: np.ndarray, phase_steps: np.ndarray,
+                  durations: np.ndarray) -> None:  # pragma: no cover
+    """The robots' substeps of a period in which no contact is possible, as chipmunk integrates
+    a body without forces (cpBodyUpdatePosition: p + (v + v_bias)·h, v_bias = 0), so the
+    positions are the bits pymunk would give."""
     n = pos.shape[1]
-    for i in range(n):
-        prev_pos[w, i, 0], prev_pos[w, i, 1] = pos[w, i, 0], pos[w, i, 1]
-    prev_tgt[w, 0], prev_tgt[w, 1] = tgt[w, 0], tgt[w, 1]
     k = 0
     for phase in range(2):
         for _ in range(phase_steps[phase]):
@@ -144,8 +141,9 @@ def step_worlds(
     gain, T0, dt, ω_max, obstacle radius, wall radius); `phase_steps` = (substeps in the delay
     phase, in the new-command phase) and `durations` their lengths, `ends` the cumulative
     substep ends (S + 1,). `arena` (B, 4) holds each world's walls; `clear_before` (B,) whether
-    no contact was possible in the world's previous period (updated); `free` (B,) receives
-    whether the period ran in free space (`no_contact_possible`)."""
+    no contact was possible in the world's previous period (updated); `free` (B,) whether the
+    world's last period ran in free space (`no_contact_possible`), updated (False for a new
+    world: its bodies are where the arrays say)."""
     vg, vmax, dr, kf, gain, t0, dt, omega_max = (
         scalars[0], scalars[1], scalars[2], scalars[3], scalars[4], scalars[5], scalars[6], scalars[7])
     n_worlds, n = pos.shape[0], pos.shape[1]
@@ -199,47 +197,44 @@ def step_worlds(
             leg[w] = j
             end_x, end_y = tx[n_sub], ty[n_sub]
         # --- integrate: in free space the bodies' own motion, else the world's pymunk space
+        was_free = free[w]
         clear = no_contact_possible(pos[w], tgt[w], obstacles[w], arena[w], scalars)
         free[w] = clear and clear_before[w]
         clear_before[w] = clear
-        if free[w]:
-            free_substeps(w, pos, prev_pos, tgt, prev_tgt, phase_v, tv, phase_steps, durations)
-            tgt[w, 0], tgt[w, 1] = end_x, end_y  # pinned on the route, as in pymunk
-            has_last_tv[w] = False  # the target body's velocity is stale now
-            for i in range(n):
-                head[w, i] = new_head[i]
-                prev_v[w, i] = speed[w, i]
-                prev_w[w, i] = omega[i]
-            finished[w] = target_s[w] >= length[w] - 1e-12
-            observe(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
-                    iref3, weights, gaps, scalars, k_obstacles, slots, scratch, taken, obs, terms, costs, distance)
-            continue
-        for i in range(n):  # the bodies have stood still while the world ran in free space
-            call_set_vector(f_position, robots[w, i], pos[w, i, 0], pos[w, i, 1])
-        call_set_vector(f_position, targets[w], tgt[w, 0], tgt[w, 1])
-        k = 0
-        for phase in range(2):
-            for i in range(n):
-                call_set_vector(f_velocity, robots[w, i], phase_v[phase, i, 0], phase_v[phase, i, 1])
-            for _ in range(phase_steps[phase]):
-                if not has_last_tv[w] or tv[k, 0] != last_tv[w, 0] or tv[k, 1] != last_tv[w, 1]:
-                    last_tv[w, 0], last_tv[w, 1] = tv[k, 0], tv[k, 1]
-                    has_last_tv[w] = True
-                    call_set_vector(f_velocity, targets[w], tv[k, 0], tv[k, 1])
-                call_space_step(f_step, spaces[w], durations[k])
-                k += 1
-        call_set_vector(f_position, targets[w], end_x, end_y)  # pin exactly on the route
-        # --- record: t_n becomes t_{n-1}
-        for i in range(n):
+        for i in range(n):  # t_n becomes t_{n-1}
             prev_pos[w, i, 0], prev_pos[w, i, 1] = pos[w, i, 0], pos[w, i, 1]
-            pos[w, i, 0] = read_double(robots[w, i] + _POSITION)
-            pos[w, i, 1] = read_double(robots[w, i] + _POSITION + 8)
+        prev_tgt[w, 0], prev_tgt[w, 1] = tgt[w, 0], tgt[w, 1]
+        if free[w]:
+            free_substeps(w, pos, phase_v, phase_steps, durations)
+            tgt[w, 0], tgt[w, 1] = end_x, end_y  # pinned on the route, as in pymunk
+            has_last_tv[w] = False  # the target body's velocity goes stale
+        else:
+            if was_free:  # the bodies have stood still while the world ran in free space
+                for i in range(n):
+                    call_set_vector(f_position, robots[w, i], pos[w, i, 0], pos[w, i, 1])
+                call_set_vector(f_position, targets[w], tgt[w, 0], tgt[w, 1])
+            k = 0
+            for phase in range(2):
+                for i in range(n):
+                    call_set_vector(f_velocity, robots[w, i], phase_v[phase, i, 0], phase_v[phase, i, 1])
+                for _ in range(phase_steps[phase]):
+                    if not has_last_tv[w] or tv[k, 0] != last_tv[w, 0] or tv[k, 1] != last_tv[w, 1]:
+                        last_tv[w, 0], last_tv[w, 1] = tv[k, 0], tv[k, 1]
+                        has_last_tv[w] = True
+                        call_set_vector(f_velocity, targets[w], tv[k, 0], tv[k, 1])
+                    call_space_step(f_step, spaces[w], durations[k])
+                    k += 1
+            call_set_vector(f_position, targets[w], end_x, end_y)  # pin exactly on the route
+            for i in range(n):
+                pos[w, i, 0] = read_double(robots[w, i] + _POSITION)
+                pos[w, i, 1] = read_double(robots[w, i] + _POSITION + 8)
+            tgt[w, 0] = read_double(targets[w] + _POSITION)
+            tgt[w, 1] = read_double(targets[w] + _POSITION + 8)
+        # --- record: the new headings and the command just applied
+        for i in range(n):
             head[w, i] = new_head[i]
             prev_v[w, i] = speed[w, i]
             prev_w[w, i] = omega[i]
-        prev_tgt[w, 0], prev_tgt[w, 1] = tgt[w, 0], tgt[w, 1]
-        tgt[w, 0] = read_double(targets[w] + _POSITION)
-        tgt[w, 1] = read_double(targets[w] + _POSITION + 8)
         finished[w] = target_s[w] >= length[w] - 1e-12
         observe(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
                 iref3, weights, gaps, scalars, k_obstacles, slots, scratch, taken, obs, terms, costs, distance)

@@ -51,7 +51,7 @@ from . import _batch_kernels, _chipmunk, model
 from .config import EnvConfig, coordinate_bound
 from .model import GameState
 from .observations import OMEGA_MAX, ObservationLayout, StateLayout, build_state
-from .physics import CONTACT_KINDS, WALL_RADIUS, World, substep_phases
+from .physics import CONTACT_KINDS, WALL_RADIUS, World, substep_phases, substep_schedule
 from .scenarios import initial_poses, scenario_family
 from .validation import check_int
 
@@ -83,6 +83,7 @@ class BatchedEnv:
                              f"render one world with parallel_env(render_mode=...) instead")
         c = self.config
         self.n_robots, self.params = c.n_robots, c.params
+        self.possible_agents = [f"robot_{i}" for i in range(c.n_robots)]  # the single env's names
         self.family = scenario_family(c.scenario)
         self.observation_layout = ObservationLayout(c.n_robots, c.obs_obstacles)
         self.state_layout = StateLayout(c.n_robots, c.n_obstacles)
@@ -97,8 +98,8 @@ class BatchedEnv:
         self._iref3 = p.iref3(c.n_robots)
         self._weights = np.ascontiguousarray(p.weights(c.n_robots))
         self._gaps = model.i1_gaps(p)
-        self._phase_split = substep_phases(p, c.substeps)
-        self._phase_steps = np.array([count for _, count in self._phase_split], dtype=np.int64)
+        self._phase_steps = np.array([count for _, count in substep_phases(p, c.substeps)], dtype=np.int64)
+        self._durations, self._ends = substep_schedule(p, c.substeps)
         self._allocate()
         self._worlds: list[World | None] = [None] * self.n_worlds
         self._scenarios: list[Any] = [None] * self.n_worlds
@@ -182,8 +183,7 @@ class BatchedEnv:
         self._spaces[w] = _chipmunk.address(world._space_handle)
         self._robots[w] = [_chipmunk.address(h) for h in world._robot_handles]
         self._targets[w] = _chipmunk.address(world._target_handle)
-        self._world_durations = world._substep_durations
-        self._world_ends = world._substep_ends
+        self._free[w] = False  # the new bodies are where the arrays say
         _batch_kernels.observe(
             w, self._pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt, self._prev_tgt,
             self._g_hat, self._leg, self._headings, self._obstacles, self._offsets, self._iref3, self._weights,
@@ -244,7 +244,7 @@ class BatchedEnv:
             self._prev_tgt, self._g_hat, self._target_s, self._leg, self._last_tv, self._has_last_tv,
             self._waypoints, self._cumulative, self._units, self._headings, self._n_points, self._length,
             self._obstacles, self._offsets, self._iref3, self._weights, self._gaps, self._scalars, self._phase_steps,
-            self._world_durations, self._world_ends, self.config.obs_obstacles, self._arena, self._clear_before,
+            self._durations, self._ends, self.config.obs_obstacles, self._arena, self._clear_before,
             self._free, self._obs, self._terms, self._costs, self._distance, self._finished,
         )
 
@@ -381,7 +381,7 @@ class WorldView:
 
     def __init__(self, batch: BatchedEnv, w: int) -> None:
         self.batch, self.index = batch, w
-        self.possible_agents = [f"robot_{i}" for i in range(batch.n_robots)]
+        self.possible_agents = batch.possible_agents
         self.params, self.n_robots = batch.params, batch.n_robots
 
     @property

@@ -162,9 +162,6 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self.iref3 = self.params.iref3(self.n_robots)
-        self.iref3.flags.writeable = False  # shared by every GameState without copies
-        self.weights = self.params.weights(self.n_robots)
 
         # Every point the env reports lies within this box, so the spaces' bounds are finite.
         self.coordinate_bound = coordinate_bound(self.formation_offsets, self.params)

@@ -377,10 +377,6 @@ def check_profile(profile: object, n_robots: int, name: str = "profile") -> np.n
     return np.ascontiguousarray(p, dtype=np.int64)
 
 
-def _checked_profile(state: GameState, profile: object) -> np.ndarray:
-    return check_profile(profile, state.n_robots)
-
-
 def profile_costs_reference(state: GameState, profile: tuple[int, ...]) -> np.ndarray:
     """Every robot's cost I_i(d) for one joint action d (Eqs. 11-18), shape (N,): the
     definition — `cost_elements` of the team at its predicted positions — with no 3^N."""
@@ -414,7 +410,7 @@ def predicted_game(state: GameState) -> PredictedGame:
 def profile_costs(state: GameState, profile: object) -> np.ndarray:
     """`profile_costs_reference`, compiled: I_i(d) for every robot, (N,) — equal to
     `cost_tensor(state)[(slice(None),) + d]` where the tensor exists, and O(N²) for any N."""
-    d = _checked_profile(state, profile)
+    d = check_profile(profile, state.n_robots)
     game = predicted_game(state)
     return _kernels.profile_costs(game.predicted, d, *game[1:])
 
@@ -423,7 +419,7 @@ def deviation_costs(state: GameState, profile: object) -> np.ndarray:
     """Robot i's cost for each of its actions b with the others held at `profile`, (N, 3):
     `out[i, b] = I_i(b, d_−i)`, equal to the matching entries of `cost_tensor`. A profile is a
     pure Nash equilibrium when `out[i, d_i] <= min_b out[i, b] + tol` for every i. O(N²)."""
-    d = _checked_profile(state, profile)
+    d = check_profile(profile, state.n_robots)
     game = predicted_game(state)
     return _kernels.deviation_costs(game.predicted, d, *game[1:])
 

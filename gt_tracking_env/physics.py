@@ -51,6 +51,14 @@ def substep_phases(params: Params, substeps: int) -> tuple[tuple[float, int], tu
     return (params.T0 / k1 if k1 else 0.0, k1), ((params.dt - params.T0) / (substeps - k1), substeps - k1)
 
 
+def substep_schedule(params: Params, substeps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each substep's duration (S,) and the cumulative ends (S + 1,) from 0 to dt [s], in the
+    order of `substep_phases` (the target's route is sampled at these ends)."""
+    (h0, k0), (h1, k1) = substep_phases(params, substeps)
+    durations = np.array([h0] * k0 + [h1] * k1)
+    return durations, np.concatenate([[0.0], np.cumsum(durations)])
+
+
 #: Largest distance a body may travel in one substep, as a share of Dr: beyond it, contacts
 #: are found too late (deep penetration) or not at all (tunnelling through walls and discs).
 MAX_SUBSTEP_TRAVEL = 0.05
@@ -126,9 +134,7 @@ class World:
         self.phases = substep_phases(params, substeps)
         self.contacts = np.zeros((self.n_robots, len(CONTACT_KINDS)), dtype=np.int64) if contacts is None else contacts
         self.space = self._build_space(scenario, positions)
-        durations = [self.phases[0][0]] * self.phases[0][1] + [self.phases[1][0]] * self.phases[1][1]
-        self._substep_durations = np.array(durations)
-        self._substep_ends = np.concatenate([[0.0], np.cumsum(durations)])
+        self._substep_durations, self._substep_ends = substep_schedule(params, substeps)
         self.space.step(0.0)  # pymunk's checks of the bodies (a zero step moves nothing)
         self._bind_handles()
 
