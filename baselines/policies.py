@@ -22,6 +22,7 @@ from gt_tracking_env.validation import check_choice, check_real
 
 from . import equilibria
 from .equilibria import Decision
+from .actor import ActorPolicy
 from .learned import LearnedPolicy, RLlibPolicy  # adapters of saved models (torch loads only with a model)
 
 
@@ -282,21 +283,23 @@ POLICIES: dict[str, Callable[[], Any]] = {
 }
 
 
-#: Prefixes of policy names that load a learned policy from a file: "ppo:<zip>", "rllib:<checkpoint>".
-LEARNED = {"ppo": LearnedPolicy, "rllib": RLlibPolicy}
+#: Prefixes of policy names that load a learned policy from a file: "ppo:<zip>", "rllib:<checkpoint>",
+#: "actor:<pt>" (an actor of scripts/train_imitation.py or scripts/train_mappo.py).
+LEARNED = {"ppo": LearnedPolicy, "rllib": RLlibPolicy, "actor": ActorPolicy}
 
 
 def make_policy(name: str) -> Policy:
     """A baseline policy by name (one of `POLICIES`, with settings as "name(key=value,...)",
     e.g. "switching(leader_from=realised,threshold=8.4)"), "ppo:<path>" for a saved
     Stable-Baselines3 PPO model (`LearnedPolicy`, needs the `train` extra) or
-    "rllib:<checkpoint>" for a checkpoint of scripts/train_rllib.py (`RLlibPolicy`, needs ray)."""
+    "rllib:<checkpoint>" for a checkpoint of scripts/train_rllib.py (`RLlibPolicy`, needs ray) or
+    "actor:<path>" for an actor file of the imitation / MAPPO scripts (`ActorPolicy`, needs torch)."""
     kind, sep, path = name.partition(":")
     if sep and kind in LEARNED:
         return LEARNED[kind].load(path)
     base, settings = _parse_settings(name)
     if base not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path> or rllib:<checkpoint>")
+        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path>, rllib:<checkpoint> or actor:<path>")
     try:
         policy = POLICIES[base](**settings)
     except (TypeError, ValueError) as err:

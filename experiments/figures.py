@@ -143,6 +143,7 @@ CURVE_METRICS = [
     ("i_max_mean", "I_MAX mean (lower is better)"),
     ("formation_error_mean", "formation error [m]"),
     ("collisions_total", "collisions per episode"),
+    ("lost_steps", "target-lost steps per episode"),
 ]
 
 
@@ -151,6 +152,7 @@ def learning_curve(
     path: Path,
     references: dict[str, dict[str, float]] | None = None,
     title: str = "PPO on the paper scenario",
+    label: str = "PPO",
 ) -> Path:
     """Evaluation metrics against training timesteps, with baseline policies as horizontal
     lines (`references`: policy → metric → value).
@@ -161,7 +163,7 @@ def learning_curve(
     fig, axes = plt.subplots(1, len(CURVE_METRICS), figsize=(5 * len(CURVE_METRICS), 3.6))
     steps = np.array([float(r["timesteps"]) for r in rows])
     for ax, (key, label) in zip(axes, CURVE_METRICS):
-        ax.plot(steps, [float(r[key]) for r in rows], "o-", color="tab:blue", ms=3, label="PPO")
+        ax.plot(steps, [float(r[key]) for r in rows], "o-", color="tab:blue", ms=3, label=label)
         for k, (name, values) in enumerate((references or {}).items()):
             if key in values:
                 ax.axhline(values[key], color=COLOURS[(k + 1) % len(COLOURS)], ls="--", lw=1, label=name)

@@ -33,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"comma-separated names ({', '.join(POLICIES)})")
     ap.add_argument("--ppo", action="append", default=[], metavar="PATH",
                     help="a saved SB3 PPO model (.zip) to evaluate beside the baselines (repeatable)")
+    ap.add_argument("--actor", action="append", default=[], metavar="PATH",
+                    help="an actor file (.pt) of scripts/train_imitation.py or scripts/train_mappo.py to evaluate "
+                         "beside the baselines (repeatable)")
     ap.add_argument("--rllib", action="append", default=[], metavar="CHECKPOINT",
                     help="a checkpoint of scripts/train_rllib.py to evaluate beside the baselines (repeatable; "
                          "needs ray[rllib])")
@@ -58,13 +61,14 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     policies = split_policy_names(args.policies)
-    policies += tuple(f"ppo:{path}" for path in args.ppo) + tuple(f"rllib:{path}" for path in args.rllib)
+    policies += tuple(f"ppo:{path}" for path in args.ppo) + tuple(f"actor:{path}" for path in args.actor)
+    policies += tuple(f"rllib:{path}" for path in args.rllib)
     try:
         if not policies:
             raise ValueError("--policies is empty")
         repeated = sorted({p for p in policies if policies.count(p) > 1})
         if repeated:
-            raise ValueError(f"--policies/--ppo name {repeated} more than once")
+            raise ValueError(f"--policies/--ppo/--actor name {repeated} more than once")
         if args.resume and args.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
         env = env_config(defaults.env, env_overrides(vars(args)))

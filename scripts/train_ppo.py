@@ -17,29 +17,23 @@ Timesteps count agent-steps (one robot for one control period of 0.1 s).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from experiments.cli import (  # noqa: E402
-    OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list,
-)
+from experiments.cli import OneLineParser, env_config, env_overrides, positive_int, seed_list  # noqa: E402
+from experiments.learning import arg, args_json, dataclass_parser  # noqa: E402
 from gt_tracking_env import EnvConfig  # noqa: E402
 
 #: The training env's defaults: random scenarios, shorter episodes, jittered starts.
 TRAIN_ENV = EnvConfig(scenario="random", max_cycles=1000, init_noise=0.05)
-
-
-def arg(default, help: str, **kw):
-    return field(default=default, metadata={"help": help, **kw})
 
 
 @dataclass
@@ -77,23 +71,8 @@ class Args:
 
 
 def parser() -> OneLineParser:
-    ap = OneLineParser(description=__doc__.split("\n\n")[0], argument_default=argparse.SUPPRESS)
-    add_env_arguments(ap, TRAIN_ENV)
-    for f in dataclasses.fields(Args):
-        if f.name == "env":
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        help_ = f"{f.metadata['help']} (default: {f.default})"
-        if f.type == "bool":
-            ap.add_argument(flag, action=argparse.BooleanOptionalAction, help=help_)
-        elif f.name == "eval_seeds":
-            ap.add_argument(flag, type=seed_list, help=help_)
-        elif f.type == "int":
-            kind = positive_int if f.name not in ("seed", "n_workers") else int
-            ap.add_argument(flag, type=kind, help=help_)
-        else:
-            ap.add_argument(flag, type=float if f.type == "float" else str, choices=f.metadata.get("choices"), help=help_)
-    return ap
+    ints = {f.name: positive_int for f in dataclasses.fields(Args) if f.type == "int" and f.name not in ("seed", "n_workers")}
+    return dataclass_parser(Args, __doc__.split("\n\n")[0], TRAIN_ENV, types={**ints, "eval_seeds": seed_list})
 
 
 #: Arguments a resumed run cannot change: they fix the rollout buffer, the network or the spaces.
@@ -161,12 +140,6 @@ def changed_arguments(old: Args, new: Args) -> dict[str, tuple]:
         elif a != b and f.name != "resume":
             out[f.name] = (a, b)
     return out
-
-
-def args_json(args: Args) -> str:
-    """args.json: the arguments, the env as `EnvConfig.to_dict`."""
-    data = {f.name: getattr(args, f.name) for f in dataclasses.fields(args)}
-    return json.dumps({**data, "env": args.env.to_dict()}, indent=2) + "\n"
 
 
 def check(a: Args) -> None:

@@ -20,28 +20,23 @@ agent-steps (one robot for one control period), as in train_ppo.py.
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import json
 import os
 import shutil
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from experiments.cli import OneLineParser, add_env_arguments, env_config, env_overrides  # noqa: E402
+from experiments.cli import OneLineParser  # noqa: E402
+from experiments.learning import arg, args_json, dataclass_parser, parse_run_args  # noqa: E402
 from gt_tracking_env import EnvConfig  # noqa: E402
 
 #: The training env's defaults, as train_ppo.py's: random scenarios, shorter episodes, jitter.
 TRAIN_ENV = EnvConfig(scenario="random", max_cycles=1000, init_noise=0.05)
-
-
-def arg(default, help: str):
-    return field(default=default, metadata={"help": help})
 
 
 @dataclass
@@ -71,46 +66,21 @@ class Args:
     eval_max_cycles: int = arg(6000, "step limit of evaluation episodes (the paper route takes 5,502)")
     progress: bool = arg(True, "show a progress bar")
 
+    def check(self) -> None:
+        check_args(self)
+
 
 def parser() -> OneLineParser:
-    ap = OneLineParser(description=__doc__.split("\n\n")[0], argument_default=argparse.SUPPRESS)
-    add_env_arguments(ap, TRAIN_ENV)
-    for f in dataclasses.fields(Args):
-        if f.name == "env":
-            continue
-        flag, help_ = "--" + f.name.replace("_", "-"), f"{f.metadata['help']} (default: {f.default})"
-        if f.type == "bool":
-            ap.add_argument(flag, action=argparse.BooleanOptionalAction, help=help_)
-        else:
-            ap.add_argument(flag, type={"int": int, "float": float}.get(f.type, str), help=help_)
-    return ap
+    return dataclass_parser(Args, __doc__.split("\n\n")[0], TRAIN_ENV)
 
 
 def parse(argv: list[str] | None) -> Args:
-    ap = parser()
-    given = vars(ap.parse_args(argv))
-    env_given = env_overrides(given)
-    given = {k: v for k, v in given.items() if not k.startswith("env_")}
-    base = Args()
-    try:
-        if given.get("resume"):
-            saved = Path(given.get("out", base.out)) / "args.json"
-            if not saved.is_file():
-                raise ValueError(f"--resume: {str(saved)!r} does not exist (no run to resume in --out)")
-            stored = json.loads(saved.read_text())
-            base = Args(**{**stored, "env": EnvConfig.from_dict(stored["env"])})
-            fixed = [k for k in ("net_arch",) if k in given and given[k] != getattr(base, k)]
-            if fixed or {"n_robots", "obs_obstacles"} & set(env_given):
-                raise ValueError(f"cannot resume with another {fixed or sorted(set(env_given) & {'n_robots', 'obs_obstacles'})}:"
-                                 f" it fixes the run's network or spaces")
-        args = dataclasses.replace(base, **given, env=env_config(base.env, env_given))
-        check(args)
-    except (ValueError, TypeError) as err:
-        ap.error(str(err))
-    return args
+    """The defaults, or with --resume the run's args.json, updated by the flags given; another
+    --net-arch, N or obs_obstacles on resume is refused (they fix the network or spaces)."""
+    return parse_run_args(Args, parser(), argv, ("net_arch",))
 
 
-def check(a: Args) -> None:
+def check_args(a: Args) -> None:
     for name in ("iterations", "train_batch", "minibatch", "num_epochs", "checkpoint_every", "eval_every"):
         if getattr(a, name) <= 0:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(a, name)}")
@@ -181,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.resume:
             for name in run_records.RUN_RECORDS:
                 (out / name).unlink(missing_ok=True)
-        atomic_write(out / "args.json", json.dumps({**dataclasses.asdict(args), "env": args.env.to_dict()}, indent=2) + "\n")
+        atomic_write(out / "args.json", args_json(args))
     except OSError as err:
         fail(f"cannot write the run folder {str(out)!r}: {err}")
 

@@ -1,0 +1,153 @@
+"""What the actor-training scripts (`scripts/train_imitation.py`, `scripts/train_mappo.py`)
+share and is not their algorithm: arguments from a dataclass (with `--resume` rules), the
+validation episodes, the run records (evaluations.csv, learning curve), and the seeds that keep
+training and evaluation apart.
+
+Seeds: the evaluation script uses seeds 0..9 (and the canonical episode) on the paper or the
+random scenario. Training worlds draw from `TRAIN_SEED_BASE` upward and validation episodes
+(random scenario, used to pick checkpoints) from `VALIDATION_SEED_BASE`, so no evaluation episode
+is ever trained on or selected on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gt_tracking_env import EnvConfig
+
+from . import figures
+from .cli import OneLineParser, add_env_arguments, env_config, env_overrides
+from .episodes import EpisodeSpec, run_batched
+from .files import atomic_write
+from .metrics import TRAINING_METRICS, value
+from .run_records import CURVE, EVALUATIONS, read_evaluations, write_evaluations
+
+#: Training worlds are seeded from here up (seed s of a run: TRAIN_SEED_BASE + s * TRAIN_SEED_STRIDE).
+TRAIN_SEED_BASE = 1_000_000
+TRAIN_SEED_STRIDE = 10_000_000
+#: Validation episodes (random scenario) are seeded from here up.
+VALIDATION_SEED_BASE = 500_000
+
+
+def train_seed(run_seed: int, round_: int, n_worlds: int) -> int:
+    """The batched env's seed for a run's `round_`-th batch of worlds (never an evaluation seed)."""
+    return TRAIN_SEED_BASE + run_seed * TRAIN_SEED_STRIDE + round_ * n_worlds
+
+
+# --- arguments ---------------------------------------------------------------------------------
+
+
+def arg(default: Any, help: str, **kw: Any) -> Any:
+    return dataclasses.field(default=default, metadata={"help": help, **kw})
+
+
+def dataclass_parser(cls: type, description: str, env_defaults: EnvConfig,
+                     types: dict[str, Callable[[str], Any]] | None = None) -> OneLineParser:
+    """Flags for every field of the dataclass `cls` (bool as --x/--no-x; `types` overrides a
+    field's argparse type) and the env's keys; absent flags stay absent (so a resumed run keeps
+    its stored values)."""
+    ap = OneLineParser(description=description, argument_default=argparse.SUPPRESS)
+    add_env_arguments(ap, env_defaults)
+    kinds = {"int": int, "float": float, "str": str}
+    for f in dataclasses.fields(cls):
+        if f.name == "env":
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        help_ = f"{f.metadata['help']} (default: {f.default})"
+        if f.type == "bool":
+            ap.add_argument(flag, action=argparse.BooleanOptionalAction, help=help_)
+        else:
+            kind = (types or {}).get(f.name) or kinds[f.type]
+            ap.add_argument(flag, type=kind, choices=f.metadata.get("choices"), help=help_)
+    return ap
+
+
+def parse_run_args(cls: type, ap: OneLineParser, argv: Sequence[str] | None, fixed_on_resume: Sequence[str]) -> Any:
+    """The defaults of `cls`, or with --resume the run's args.json, updated by the flags given;
+    a change to `fixed_on_resume` (or to the env's N or obs_obstacles) on resume is refused."""
+    given = vars(ap.parse_args(argv))
+    env_given = env_overrides(given)
+    given = {k: v for k, v in given.items() if not k.startswith("env_")}
+    base = cls()
+    try:
+        if given.get("resume"):
+            base = read_run_args(cls, Path(given.get("out", base.out)) / "args.json")
+        args = dataclasses.replace(base, **given, env=env_config(base.env, env_given))
+        if given.get("resume"):
+            changed = [k for k in fixed_on_resume if getattr(args, k) != getattr(base, k)]
+            changed += [f"env.{k}" for k in ("n_robots", "obs_obstacles") if getattr(args.env, k) != getattr(base.env, k)]
+            if changed:
+                raise ValueError(f"cannot resume with another {', '.join(changed)}: it fixes the run's "
+                                 f"network or data; start a new run in another --out")
+        args.check()
+    except ValueError as err:
+        ap.error(str(err))
+    return args
+
+
+def read_run_args(cls: type, path: Path) -> Any:
+    if not path.is_file():
+        raise ValueError(f"--resume: {str(path)!r} does not exist (no run to resume in --out)")
+    try:
+        stored = json.loads(path.read_text())
+        known = {f.name for f in dataclasses.fields(cls)}
+        if set(stored) != known:
+            raise ValueError(f"keys differ from this script's: {sorted(set(stored) ^ known)}")
+        return cls(**{**stored, "env": EnvConfig.from_dict(stored["env"])})
+    except (ValueError, TypeError, AttributeError) as err:
+        raise ValueError(f"--resume: {str(path)!r} is not a readable args.json of this script: {err}") from None
+
+
+def args_json(args: Any) -> str:
+    data = {f.name: getattr(args, f.name) for f in dataclasses.fields(args)}
+    return json.dumps({**data, "env": args.env.to_dict()}, indent=2) + "\n"
+
+
+# --- validation --------------------------------------------------------------------------------
+
+
+def validation_env(train_env: EnvConfig, max_cycles: int) -> EnvConfig:
+    """The validation episodes' env: the training env's N, parameters and formation on the random
+    scenario, with `max_cycles` steps at most."""
+    return train_env.replace(scenario="random", max_cycles=max_cycles)
+
+
+def validate(policy: str, env: EnvConfig, n_episodes: int, init_noise: float = 0.05) -> dict[str, float]:
+    """The training metrics of `policy` (a name for `make_policy`, e.g. "actor:<path>") averaged
+    over `n_episodes` validation episodes, all run as the worlds of one batched env."""
+    specs = [EpisodeSpec(policy, f"seed-{VALIDATION_SEED_BASE + k}", VALIDATION_SEED_BASE + k, init_noise, env)
+             for k in range(n_episodes)]
+    rows = [r.metrics for r in run_batched(specs)]
+    return {key: float(np.mean([float(value(r, key)) for r in rows])) for key in TRAINING_METRICS}
+
+
+class RunRecords:
+    """evaluations.csv and learning_curve.png of a run folder: one row per validation."""
+
+    def __init__(self, out: Path, title: str, references: dict[str, dict[str, float]], resume: bool, upto: float) -> None:
+        self.out, self.title, self.references = Path(out), title, references
+        rows = read_evaluations(self.out / EVALUATIONS) if resume else []
+        self.rows = [r for r in rows if r["timesteps"] <= upto]
+
+    def add(self, row: dict[str, float]) -> None:
+        self.rows.append(row)
+        write_evaluations(self.out / EVALUATIONS, self.rows)
+        figures.learning_curve(self.rows, self.out / CURVE, self.references, title=self.title)
+
+    def best(self, key: str = "i_max_mean") -> dict[str, float] | None:
+        """The row with the smallest `key` among those with no contact and no lost step (any
+        row if none is clean)."""
+        clean = [r for r in self.rows if r["collisions_total"] == 0 and r["lost_steps"] == 0]
+        pool = clean or self.rows
+        return min(pool, key=lambda r: r[key]) if pool else None
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    atomic_write(Path(path), json.dumps(data, indent=2) + "\n")

@@ -1,0 +1,313 @@
+"""The actor file, scripts/train_imitation.py and scripts/train_mappo.py at tiny budgets."""
+
+import csv
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+import gt_tracking_env  # noqa: E402
+from baselines.actor import ActorPolicy, load_actor, make_actor, save_actor  # noqa: E402
+from baselines.policies import make_policy  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+imitation = load_script("train_imitation")
+mappo = load_script("train_mappo")
+
+TINY_IMITATION = ["--n-worlds", "4", "--round-steps", "60", "--epochs", "2", "--batch-size", "256",
+                  "--val-episodes", "2", "--val-max-cycles", "40", "--hidden", "32,32", "--no-progress"]
+TINY_MAPPO = ["--n-worlds", "4", "--n-steps", "32", "--batch-size", "128", "--n-epochs", "2", "--val-every", "300",
+              "--val-episodes", "2", "--val-max-cycles", "40", "--critic-warmup", "200", "--hidden", "32,32",
+              "--max-cycles", "50", "--no-progress"]
+
+
+def assert_one_line_error(script: str, argv: list[str], message: str) -> None:
+    res = subprocess.run([sys.executable, str(ROOT / "scripts" / script), *argv], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 2
+    assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def weights(path: Path) -> dict:
+    return {k: v.numpy() for k, v in load_actor(path)[0].state_dict().items()}
+
+
+# --- the actor file ----------------------------------------------------------------------------
+
+
+def test_actor_file_round_trip_and_policy_acts(tmp_path):
+    env = gt_tracking_env.parallel_env(max_cycles=20)
+    obs, _ = env.reset(seed=3)
+    size = env.observation_space(env.possible_agents[0]).shape[0]
+    actor = make_actor(size, (16,))
+    path = save_actor(tmp_path / "a.pt", actor, (16,), {"note": "test"})
+    loaded, data = load_actor(path)
+    assert data["meta"] == {"note": "test"} and data["hidden"] == [16]
+    x = torch.from_numpy(np.stack(list(obs.values())))
+    assert torch.equal(actor(x), loaded(x))
+    policy = make_policy(f"actor:{path}")
+    assert isinstance(policy, ActorPolicy)
+    while env.agents:
+        actions = policy.act(obs, env)
+        expected = loaded(torch.from_numpy(np.stack([obs[a] for a in env.possible_agents]))).argmax(-1).tolist()
+        assert [actions[a] for a in env.possible_agents] == expected
+        obs, *_ = env.step(actions)
+
+
+@pytest.mark.parametrize("content, message", [
+    (None, "does not exist"),
+    (b"not a torch file", "is not an actor file we can load"),
+    ({"format": "other"}, "format is not"),
+    ({"format": "gt-tracking-actor/1", "observation_size": 4, "n_actions": 3, "hidden": [8],
+      "state_dict": {"0.weight": torch.zeros(8, 5)}}, "is not an actor file we can load"),
+])
+def test_bad_actor_files_are_one_clear_error(tmp_path, content, message):
+    path = tmp_path / "a.pt"
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif content is not None:
+        torch.save(content, path)
+    with pytest.raises(ValueError, match=message):
+        make_policy(f"actor:{path}")
+
+
+def test_actor_for_another_n_is_refused_by_the_env(tmp_path):
+    path = save_actor(tmp_path / "a.pt", make_actor(7, (8,)), (8,), {})
+    env = gt_tracking_env.parallel_env(max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match="does not match the env's"):
+        make_policy(f"actor:{path}").act(obs, env)
+
+
+def test_running_norm_matches_numpy_on_the_concatenation():
+    rng = np.random.default_rng(0)
+    norm = mappo.RunningNorm(3)
+    parts = [rng.normal(2.0, 3.0, (n, 3)) for n in (5, 40, 1)]
+    for p in parts:
+        norm.update(p)
+    whole = np.concatenate(parts)
+    assert np.allclose(norm.mean, whole.mean(axis=0), atol=1e-4)
+    assert np.allclose(norm.var, whole.var(axis=0), rtol=1e-3)
+
+
+def test_critic_inputs_join_the_state_to_each_robots_observation():
+    obs = np.arange(2 * 3 * 4, dtype=np.float32).reshape(2, 3, 4)
+    state = np.arange(10, dtype=np.float32).reshape(2, 5)
+    joined = mappo.critic_inputs(obs, state)
+    assert joined.shape == (2, 3, 9)
+    assert np.array_equal(joined[1, 2], np.concatenate([state[1], obs[1, 2]]))
+    assert mappo.critic_inputs(obs, None) is obs
+
+
+# --- train_imitation.py --------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_imitation_run_is_reproducible_and_resumes(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert imitation.main(["--out", str(a), "--rounds", "2", *TINY_IMITATION]) == 0
+    for name in ("args.json", "actor.pt", "actor_last.pt", "checkpoint.pt", "evaluations.csv", "learning_curve.png",
+                 "run.json", "data/round_000.npz", "data/round_001.npz"):
+        assert (a / name).is_file(), name
+    rows = list(csv.DictReader(open(a / "evaluations.csv")))
+    assert [int(float(r["round"])) for r in rows] == [0, 1]
+    samples = [int(float(r["samples"])) for r in rows]
+    assert samples == [4 * 60 * 3, 2 * 4 * 60 * 3]
+    # one run in two parts gives the same actor as in one go
+    assert imitation.main(["--out", str(b), "--rounds", "1", *TINY_IMITATION]) == 0
+    assert imitation.main(["--out", str(b), "--resume", "--rounds", "2", "--no-progress"]) == 0
+    wa, wb = weights(a / "actor_last.pt"), weights(b / "actor_last.pt")
+    assert all(np.array_equal(wa[k], wb[k]) for k in wa)
+    data = np.load(a / "data/round_001.npz")
+    assert data["observations"].dtype == np.float32 and set(np.unique(data["labels"])) <= {0, 1, 2}
+    run = json.loads((a / "run.json").read_text())
+    assert run["best_round"] in (0, 1) and run["teacher_validation"]["i_max_mean"] > 0
+
+
+@pytest.mark.slow
+def test_imitation_labels_are_the_teachers_decisions(tmp_path):
+    """Round 0 with no perturbation drives the worlds with the teacher: every label is the action taken."""
+    out = tmp_path / "r"
+    assert imitation.main(["--out", str(out), "--rounds", "1", "--perturb", "0", *TINY_IMITATION]) == 0
+    data = np.load(out / "data/round_000.npz")
+    batch = gt_tracking_env.batched_env(4, **imitation.TRAIN_ENV.kwargs())
+    from baselines.batch import BatchPolicy
+    from experiments.learning import train_seed
+
+    obs, _ = batch.reset(seed=train_seed(0, 0, 4))
+    teacher = BatchPolicy(imitation.Args().teacher, 4)
+    for t in range(60):
+        labels = teacher.act(obs, batch)
+        assert np.array_equal(data["labels"][t * 12:(t + 1) * 12], labels.ravel())
+        assert np.array_equal(data["observations"][t * 12:(t + 1) * 12], obs.reshape(12, -1))
+        obs, *_ = batch.step(labels)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--perturb", "1.5"], "--perturb must be in [0, 1]"),
+    (["--teacher", "ppo:models/ppo_n3.zip"], "--teacher must be a controller"),
+    (["--teacher", "fancy"], "unknown policy 'fancy'"),
+    (["--hidden", "8,x"], "hidden layer sizes"),
+    (["--rounds", "0"], "--rounds must be >= 1"),
+    (["--resume"], "no run to resume"),
+])
+def test_imitation_bad_arguments_fail_in_one_line(tmp_path, argv, message):
+    assert_one_line_error("train_imitation.py", ["--out", str(tmp_path / "x"), *argv], message)
+
+
+@pytest.mark.slow
+def test_imitation_resume_refuses_another_teacher_and_a_finished_run(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert imitation.main(["--out", str(out), "--rounds", "1", *TINY_IMITATION]) == 0
+    for argv, message in ((["--teacher", "nash"], "cannot resume with another teacher"),
+                          ([], "the run already has 1 rounds"), ):
+        with pytest.raises(SystemExit):
+            imitation.main(["--out", str(out), "--resume", *argv])
+        assert message in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        imitation.main(["--out", str(out), "--rounds", "1", *TINY_IMITATION])
+    assert "already holds a run" in capsys.readouterr().err
+
+
+# --- train_mappo.py -------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def start_actor(tmp_path_factory):
+    out = tmp_path_factory.mktemp("imitation")
+    assert imitation.main(["--out", str(out), "--rounds", "1", *TINY_IMITATION]) == 0
+    return out / "actor.pt"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("critic", ["central", "local"])
+def test_mappo_run_is_reproducible_and_resumes(tmp_path, start_actor, critic):
+    a, b = tmp_path / "a", tmp_path / "b"
+    common = ["--init", str(start_actor), "--critic", critic, "--kl-coef", "0.5", *TINY_MAPPO]
+    assert mappo.main(["--out", str(a), "--total-timesteps", "1000", *common]) == 0
+    for name in ("args.json", "actor.pt", "actor_last.pt", "checkpoint.pt", "evaluations.csv", "learning_curve.png",
+                 "run.json"):
+        assert (a / name).is_file(), name
+    rows = list(csv.DictReader(open(a / "evaluations.csv")))
+    steps = [int(float(r["timesteps"])) for r in rows]
+    assert steps[0] == 0 and steps[-1] == json.loads((a / "run.json").read_text())["timesteps"] >= 1000
+    start, last = weights(start_actor), weights(a / "actor_last.pt")
+    assert any(not np.array_equal(start[k], last[k]) for k in start)  # the actor learned past the warm-up
+    assert mappo.main(["--out", str(b), "--total-timesteps", "1000", *common]) == 0
+    wb = weights(b / "actor_last.pt")
+    assert all(np.array_equal(last[k], wb[k]) for k in last)
+    assert mappo.main(["--out", str(a), "--resume", "--total-timesteps", "1600", "--no-progress"]) == 0
+    rows = list(csv.DictReader(open(a / "evaluations.csv")))
+    assert int(float(rows[-1]["timesteps"])) >= 1600 and len(rows) > len(steps)
+
+
+@pytest.mark.slow
+def test_mappo_warmup_leaves_the_actor_alone(tmp_path, start_actor):
+    out = tmp_path / "w"
+    assert mappo.main(["--out", str(out), "--init", str(start_actor), *TINY_MAPPO, "--critic-warmup", "100000",
+                       "--total-timesteps", "800"]) == 0
+    start, last = weights(start_actor), weights(out / "actor_last.pt")
+    assert all(np.array_equal(start[k], last[k]) for k in start)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--critic", "global"], "invalid choice: 'global'"),
+    ([], "--kl-coef 0.1 needs --init"),
+    (["--kl-coef", "0", "--reward", "sum"], "invalid choice: 'sum'"),
+    (["--init", "missing.pt"], "--init 'missing.pt' does not exist"),
+    (["--kl-coef", "0", "--gamma", "0"], "--gamma must be in (0, 1]"),
+    (["--kl-coef", "0", "--batch-size", "10000000"], "exceeds a rollout"),
+    (["--resume"], "no run to resume"),
+])
+def test_mappo_bad_arguments_fail_in_one_line(tmp_path, argv, message):
+    assert_one_line_error("train_mappo.py", ["--out", str(tmp_path / "x"), *argv], message)
+
+
+def test_mappo_init_for_another_n_is_refused(tmp_path):
+    path = save_actor(tmp_path / "a.pt", make_actor(7, (8,)), (8,), {})
+    assert_one_line_error("train_mappo.py", ["--out", str(tmp_path / "x"), "--init", str(path)],
+                          "takes observations of size 7")
+
+
+# --- the ablation table ----------------------------------------------------------------------------
+
+
+def test_parse_method_reads_actors_zips_and_controllers():
+    from experiments.ablation import parse_method
+
+    m = parse_method("DAgger=a/actor.pt, b/actor.pt")
+    assert m.label == "DAgger" and m.policies == ("actor:a/actor.pt", "actor:b/actor.pt")
+    assert parse_method("ref=models/ppo_n3.zip,nash").policies == ("ppo:models/ppo_n3.zip", "nash")
+    for bad in ("noequals", "=x.pt", "label="):
+        with pytest.raises(ValueError, match="expected LABEL=PATH"):
+            parse_method(bad)
+
+
+@pytest.mark.slow
+def test_ablation_rows_are_the_evaluation_rows_averaged_over_seeds(tmp_path):
+    from experiments.ablation import Method, evaluate_methods, table_markdown
+    from experiments.episodes import EpisodeSpec, run_episode
+    from gt_tracking_env import EnvConfig
+
+    env = gt_tracking_env.parallel_env()
+    size = env.observation_space(env.possible_agents[0]).shape[0]
+    paths = []
+    for k in range(2):
+        torch.manual_seed(k)
+        paths.append(save_actor(tmp_path / f"a{k}.pt", make_actor(size, (8,)), (8,),
+                                {"timesteps": 1000 * (k + 1), "wall_time_s": 60.0 * (k + 1)}))
+    cfg = EnvConfig(max_cycles=60)
+    rows = evaluate_methods([Method("nash", ("nash",)), Method("tiny", tuple(f"actor:{p}" for p in paths))], cfg,
+                            seeds=(0, 1), workers=1)
+    assert rows[0]["episodes"] == 3 and "agent_steps" not in rows[0]
+    assert rows[1]["agent_steps"] == 1500 and rows[1]["wall_time_s"] == 90
+    per_seed = []
+    for p in paths:
+        specs = [EpisodeSpec(f"actor:{p}", "canonical", 0, 0.0, cfg)] + [
+            EpisodeSpec(f"actor:{p}", f"seed-{s}", s, 0.05, cfg) for s in (0, 1)]
+        per_seed.append(np.mean([run_episode(s).metrics["i_max_mean"] for s in specs]))
+    assert np.isclose(rows[1]["i_max_mean"]["mean"], np.mean(per_seed))
+    assert np.isclose(rows[1]["i_max_mean"]["std"], np.std(per_seed, ddof=1))
+    table = table_markdown(rows)
+    assert table.count("\n") == 4 and "| tiny | 2 | 0.00M | 1.5 min |" in table
+
+
+def test_an_actors_training_cost_is_its_whole_run_plus_its_start(tmp_path):
+    from experiments.ablation import training_cost
+
+    start, tuned = tmp_path / "imitation", tmp_path / "tuned"
+    for folder, steps, wall, init in ((start, 100, 10.0, ""), (tuned, 200, 20.0, str(start / "actor.pt"))):
+        folder.mkdir()
+        save_actor(folder / "actor.pt", make_actor(4, (4,)), (4,), {"timesteps": 1, "wall_time_s": 1.0})
+        (folder / "run.json").write_text(json.dumps({"timesteps": steps, "wall_time_s": wall}))
+        (folder / "args.json").write_text(json.dumps({"init": init}))
+    assert training_cost(f"actor:{start / 'actor.pt'}") == (100, 10.0)
+    assert training_cost(f"actor:{tuned / 'actor.pt'}") == (300, 30.0)
+    (start / "actors").mkdir()
+    save_actor(start / "actors" / "round_000.pt", make_actor(4, (4,)), (4,), {"timesteps": 7, "wall_time_s": 2.0})
+    assert training_cost(f"actor:{start / 'actors' / 'round_000.pt'}") == (7, 2.0)
+    assert training_cost("nash") is None
+    # the recipe's validation curve: the start's rows, then the fine-tuning's after the start's whole run
+    from experiments.ablation import validation_curve
+    from experiments.run_records import write_evaluations
+
+    write_evaluations(start / "evaluations.csv", [{"timesteps": 50.0, "i_max_mean": 12.0}, {"timesteps": 100.0, "i_max_mean": 11.0}])
+    write_evaluations(tuned / "evaluations.csv", [{"timesteps": 0.0, "i_max_mean": 11.0}, {"timesteps": 200.0, "i_max_mean": 10.0}])
+    curve = validation_curve(tuned / "actor.pt")
+    assert [(r["timesteps"], r["i_max_mean"]) for r in curve] == [(50, 12), (100, 11), (100, 11), (300, 10)]
