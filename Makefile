@@ -10,7 +10,7 @@ export SDL_VIDEODRIVER ?= dummy
 export SDL_AUDIODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test test-floor test-rllib bench train clean
+.PHONY: demo test test-floor test-rllib bench train train-actor clean
 
 # the oldest versions pyproject.toml declares, for `make test-floor`
 FLOOR       := .venv-floor
@@ -53,9 +53,9 @@ $(RLLIB_STAMP): pyproject.toml Makefile
 test-rllib: $(RLLIB_STAMP)
 	$(RLLIB)/bin/python -m pytest -q -p no:cacheprovider tests/test_rllib.py tests/test_pettingzoo_suite.py
 
-# the shipped PPO model gets its own row beside the baselines (same seeds)
+# the shipped PPO model and the shipped actor get their own rows beside the baselines (same seeds)
 demo: $(STAMP)
-	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo models/ppo_n3.zip --out results/paper --overwrite --batched
+	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo models/ppo_n3.zip --actor models/actor_n3.pt --out results/paper --overwrite --batched
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -e ".[bench]"
@@ -64,6 +64,12 @@ bench: $(STAMP)
 # the shipped model's training run (about 22 min on 2 cores; see README)
 train: $(STAMP)
 	$(BIN)/python scripts/train_ppo.py --out runs/ppo-n3
+
+# the shipped actor's recipe (see README, "Learned policies"): DAgger on the switching controller's
+# decisions, then PPO fine-tuning (local critic); seed 2, the best validated of the three seeds (~8 min)
+train-actor: $(STAMP)
+	$(BIN)/python scripts/train_imitation.py --seed 2 --out runs/actor-n3/imitation
+	$(BIN)/python scripts/train_mappo.py --critic local --seed 2 --init runs/actor-n3/imitation/actor.pt --out runs/actor-n3/ppo
 
 clean:
 	rm -rf $(VENV) $(FLOOR) $(RLLIB) results .pytest_cache
