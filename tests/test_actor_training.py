@@ -311,3 +311,17 @@ def test_an_actors_training_cost_is_its_whole_run_plus_its_start(tmp_path):
     write_evaluations(tuned / "evaluations.csv", [{"timesteps": 0.0, "i_max_mean": 11.0}, {"timesteps": 200.0, "i_max_mean": 10.0}])
     curve = validation_curve(tuned / "actor.pt")
     assert [(r["timesteps"], r["i_max_mean"]) for r in curve] == [(50, 12), (100, 11), (100, 11), (300, 10)]
+
+
+def test_shipped_actor_fits_the_paper_env_and_records_its_training():
+    path = ROOT / "models" / "actor_n3.pt"
+    _, data = load_actor(path)
+    meta = data["meta"]
+    assert meta["n_robots"] == 3 and meta["critic"] == "local" and meta["timesteps"] > 1_000_000
+    run = json.loads((ROOT / "models" / "actor_n3.run.json").read_text())
+    assert run["timesteps"] == run["imitation"]["timesteps"] + run["fine_tuning"]["timesteps"]
+    env = gt_tracking_env.parallel_env(scenario="paper", max_cycles=50)
+    obs, _ = env.reset(seed=0)
+    policy = make_policy(f"actor:{path}")
+    while env.agents:
+        obs, *_ = env.step(policy.act(obs, env))

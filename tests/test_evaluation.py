@@ -112,6 +112,8 @@ def test_resume_skips_finished_episodes(tmp_path):
         (["--max-cycles", "-5"], "positive integer"),
         (["--workers", "x"], "positive integer"),
         (["--ppo", "/nonexistent/model.zip"], "does not exist"),
+        (["--actor", "/nonexistent/actor.pt"], "does not exist"),
+        (["--actor", "models/actor_n3.pt", "--n-robots", "4"], "does not match the env's"),
         (["--out", "/proc/forbidden"], "error"),
     ],
 )
