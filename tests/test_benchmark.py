@@ -23,7 +23,8 @@ def test_benchmark_quick_smoke(tmp_path):
     data = json.loads(out.read_text())
     assert {"meta", "env", "decisions", "large_teams", "episodes"} <= set(data)
     assert [r["n_robots"] for r in data["large_teams"]] == [3, 5, 8, 16, 32, 64]
-    assert all(r["nash_br_median_us"] > 0 and r["switching_over_nash"] > 1 for r in data["large_teams"])
+    # figures only, no timing verdicts: a --quick run on a busy machine may reorder close times
+    assert all(r["nash_br_median_us"] > 0 and r["switching_over_nash"] > 0 for r in data["large_teams"])
     assert (tmp_path / "search.png").stat().st_size > 0
     assert all(r["steps_per_s"] > 0 for r in data["env"])
     assert [r["n_robots"] for r in data["decisions"]] == [2, 3, 4, 5, 6, 7, 8]
