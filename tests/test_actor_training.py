@@ -325,3 +325,16 @@ def test_shipped_actor_fits_the_paper_env_and_records_its_training():
     policy = make_policy(f"actor:{path}")
     while env.agents:
         obs, *_ = env.step(policy.act(obs, env))
+
+
+def test_training_validation_and_evaluation_seeds_never_meet():
+    from experiments.learning import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, train_seed
+    from gt_tracking_env.batched import MAX_WORLDS
+
+    evaluation = set(range(10))  # the evaluation script's seeds (and 0 for the canonical episode)
+    validation = range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + 1000)
+    assert not evaluation & set(validation)
+    lowest = min(train_seed(s, r, 1) for s in range(3) for r in range(3))
+    assert lowest == TRAIN_SEED_BASE > validation[-1]
+    # a run's rounds of worlds stay inside its own stride, so runs of different seeds never share worlds
+    assert train_seed(0, 100, MAX_WORLDS) + MAX_WORLDS <= train_seed(1, 0, MAX_WORLDS)
