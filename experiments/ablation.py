@@ -22,8 +22,7 @@ from gt_tracking_env import EnvConfig
 
 from . import figures
 from .episodes import episode_specs, run_batched
-from .metrics import value
-from .run_records import EVALUATIONS, read_evaluations
+from .run_records import EVALUATIONS, mean_metrics, read_evaluations
 
 #: The table's metrics: per-episode means over the 11 episodes, then mean ± std over seeds.
 TABLE_METRICS = (("i_max_mean", "I_MAX", "{:.2f}"), ("formation_error_mean", "formation err [m]", "{:.3f}"),
@@ -105,8 +104,7 @@ def evaluate_methods(methods: Sequence[Method], env: EnvConfig, seeds: Sequence[
         by_policy.setdefault(spec.policy, []).append(result.metrics)
     out = []
     for method in methods:
-        per_policy = {p: {k: float(np.mean([float(value(r, k)) for r in by_policy[p]])) for k, *_ in TABLE_METRICS}
-                      for p in method.policies}
+        per_policy = {p: mean_metrics(by_policy[p], [k for k, *_ in TABLE_METRICS]) for p in method.policies}
         costs = [costs_of[p] for p in method.policies]
         row: dict[str, Any] = {"label": method.label, "policies": list(method.policies), "per_policy": per_policy,
                                "episodes": len(by_policy[method.policies[0]])}
@@ -165,34 +163,16 @@ def validation_references(methods: Sequence[Method]) -> dict[str, dict[str, floa
 
 def learning_curves(methods: Sequence[Method], path: Path) -> Path | None:
     """The validation curves (evaluations.csv beside each actor file) of the learned methods, one
-    colour per method, one line per training seed, the controllers' validation levels dashed."""
-    references = validation_references(methods)
-    import matplotlib.pyplot as plt
-
-    keys = (("i_max_mean", "validation I_MAX"), ("collisions_total", "contacts / episode"), ("lost_steps", "target-lost steps"))
-    fig, axes = plt.subplots(1, len(keys), figsize=(5 * len(keys), 3.6))
-    drawn = False
-    for k, method in enumerate(methods):
-        for j, policy in enumerate(method.policies):
-            kind, _, file = policy.partition(":")
-            rows = validation_curve(Path(file)) if kind == "actor" else []
-            if not rows:
-                continue
-            steps = [r["timesteps"] for r in rows]
-            for ax, (key, _) in zip(axes, keys):
-                ax.plot(steps, [r[key] for r in rows], "-", color=figures.COLOURS[k % len(figures.COLOURS)], lw=1,
-                        label=method.label if j == 0 else None)
-            drawn = True
-    if not drawn:
-        plt.close(fig)
+    colour per method, one line per training seed, the controllers' validation levels dashed;
+    None when no method has any."""
+    series = []
+    for method in methods:
+        runs = [validation_curve(Path(p.partition(":")[2])) for p in method.policies if p.startswith("actor:")]
+        if any(runs):
+            series.append((method.label, [rows for rows in runs if rows]))
+    if not series:
         return None
-    for ax, (key, label) in zip(axes, keys):
-        for k, (name, values) in enumerate(references.items()):
-            if key in values:
-                ax.axhline(values[key], color="0.3", ls=("--", ":")[k % 2], lw=1, label=name)
-        ax.set_xlabel("agent-steps (imitation + fine-tuning)")
-        ax.set_ylabel(label)
-    axes[0].legend(fontsize=7)
-    fig.suptitle("Learned policies: validation on random scenarios (seeds disjoint from the evaluation)")
-    fig.tight_layout()
-    return figures.save_figure(fig, path)
+    return figures.learning_curves(
+        series, path, validation_references(methods),
+        title="Learned policies: validation on random scenarios (seeds disjoint from the evaluation)",
+        xlabel="agent-steps (imitation + fine-tuning)")

@@ -9,7 +9,6 @@ from __future__ import annotations
 import functools
 import gc
 import importlib
-import os
 import time
 import tracemalloc
 from collections.abc import Callable

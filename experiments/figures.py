@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -154,21 +155,37 @@ def learning_curve(
     title: str = "PPO on the paper scenario",
     label: str = "PPO",
 ) -> Path:
-    """Evaluation metrics against training timesteps, with baseline policies as horizontal
-    lines (`references`: policy → metric → value).
+    """One run's evaluation metrics against training timesteps (`learning_curves` with one
+    series of one run).
 
     Args:
         rows: one dict per evaluation with "timesteps" and the `CURVE_METRICS` columns.
     """
+    return learning_curves([(label, [rows])], path, references, title)
+
+
+def learning_curves(
+    series: Sequence[tuple[str, Sequence[Sequence[dict[str, float]]]]],
+    path: Path,
+    references: dict[str, dict[str, float]] | None = None,
+    title: str = "",
+    xlabel: str = "training timesteps (agent-steps)",
+) -> Path:
+    """Evaluation metrics (`CURVE_METRICS`) against training timesteps: one colour per series
+    (label, runs), one line per run, and reference policies as horizontal dashed lines
+    (`references`: policy → metric → value)."""
     fig, axes = plt.subplots(1, len(CURVE_METRICS), figsize=(5 * len(CURVE_METRICS), 3.6))
-    steps = np.array([float(r["timesteps"]) for r in rows])
-    for ax, (key, label) in zip(axes, CURVE_METRICS):
-        ax.plot(steps, [float(r[key]) for r in rows], "o-", color="tab:blue", ms=3, label=label)
+    for ax, (key, axis_label) in zip(axes, CURVE_METRICS):
+        for k, (label, runs) in enumerate(series):
+            for j, rows in enumerate(runs):
+                steps = [float(r["timesteps"]) for r in rows]
+                ax.plot(steps, [float(r[key]) for r in rows], "o-", color=COLOURS[k % len(COLOURS)], ms=3, lw=1,
+                        label=label if j == 0 else None)
         for k, (name, values) in enumerate((references or {}).items()):
             if key in values:
-                ax.axhline(values[key], color=COLOURS[(k + 1) % len(COLOURS)], ls="--", lw=1, label=name)
-        ax.set_xlabel("training timesteps (agent-steps)")
-        ax.set_ylabel(label)
+                ax.axhline(values[key], color=COLOURS[(len(series) + k) % len(COLOURS)], ls="--", lw=1, label=name)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(axis_label)
         if key == "i_max_mean":
             ax.set_yscale("log")
     axes[0].legend(fontsize=7)

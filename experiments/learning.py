@@ -18,16 +18,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from gt_tracking_env import EnvConfig
 
 from . import figures
 from .cli import OneLineParser, add_env_arguments, env_config, env_overrides
 from .episodes import EpisodeSpec, run_batched
 from .files import atomic_write
-from .metrics import TRAINING_METRICS, value
-from .run_records import CURVE, EVALUATIONS, read_evaluations, write_evaluations
+from .run_records import CURVE, EVALUATIONS, mean_metrics, read_evaluations, write_evaluations
 
 #: Training worlds are seeded from here up (seed s of a run: TRAIN_SEED_BASE + s * TRAIN_SEED_STRIDE).
 TRAIN_SEED_BASE = 1_000_000
@@ -92,6 +89,21 @@ def parse_run_args(cls: type, ap: OneLineParser, argv: Sequence[str] | None, fix
     return args
 
 
+def start_run_folder(ap: OneLineParser, args: Any) -> Path:
+    """The run folder `args.out` for a run that trains an actor: a new run is refused where one
+    is (a checkpoint.pt or an actor.pt), a resumed one needs its checkpoint.pt (one-line errors);
+    the folder is created and args.json written. Returns the checkpoint's path."""
+    out = Path(args.out)
+    checkpoint = out / "checkpoint.pt"
+    if not args.resume and (checkpoint.exists() or (out / "actor.pt").exists()):
+        ap.error(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
+    if args.resume and not checkpoint.is_file():
+        ap.error(f"--resume: no checkpoint.pt in {str(out)!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "args.json", args_json(args))
+    return checkpoint
+
+
 def read_run_args(cls: type, path: Path) -> Any:
     if not path.is_file():
         raise ValueError(f"--resume: {str(path)!r} does not exist (no run to resume in --out)")
@@ -124,8 +136,7 @@ def validate(policy: str, env: EnvConfig, n_episodes: int, init_noise: float = 0
     over `n_episodes` validation episodes, all run as the worlds of one batched env."""
     specs = [EpisodeSpec(policy, f"seed-{VALIDATION_SEED_BASE + k}", VALIDATION_SEED_BASE + k, init_noise, env)
              for k in range(n_episodes)]
-    rows = [r.metrics for r in run_batched(specs)]
-    return {key: float(np.mean([float(value(r, key)) for r in rows])) for key in TRAINING_METRICS}
+    return mean_metrics([r.metrics for r in run_batched(specs)])
 
 
 class RunRecords:
@@ -139,7 +150,7 @@ class RunRecords:
     def add(self, row: dict[str, float]) -> None:
         self.rows.append(row)
         write_evaluations(self.out / EVALUATIONS, self.rows)
-        figures.learning_curve(self.rows, self.out / CURVE, self.references, title=self.title)
+        figures.learning_curve(self.rows, self.out / CURVE, self.references, title=self.title, label="actor")
 
     def best(self, key: str = "i_max_mean") -> dict[str, float] | None:
         """The row with the smallest `key` among those with no contact and no lost step (any

@@ -30,8 +30,12 @@ def evaluate_policy(policy: Any, env: EnvConfig, seeds: Sequence[int] = (), init
     the canonical episode and one jittered episode per seed."""
     specs = [EpisodeSpec(policy.name, CANONICAL, 0, 0.0, env)]
     specs += [EpisodeSpec(policy.name, f"seed-{k}", int(k), init_noise, env) for k in seeds]
-    rows = [run_episode(spec, policy=policy).metrics for spec in specs]
-    return {key: float(np.mean([float(value(r, key)) for r in rows])) for key in TRAINING_METRICS}
+    return mean_metrics([run_episode(spec, policy=policy).metrics for spec in specs])
+
+
+def mean_metrics(rows: Sequence[dict[str, Any]], keys: Sequence[str] = TRAINING_METRICS) -> dict[str, float]:
+    """Each metric of `keys` (derived ones included) averaged over episode rows."""
+    return {key: float(np.mean([float(value(r, key)) for r in rows])) for key in keys}
 
 
 def read_evaluations(path: Path) -> list[dict[str, float]]:

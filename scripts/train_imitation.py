@@ -82,8 +82,8 @@ class Args:
         check_policy_name(self.teacher, self.env)
 
 
-#: Arguments a resumed run cannot change (they fix the network or the data's meaning).
-FIXED_ON_RESUME = ("hidden", "teacher", "seed")
+#: Arguments a resumed run cannot change (they fix the network, the data's meaning or a round's size).
+FIXED_ON_RESUME = ("hidden", "teacher", "seed", "n_worlds", "round_steps")
 
 
 def collect(batch, teacher, actor, round_: int, args: Args, rng: np.random.Generator, bar) -> tuple[np.ndarray, np.ndarray]:
@@ -149,16 +149,12 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.actor import make_actor, parse_hidden, save_actor
     from baselines.batch import BatchPolicy
     from experiments.files import atomic_write
-    from experiments.learning import RunRecords, args_json, validate, validation_env, write_json
+    from experiments.learning import RunRecords, start_run_folder, validate, validation_env, write_json
 
     out = Path(args.out)
-    data_dir, checkpoint = out / "data", out / "checkpoint.pt"
-    if not args.resume and (checkpoint.exists() or (out / "actor.pt").exists()):
-        ap.error(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
-    if args.resume and not checkpoint.is_file():
-        ap.error(f"--resume: no checkpoint.pt in {str(out)!r}")
-    data_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "args.json", args_json(args))
+    checkpoint = start_run_folder(ap, args)
+    data_dir = out / "data"
+    data_dir.mkdir(exist_ok=True)
 
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
@@ -180,10 +176,12 @@ def main(argv: list[str] | None = None) -> int:
     teacher = BatchPolicy(args.teacher, args.n_worlds)
     val_env = validation_env(args.env, args.val_max_cycles)
     references = {args.teacher: validate(args.teacher, val_env, args.val_episodes)}
-    records = RunRecords(out, f"imitation of {args.teacher} (validation: random scenario)", references,
-                         args.resume, upto=float("inf"))
-    records.rows = records.rows[:start_round]
     per_round = args.round_steps * args.n_worlds * args.env.n_robots
+    records = RunRecords(out, f"imitation of {args.teacher} (validation: random scenario)", references,
+                         args.resume, upto=start_round * per_round)
+    # all data so far: the finished rounds read once, each new round kept as it comes
+    finished = [np.load(data_dir / f"round_{k:03d}.npz") for k in range(start_round)]
+    observations, labels = [d["observations"] for d in finished], [d["labels"] for d in finished]
     bar = tqdm(total=args.rounds * per_round, initial=start_round * per_round, unit="step", dynamic_ncols=True,
                disable=not args.progress)
     start = time.perf_counter()
@@ -191,12 +189,11 @@ def main(argv: list[str] | None = None) -> int:
         rng = np.random.default_rng([args.seed, round_])
         generator = torch.Generator().manual_seed(args.seed * 1000 + round_)
         t0 = time.perf_counter()
-        obs, labels = collect(batch, teacher, actor, round_, args, rng, bar)
-        np.savez(data_dir / f"round_{round_:03d}.npz", observations=obs, labels=labels)
-        files = sorted(data_dir.glob("round_*.npz"))[: round_ + 1]
-        data = [np.load(f) for f in files]
-        all_obs = np.concatenate([d["observations"] for d in data])
-        all_labels = np.concatenate([d["labels"] for d in data])
+        obs, label = collect(batch, teacher, actor, round_, args, rng, bar)
+        np.savez(data_dir / f"round_{round_:03d}.npz", observations=obs, labels=label)
+        observations.append(obs)
+        labels.append(label)
+        all_obs, all_labels = np.concatenate(observations), np.concatenate(labels)
         t1 = time.perf_counter()
         loss, accuracy = fit(actor, optimizer, all_obs, all_labels, args, generator)
         t2 = time.perf_counter()

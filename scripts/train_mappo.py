@@ -160,17 +160,11 @@ def main(argv: list[str] | None = None) -> int:
     import gt_tracking_env
     from baselines.actor import load_actor, make_actor, mlp, parse_hidden, save_actor
     from experiments.files import atomic_write
-    from experiments.learning import RunRecords, args_json, train_seed, validate, validation_env, write_json
+    from experiments.learning import RunRecords, start_run_folder, train_seed, validate, validation_env, write_json
     from gt_tracking_env.observations import build_state
 
     out = Path(args.out)
-    checkpoint = out / "checkpoint.pt"
-    if not args.resume and (checkpoint.exists() or (out / "actor.pt").exists()):
-        ap.error(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
-    if args.resume and not checkpoint.is_file():
-        ap.error(f"--resume: no checkpoint.pt in {str(out)!r}")
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "args.json", args_json(args))
+    checkpoint = start_run_folder(ap, args)
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
 
@@ -319,11 +313,12 @@ def main(argv: list[str] | None = None) -> int:
                     a = (a - a.mean()) / (a.std() + 1e-8)
                     policy_loss = -torch.min(ratio * a, ratio.clamp(1 - args.clip_range, 1 + args.clip_range) * a).mean()
                     loss = loss + policy_loss - args.ent_coef * dist.entropy().mean()
-                    if reference is not None and (kl_weight > 0 or stats["n"] == 0):
+                    if reference is not None:  # measured throughout, a loss term while its weight lasts
                         with torch.no_grad():
                             start_logp = torch.log_softmax(reference(x_obs[idx]), dim=-1)
                         kl = (start_logp.exp() * (start_logp - torch.log_softmax(logits, dim=-1))).sum(-1).mean()
-                        loss = loss + kl_weight * kl
+                        if kl_weight > 0:
+                            loss = loss + kl_weight * kl
                         stats["kl_to_start"] += float(kl.detach())
                     with torch.no_grad():
                         stats["clip_fraction"] += float(((ratio - 1).abs() > args.clip_range).float().mean())
