@@ -176,6 +176,7 @@ def test_imitation_resume_refuses_another_teacher_and_a_finished_run(tmp_path, c
     out = tmp_path / "r"
     assert imitation.main(["--out", str(out), "--rounds", "1", *TINY_IMITATION]) == 0
     for argv, message in ((["--teacher", "nash"], "cannot resume with another teacher"),
+                          (["--n-worlds", "8"], "cannot resume with another n_worlds"),
                           ([], "the run already has 1 rounds"), ):
         with pytest.raises(SystemExit):
             imitation.main(["--out", str(out), "--resume", *argv])
