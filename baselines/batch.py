@@ -7,28 +7,78 @@
     while True:
         obs, rewards, terminated, truncated, infos = batch.step(controller.act(obs, batch))
 
-`BatchPolicy` holds one policy of `baselines.policies` per world (each keeps its own state:
-counters, the previous decision a best-response search starts from) and asks each for its
-world's joint action through `batch.world(k)` — the same decision rules on the same game
-states, so the actions are exactly the per-world decisions (tested). The decisions are
-computed world by world (from ~30 µs per world at N = 3); what the batch saves is the env's
-side. A learned policy (`LearnedPolicy`) decides for all worlds in one forward pass (the
-same actions as world by world in our tests; torch may round a row of a larger batch
-differently, which could flip a near-tie).
+The game-theoretic controllers (Nash, Stackelberg, switching, team optimum) decide exhaustively
+(N <= 8 under `method="auto"`) in one compiled call for all worlds (`baselines._batch_kernels`):
+from the engine's arrays (`BatchedEnv.game_arrays()`), spread over numba's threads, with the
+same decisions and reports as the per-world policies bit for bit (tested over whole episodes
+with contacts). Their reports are arrays (`decisions`); `infos[k]` gives world k's `info`
+dict as the per-world policy would (built when read). Everything else — the best-response
+search of large teams, random, straight, a user's own policy — keeps one policy of
+`baselines.policies` per world (each its own state: counters, the previous decision a search
+starts from) and asks each for its world's joint action through `batch.world(k)`. A learned
+policy (`LearnedPolicy`) decides for all worlds in one forward pass (the same actions as
+world by world in our tests; torch may round a row of a larger batch differently, which could
+flip a near-tie).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from gt_tracking_env import model
+from gt_tracking_env.threads import check_threads, using_threads
 from gt_tracking_env.validation import check_int
 
+from . import _batch_kernels
 from .learned import LearnedPolicy, _learned_info
-from .policies import Policy, make_policy
+from .policies import (
+    NashPolicy, Policy, StackelbergPolicy, SwitchingPolicy, TeamOptimumPolicy, game_info, make_policy, messages_for,
+)
+
+#: The policies decided by the compiled kernel, with their rule's index in `_batch_kernels.RULES`.
+_COMPILED_RULES = {NashPolicy: 0, StackelbergPolicy: 1, SwitchingPolicy: 2, TeamOptimumPolicy: 3}
+
+
+class BatchDecisions(NamedTuple):
+    """The compiled decisions of the last `act`, one row per world (rows of worlds not decided
+    in that call keep their earlier values)."""
+
+    profiles: np.ndarray  #: the joint actions, (B, N) int64
+    modes: np.ndarray  #: index into `_batch_kernels.MODES` ("nash", "stackelberg", "team_optimum"), (B,)
+    leaders: np.ndarray  #: the Stackelberg leader, −1 for none, (B,)
+    costs: np.ndarray  #: each robot's predicted cost I_i at the profile, (B, N)
+    regret: np.ndarray  #: ρ of the profile over the deciding robots, (B,)
+    epsilon: np.ndarray  #: the fallback's ε (0: a pure equilibrium), (B,)
+    i_max: np.ndarray  #: max_i I_i at the Nash decision (NaN for the team optimum), (B,)
+    status: np.ndarray  #: `_batch_kernels.OK` or `NOT_FINITE`, (B,)
+
+
+class _CompiledInfos(Sequence):
+    """`BatchPolicy.infos` for compiled decisions: world k's `info` dict, built when read."""
+
+    def __init__(self, owner: BatchPolicy) -> None:
+        self.owner = owner
+
+    def __len__(self) -> int:
+        return self.owner.n_worlds
+
+    def __getitem__(self, k: int) -> dict[str, Any]:  # type: ignore[override]
+        o = self.owner
+        if not o._decided[k]:
+            return {}
+        d = o.decisions
+        mode = _batch_kernels.MODES[d.modes[k]]
+        leader = int(d.leaders[k])
+        pure = bool(d.epsilon[k] == 0.0)
+        i_max = float(d.i_max[k])
+        return game_info(mode, None if leader < 0 else leader, messages_for(mode, d.profiles.shape[1]),
+                         float(d.regret[k]), d.costs[k].tolist(), float(o._decision_time[k]), pure,
+                         float(d.epsilon[k]), None if np.isnan(i_max) else i_max,
+                         tuple(int(x) for x in d.profiles[k]), "exhaustive", 0)
 
 
 class BatchPolicy:
@@ -38,41 +88,134 @@ class BatchPolicy:
         policy: a policy name for `make_policy` (e.g. "switching", "nash(method=best_response)",
             "ppo:models/ppo_n3.zip") or a constructor returning a fresh policy.
         n_worlds: the batch's B.
+        n_threads: threads of the compiled decisions (default: all of numba's, i.e. every
+            core); the decisions do not depend on it.
 
     Attributes:
         policies: the per-world policies; `infos` their `info` after the last `act`.
+        decisions: the compiled decisions' arrays (`BatchDecisions`), None when the policy is
+            not decided by the compiled kernel.
+        steps, stackelberg_steps, messages: per-world counters since the world's `reset` (B,),
+            as `GamePolicy` keeps them, for compiled decisions.
     """
 
-    def __init__(self, policy: str | Callable[[], Policy], n_worlds: int) -> None:
+    def __init__(self, policy: str | Callable[[], Policy], n_worlds: int, n_threads: int | None = None) -> None:
         self.n_worlds = check_int("n_worlds", n_worlds, 1)
+        self.n_threads = check_threads(n_threads)
         make = (lambda: make_policy(policy)) if isinstance(policy, str) else policy
         first = make()
+        self._make = make
         # a learned policy is stateless between steps: one network serves every world at once
         self.shared = first if isinstance(first, LearnedPolicy) else None
-        self.policies = [first] * self.n_worlds if self.shared else [first] + [make() for _ in range(self.n_worlds - 1)]
+        self.rule = _COMPILED_RULES.get(type(first))  # exact types: a subclass may decide otherwise
+        self.template = first
+        if self.shared or self.rule is not None:
+            self.policies = [first] * self.n_worlds
+        else:
+            self.policies = [first] + [make() for _ in range(self.n_worlds - 1)]
         self.name = first.name
-        self.infos: list[dict[str, Any]] = [{} for _ in range(self.n_worlds)]
+        self.infos: Sequence[dict[str, Any]] = [{} for _ in range(self.n_worlds)]
+        self.decisions: BatchDecisions | None = None
+        self.steps = np.zeros(self.n_worlds, dtype=np.int64)
+        self.stackelberg_steps = np.zeros(self.n_worlds, dtype=np.int64)
+        self.messages = np.zeros(self.n_worlds, dtype=np.int64)
+        self._decided = np.zeros(self.n_worlds, dtype=np.bool_)
+        self._decision_time = np.zeros(self.n_worlds)
 
     def reset(self, seed: int | None = None, worlds: Any = None) -> None:
-        """Reset the policies of `worlds` (default all); policy k gets seed + k."""
-        for k in range(self.n_worlds) if worlds is None else worlds:
+        """Reset the policies of `worlds` (default all; indices or a boolean mask); policy k
+        gets seed + k."""
+        chosen = self._worlds(worlds)
+        if self.rule is not None:
+            self.steps[chosen] = self.stackelberg_steps[chosen] = self.messages[chosen] = 0
+            self._decided[chosen] = False
+        if self.shared is not None or self.rule is not None:
+            return  # stateless between steps: nothing per world to reset
+        for k in chosen.tolist():
             self.policies[k].reset(seed=None if seed is None else seed + int(k))
 
     def act(self, observations: np.ndarray, batch: Any, worlds: Any = None) -> np.ndarray:
-        """The joint actions (B, N) for `observations` (B, N, D) of `batch`; only `worlds` (default
-        all) are decided, the others get action 1 (straight)."""
+        """The joint actions (B, N) for `observations` (B, N, D) of `batch`; only `worlds`
+        (default all; indices or a boolean mask of length B) are decided, the others get
+        action 1 (straight)."""
         if getattr(batch, "n_worlds", None) != self.n_worlds:
             raise ValueError(f"batch has {getattr(batch, 'n_worlds', None)} worlds; this BatchPolicy serves {self.n_worlds}")
-        chosen = range(self.n_worlds) if worlds is None else [int(k) for k in worlds]
+        chosen = self._worlds(worlds)
         actions = np.ones((self.n_worlds, batch.n_robots), dtype=np.int64)
         if self.shared is not None:
-            return self._act_shared(observations, batch, list(chosen), actions)
+            return self._act_shared(observations, batch, chosen.tolist(), actions)
+        if self.rule is not None and self.template.method_for(batch.n_robots) == "exhaustive":
+            return self._act_compiled(batch, chosen, actions)
+        if self.rule is not None:  # a search: one policy per world keeps its previous decision
+            self._per_world_policies()
         agents = batch.possible_agents
-        for k in chosen:
+        infos = self.infos if isinstance(self.infos, list) else [{} for _ in range(self.n_worlds)]
+        for k in chosen.tolist():
             policy = self.policies[k]
             joint = policy.act(dict(zip(agents, observations[k])), batch.world(k))
             actions[k] = [joint[a] for a in agents]
-            self.infos[k] = policy.info
+            infos[k] = policy.info
+        self.infos = infos
+        return actions
+
+    def _per_world_policies(self) -> None:
+        """From the compiled path to one policy per world (a searched decision starts from the
+        world's previous one), once: the counters are then the policies' own."""
+        self.policies = [self.template] + [self._make() for _ in range(self.n_worlds - 1)]
+        self.rule = None
+
+    def _worlds(self, worlds: Any) -> np.ndarray:
+        """`worlds` as sorted unique int64 indices: None (all), a boolean mask (B,) or indices."""
+        b = self.n_worlds
+        if worlds is None:
+            return np.arange(b)
+        w = np.asarray(worlds)
+        if w.dtype == np.bool_:
+            if w.shape != (b,):
+                raise ValueError(f"worlds as a mask must have shape ({b},), got shape {w.shape}")
+            return np.flatnonzero(w)
+        if w.ndim != 1 or (w.size and not np.issubdtype(w.dtype, np.integer)):
+            raise ValueError(f"worlds must be world indices (integers in 0..{b - 1}) or a boolean mask of {b}, "
+                             f"got {worlds!r}")
+        if w.size and (w.min() < 0 or w.max() >= b):
+            bad = w[(w < 0) | (w >= b)][0]
+            raise ValueError(f"worlds must be indices in 0..{b - 1}, got {int(bad)}")
+        return np.unique(w.astype(np.int64))
+
+    def _act_compiled(self, batch: Any, chosen: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        start = time.perf_counter()
+        b, n = self.n_worlds, batch.n_robots
+        if self.decisions is None or self.decisions.profiles.shape != (b, n):
+            self.decisions = BatchDecisions(
+                np.ones((b, n), dtype=np.int64), np.zeros(b, dtype=np.int64), np.full(b, -1, dtype=np.int64),
+                np.zeros((b, n)), np.zeros(b), np.zeros(b), np.full(b, np.nan), np.zeros(b, dtype=np.int64))
+            self.infos = _CompiledInfos(self)
+        policy, p = self.template, batch.params
+        threshold = -np.inf
+        if isinstance(policy, SwitchingPolicy):
+            threshold = p.Ith if policy.threshold is None else policy.threshold
+        realised = getattr(policy, "leader_from", "predicted") == "realised"
+        leader_ties = getattr(policy, "follower_ties", "leader") == "leader"
+        g, cfg, d = batch.game_arrays(), batch.config, self.decisions
+        with using_threads(self.n_threads):
+            _batch_kernels.decide_worlds(
+                chosen, self.rule, float(threshold), realised, leader_ties,
+                g.positions, g.prev_positions, g.headings, g.prev_v, g.prev_omega, g.speed, g.target,
+                g.predicted_target, g.route_heading, g.obstacles, g.realised_costs,
+                batch.formation_offsets, model.OMEGAS, p.T0, p.dt, batch.iref3, batch.weights, batch.i1_gaps,
+                *d)
+        bad = chosen[d.status[chosen] != _batch_kernels.OK]
+        if bad.size:
+            raise ValueError(f"world {int(bad[0])}: cost tensor contains non-finite values (NaN or inf); "
+                             f"check the env's params (cfg {cfg.params})")
+        elapsed = (time.perf_counter() - start) / max(1, chosen.size)
+        self._decision_time[chosen] = elapsed
+        self._decided[chosen] = True
+        stackelberg = d.modes[chosen] == 1
+        self.steps[chosen] += 1
+        self.stackelberg_steps[chosen] += stackelberg
+        self.messages[chosen] += np.where(stackelberg, n + 1, 0)
+        actions[chosen] = d.profiles[chosen]
         return actions
 
     def _act_shared(self, observations: np.ndarray, batch: Any, chosen: list[int], actions: np.ndarray) -> np.ndarray:
@@ -86,6 +229,8 @@ class BatchPolicy:
             actions[chosen] = np.asarray(joint).reshape(len(chosen), -1)
         info = _learned_info(start)
         info["decision_time"] /= max(1, len(chosen))  # per world, as the per-world policies report it
+        infos = self.infos if isinstance(self.infos, list) else [{} for _ in range(self.n_worlds)]
         for k in chosen:
-            self.infos[k] = dict(info)
+            infos[k] = dict(info)
+        self.infos = infos
         return actions

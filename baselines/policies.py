@@ -44,6 +44,17 @@ def messages_for(mode: str, n_robots: int) -> int:
     return n_robots + 1 if mode == "stackelberg" else 0
 
 
+def game_info(mode: str, leader: int | None, messages: int, regret: float, costs: list[float],
+              decision_time: float, pure: bool, epsilon: float, i_max: float | None, profile: tuple[int, ...],
+              method: str, sweeps: int) -> dict[str, Any]:
+    """A game policy's `info` after a decision (the one place it is built; `BatchPolicy`'s
+    compiled decisions report through it too): `verified` is `pure` (the profile was checked
+    to be an equilibrium, or for the team optimum the optimum / a checked local optimum)."""
+    return {"mode": mode, "leader": leader, "messages": messages, "regret": regret, "costs": costs,
+            "decision_time": decision_time, "pure": pure, "epsilon": epsilon, "i_max": i_max, "profile": profile,
+            "method": method, "sweeps": sweeps, "verified": pure}
+
+
 #: How a game policy finds its decision: "exhaustive" (every joint action of the cost tensor:
 #: exact, N <= `equilibria.MAX_PLAYERS`), "best_response" (the search of
 #: `equilibria.nash_search_details` and its kin: any N, every equilibrium checked exactly, the
@@ -109,21 +120,9 @@ class GamePolicy:
         self.steps += 1
         self.stackelberg_steps += decision.mode == "stackelberg"
         self.messages += messages
-        self.info = {
-            "mode": decision.mode,
-            "leader": decision.leader,
-            "messages": messages,
-            "regret": decision.regret,
-            "costs": decision.costs.tolist(),
-            "decision_time": elapsed,
-            "pure": decision.pure,
-            "epsilon": decision.epsilon,
-            "i_max": decision.i_max,
-            "profile": decision.profile,
-            "method": decision.method,
-            "sweeps": decision.sweeps,
-            "verified": decision.pure,
-        }
+        self.info = game_info(decision.mode, decision.leader, messages, decision.regret, decision.costs.tolist(),
+                              elapsed, decision.pure, decision.epsilon, decision.i_max, decision.profile,
+                              decision.method, decision.sweeps)
         return {agent: int(decision.profile[i]) for i, agent in enumerate(base.possible_agents)}
 
 

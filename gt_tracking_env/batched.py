@@ -41,7 +41,7 @@ observations above.
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -59,6 +59,25 @@ from .validation import check_int
 MAX_WORLDS = 65_536
 COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
 _FUNCTIONS = tuple(_chipmunk.function_address(f) for f in ("cpSpaceStep", "cpBodySetVelocity", "cpBodySetPosition"))
+
+
+class GameArrays(NamedTuple):
+    """Every world's game state at t_n as read-only arrays (B leading): what `game_state(w)`
+    holds, plus what the engine has already derived from it — for compiled controllers that
+    decide all worlds at once (`baselines.batch`) without building a `GameState` per world."""
+
+    positions: np.ndarray  #: p_i(t_n), (B, N, 2) [m]
+    prev_positions: np.ndarray  #: p_i(t_{n-1}), (B, N, 2) [m]
+    headings: np.ndarray  #: θ_i(t_n), (B, N) [rad]
+    prev_v: np.ndarray  #: v_i(t_{n-1}), (B, N) [m/s]
+    prev_omega: np.ndarray  #: ω_i(t_{n-1}), (B, N) [rad/s]
+    speed: np.ndarray  #: v_i(t_n), Eq. 9, (B, N) [m/s]
+    target: np.ndarray  #: g(t_n), (B, 2) [m]
+    prev_target: np.ndarray  #: g(t_{n-1}), (B, 2) [m]
+    predicted_target: np.ndarray  #: ĝ, Eq. 6, (B, 2) [m]
+    route_heading: np.ndarray  #: direction of the target's current route leg, (B,) [rad]
+    obstacles: np.ndarray  #: o_k, (B, M, 2) [m]
+    realised_costs: np.ndarray  #: I_i on the real state (= −reward), (B, N)
 
 
 class BatchedEnv:
@@ -98,6 +117,10 @@ class BatchedEnv:
         self._iref3 = p.iref3(c.n_robots)
         self._weights = np.ascontiguousarray(p.weights(c.n_robots))
         self._gaps = model.i1_gaps(p)
+        #: The model's per-robot constants, read-only: f_i (N, 2), Iref3_i (N,), K1..K4 (N, 4)
+        #: and Eq. 15's gaps (3,), as `GameState` and `model.predicted_game` hold them.
+        self.formation_offsets, self.iref3, self.weights, self.i1_gaps = (
+            _frozen_copy(a) for a in (self._offsets, self._iref3, self._weights, self._gaps))
         self._phase_steps = np.array([count for _, count in substep_phases(p, c.substeps)], dtype=np.int64)
         self._durations, self._ends = substep_schedule(p, c.substeps)
         self._allocate()
@@ -344,6 +367,18 @@ class BatchedEnv:
         if self._states is None:
             self._states = [self.game_state(w) for w in range(self.n_worlds)]
         return self._states
+
+    def game_arrays(self) -> GameArrays:
+        """Every world's game state as arrays (`GameArrays`, read-only views of the engine's
+        state: valid until the next `step` or `reset`)."""
+        if not self._rngs:
+            raise RuntimeError("game_arrays() called before reset(); call env.reset() first")
+        r = _read_only
+        heading = self._headings[np.arange(self.n_worlds), self._leg]
+        heading.flags.writeable = False
+        return GameArrays(r(self._pos), r(self._prev_pos), r(self._head), r(self._prev_v), r(self._prev_w),
+                          r(self._speed), r(self._tgt), r(self._prev_tgt), r(self._g_hat), heading,
+                          r(self._obstacles), r(self._costs))
 
     def game_state(self, w: int) -> GameState:
         """World w's `GameState` at t_n (a new snapshot; `game_states()` shares them)."""

@@ -135,7 +135,8 @@ def route_directions(
     """
     delta = np.asarray(positions) - np.asarray(prev_positions)
     moved = _norm(delta) >= MIN_DISPLACEMENT
-    angles = np.arctan2(delta[:, 1], delta[:, 0])
+    # C's atan2 (math.atan2), as compiled code has it: numpy's vectorised arctan2 can differ in the last bit
+    angles = np.array([math.atan2(y, x) for x, y in delta.tolist()])
     return angles if moved.all() else np.where(moved, angles, headings)
 
 

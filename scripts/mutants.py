@@ -1,0 +1,126 @@
+"""Mutation testing of listed mutants: each plausible one-line bug is applied alone to a copy
+of the source, the tests that protect that code run, and the mutant is killed when they fail.
+
+    python scripts/mutants.py                     # every mutant of MUTANTS
+    python scripts/mutants.py --module baselines/_batch_kernels.py --report docs/mutants.md
+
+Why listed mutants and not a generator (mutmut, cosmic-ray): most of the code that matters
+is numba-compiled, where a generated mutant costs a recompilation each (seconds) and most
+generated mutants of a numeric kernel are equivalent or crash at compile time; a list of
+plausible bugs, each with the tests meant to catch it, is what a reviewer reads. Every mutant
+runs in a scratch copy of the repository (the work tree is never touched), with its own
+numba cache. A mutant is *equivalent* when no input can tell it apart; those are listed with
+the reason instead of being counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True)
+class Mutant:
+    module: str  #: the file, relative to the repository
+    original: str  #: text that occurs exactly once in it
+    mutant: str  #: what replaces it
+    tests: str  #: pytest node ids or files (space-separated) meant to kill it
+    why: str  #: the bug it stands for
+    equivalent: str = ""  #: when no test can kill it: why
+
+
+BATCH_TESTS = "tests/test_batch_decisions.py"
+MUTANTS = [
+    Mutant("baselines/_batch_kernels.py", "if best_flat < 0 or min_cost < best_cost - tol:",
+           "if best_flat < 0 or min_cost < best_cost + tol:", BATCH_TESTS,
+           "Stackelberg: a later leader action wins a tie"),
+    Mutant("baselines/_batch_kernels.py", "if k == 1 or players.shape[0] == 0:\n        return 0",
+           "if k == 1 or players.shape[0] == 0:\n        return k - 1", BATCH_TESTS,
+           "Eq. 23 with nobody to score picks the last candidate",
+           equivalent="nobody to score means N = 1, where each leader action leaves one profile: k is always 1"),
+    Mutant("baselines/_batch_kernels.py", "while totals[flat] > low + tol * n:", "while totals[flat] > low + tol:",
+           BATCH_TESTS, "team optimum: ties within tol, not N·tol"),
+    Mutant("baselines/_batch_kernels.py", "        if c[i, flat] > c[lead, flat]:\n            lead = i",
+           "        if c[i, flat] >= c[lead, flat]:\n            lead = i", BATCH_TESTS,
+           "the switching leader's ties go to the highest index"),
+    Mutant("baselines/_batch_kernels.py", "if rule == 0 or (rule == 2 and top < threshold):",
+           "if rule == 0 or (rule == 2 and top <= threshold):", BATCH_TESTS,
+           "switching at I_MAX = Ith stays Nash"),
+    Mutant("baselines/_batch_kernels.py", "                if realised[w, i] > realised[w, leader]:",
+           "                if realised[w, i] < realised[w, leader]:", BATCH_TESTS,
+           "the realised leader is the robot with the smallest cost"),
+    Mutant("baselines/_batch_kernels.py", "heading = route_heading[w] if math.hypot(ax, ay) < MIN_DISPLACEMENT",
+           "heading = route_heading[w] if math.hypot(ax, ay) < 1.0", BATCH_TESTS,
+           "slots always face the route leg"),
+    Mutant("baselines/_batch_kernels.py", "direction[i] = math.atan2(dy, dx) if", "direction[i] = math.atan2(dx, dy) if",
+           BATCH_TESTS, "Eq. 7 with the arguments swapped"),
+    Mutant("baselines/_batch_kernels.py", "            for t in range(sub):\n                if mask[t]:\n"
+           "                    min_cost = min(min_cost, c[leader, members[t]])",
+           "            for t in range(sub):\n                if True:\n"
+           "                    min_cost = min(min_cost, c[leader, members[t]])", BATCH_TESTS,
+           "the leader's best response looked up over all followers' profiles"),
+    Mutant("baselines/batch.py", "self.stackelberg_steps[chosen] += stackelberg",
+           "self.stackelberg_steps[chosen] += 1", BATCH_TESTS, "every compiled step counted as Stackelberg"),
+    Mutant("baselines/batch.py", "            return np.flatnonzero(w)", "            return w.astype(np.int64)",
+           BATCH_TESTS, "a boolean mask taken as indices 0/1"),
+]
+
+
+def run(mutant: Mutant, python: str) -> tuple[str, float]:
+    """'killed', 'survived' or 'invalid' (the original text is not found once), and seconds."""
+    source = (ROOT / mutant.module).read_text()
+    if source.count(mutant.original) != 1:
+        return "invalid", 0.0
+    with tempfile.TemporaryDirectory(prefix="mutant-") as scratch:
+        copy = Path(scratch) / "repo"
+        shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(".git", ".venv*", "results", "runs", "__pycache__",
+                                                                  ".pytest_cache"))
+        (copy / mutant.module).write_text(source.replace(mutant.original, mutant.mutant))
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(scratch) / "numba"), PYTHONPATH=str(copy))
+        start = time.perf_counter()
+        result = subprocess.run([python, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *mutant.tests.split()],
+                                cwd=copy, env=env, capture_output=True, text=True)
+        return ("survived" if result.returncode == 0 else "killed"), time.perf_counter() - start
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--module", default=None, help="only the mutants of this file (default: all)")
+    parser.add_argument("--report", default=None, help="write the table as Markdown here (default: print only)")
+    args = parser.parse_args(argv)
+    chosen = [m for m in MUTANTS if args.module in (None, m.module)]
+    if not chosen:
+        raise SystemExit(f"--module {args.module!r} has no listed mutants; modules: "
+                         f"{sorted({m.module for m in MUTANTS})}")
+    rows, tally = [], {}
+    for m in chosen:
+        if m.equivalent:
+            verdict, seconds = "equivalent", 0.0
+        else:
+            verdict, seconds = run(m, sys.executable)
+        tally.setdefault(m.module, []).append(verdict)
+        rows.append(f"| `{m.module}` | {m.why} | {verdict} | {seconds:.0f} s |")
+        print(rows[-1], flush=True)
+    lines = ["| module | mutant | verdict | time |", "|---|---|---|---|", *rows, "",
+             "| module | killed | non-equivalent | kill rate |", "|---|---|---|---|"]
+    for module, verdicts in tally.items():
+        counted = [v for v in verdicts if v in ("killed", "survived")]
+        killed = counted.count("killed")
+        lines.append(f"| `{module}` | {killed} | {len(counted)} | {100 * killed / max(1, len(counted)):.0f} % |")
+    print("\n".join(lines[-len(tally) - 2:]))
+    if args.report:
+        Path(args.report).write_text("\n".join(lines) + "\n")
+    return 1 if any(v in ("survived", "invalid") for vs in tally.values() for v in vs) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

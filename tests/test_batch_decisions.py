@@ -1,0 +1,202 @@
+"""The compiled batched controllers (`baselines._batch_kernels`, `BatchPolicy`) against the
+per-world policies and the rules of `baselines.equilibria`: same joint actions, same reports."""
+
+import numpy as np
+import pytest
+
+from baselines import _batch_kernels, equilibria
+from baselines.batch import BatchPolicy
+from baselines.policies import make_policy
+from gt_tracking_env import batched_env
+
+CONFIGS = {
+    "paper-3": dict(scenario="paper", init_noise=0.05),
+    # slots 0.35 m apart around the target: robots bump into each other and the target
+    "crowded-3": dict(scenario="random", n_robots=3, n_obstacles=12, init_noise=0.05, formation=0.2),
+    "random-5": dict(scenario="random", n_robots=5, init_noise=0.05),
+}
+RULES = ["nash", "stackelberg", "switching", "team_optimum", "stackelberg(leader_from=realised)",
+         "switching(follower_ties=eq23,threshold=7.5)"]
+
+
+def _drive(name, cfg, steps, n_worlds=3, seed=1, shake_every=5, n_threads=None):
+    """Runs a BatchPolicy and one per-world policy (reading the same worlds) side by side; every
+    `shake_every` steps random actions are played instead, so the robots meet obstacles and
+    each other. Yields (step, compiled actions, compiled infos, reference actions, reference infos)."""
+    batch = batched_env(n_worlds, **cfg)
+    obs, _ = batch.reset(seed=seed)
+    compiled = BatchPolicy(name, n_worlds, n_threads=n_threads)
+    compiled.reset(seed=seed)
+    assert compiled.rule is not None, "this policy should run the compiled kernel"
+    references = [make_policy(name) for _ in range(n_worlds)]
+    rng = np.random.default_rng(seed)
+    contacts = 0
+    for t in range(steps):
+        actions = compiled.act(obs, batch)
+        expected = []
+        for k, policy in enumerate(references):
+            joint = policy.act({}, batch.world(k))
+            expected.append([joint[a] for a in batch.possible_agents])
+        yield t, actions, compiled, np.array(expected), references
+        played = rng.integers(0, 3, actions.shape) if t % shake_every == shake_every - 1 else actions
+        obs, _, _, _, infos = batch.step(played)
+        contacts += sum(int(infos[f"collisions_{k}"].sum()) for k in ("robot", "target", "obstacle", "wall"))
+    _drive.contacts = contacts
+
+
+@pytest.mark.parametrize("name", RULES)
+@pytest.mark.parametrize("cfg", list(CONFIGS), ids=list(CONFIGS))
+def test_compiled_decisions_equal_the_per_world_policies(name, cfg):
+    for t, actions, compiled, expected, references in _drive(name, CONFIGS[cfg], 200):
+        assert np.array_equal(actions, expected), (t, actions, expected)
+        for k, policy in enumerate(references):
+            mine = dict(compiled.infos[k])
+            theirs = dict(policy.info)
+            mine.pop("decision_time"), theirs.pop("decision_time")
+            assert mine == theirs, (t, k)
+    for k, policy in enumerate(references):
+        assert compiled.steps[k] == policy.steps
+        assert compiled.stackelberg_steps[k] == policy.stackelberg_steps
+        assert compiled.messages[k] == policy.messages
+    if cfg == "crowded-3":
+        assert _drive.contacts > 0, "the crowded episodes should have contacts"
+
+
+def test_compiled_decisions_do_not_depend_on_the_thread_count():
+    runs = []
+    for threads in (1, 2):
+        batch = batched_env(16, **CONFIGS["crowded-3"])
+        obs, _ = batch.reset(seed=0)
+        policy = BatchPolicy("switching", 16, n_threads=threads)
+        out = []
+        for _ in range(40):
+            actions = policy.act(obs, batch)
+            out.append((actions.copy(), policy.decisions.costs.copy(), policy.decisions.regret.copy()))
+            obs, *_ = batch.step(actions)
+        runs.append(out)
+    for (a1, c1, r1), (a2, c2, r2) in zip(*runs):
+        assert np.array_equal(a1, a2) and np.array_equal(c1, c2) and np.array_equal(r1, r2)
+
+
+def test_only_the_chosen_worlds_are_decided():
+    batch = batched_env(4, **CONFIGS["paper-3"])
+    obs, _ = batch.reset(seed=0)
+    policy = BatchPolicy("nash", 4)
+    mask = np.array([True, False, True, False])
+    actions = policy.act(obs, batch, worlds=mask)
+    full = BatchPolicy("nash", 4).act(obs, batch)
+    assert np.array_equal(actions[[0, 2]], full[[0, 2]]) and (actions[[1, 3]] == 1).all()
+    assert policy.infos[1] == {} and policy.infos[0]["mode"] == "nash"
+    assert policy.steps.tolist() == [1, 0, 1, 0]
+    assert np.array_equal(policy.act(obs, batch, worlds=[2, 0]), actions)
+
+
+@pytest.mark.parametrize("worlds, message", [
+    ([1.7], "worlds must be world indices"),
+    ([-1], "worlds must be indices in 0..3, got -1"),
+    ([4], "worlds must be indices in 0..3, got 4"),
+    (np.array([True, False]), r"worlds as a mask must have shape \(4,\)"),
+    ([[0, 1]], "worlds must be world indices"),
+])
+def test_bad_worlds_are_refused(worlds, message):
+    batch = batched_env(4, **CONFIGS["paper-3"])
+    obs, _ = batch.reset(seed=0)
+    for name in ("switching", "random"):
+        with pytest.raises(ValueError, match=message):
+            BatchPolicy(name, 4).act(obs, batch, worlds=worlds)
+
+
+def test_non_finite_costs_name_the_world():
+    batch = batched_env(2, scenario="paper", params={"K1": 1e308, "K2": 1e308})
+    obs, _ = batch.reset(seed=0)
+    with pytest.raises(ValueError, match="world 0: cost tensor contains non-finite values"):
+        BatchPolicy("switching", 2).act(obs, batch)
+
+
+def test_a_search_keeps_one_policy_per_world():
+    cfg = dict(scenario="random", n_robots=9, init_noise=0.05)
+    batch = batched_env(2, **cfg)
+    obs, _ = batch.reset(seed=0)
+    policy = BatchPolicy("nash", 2)
+    for _ in range(3):
+        actions = policy.act(obs, batch)
+        obs, *_ = batch.step(actions)
+    assert policy.rule is None and policy.policies[0] is not policy.policies[1]
+    assert policy.infos[0]["method"] == "best_response" and policy.policies[1].steps == 3
+
+
+# --- the rules on crafted games: ties, several equilibria, no pure equilibrium -------------
+
+
+def _games(n, count, seed, levels):
+    """Cost tensors (N, 3, ..., 3) of small integers: many exact ties and several equilibria."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        yield rng.integers(0, levels, size=(n,) + (3,) * n).astype(float)
+
+
+def _flat_decision(c, rule, threshold=-np.inf, leader=-1, leader_ties=True):
+    flat, mode, lead, rho, eps, i_max, status = _batch_kernels.decide_flat(
+        np.ascontiguousarray(c.reshape(c.shape[0], -1)), rule, threshold, leader, leader_ties)
+    assert status == _batch_kernels.OK
+    profile = np.unravel_index(flat, c.shape[1:])
+    return tuple(int(x) for x in profile), _batch_kernels.MODES[mode], lead, rho, eps, i_max
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_decide_flat_equals_the_rules_on_games_with_ties(n):
+    seen = {"several": 0, "none": 0, "stackelberg_ties": 0}
+    for c in _games(n, 300, seed=n, levels=3):
+        nash = equilibria.nash_details(c)
+        seen["several"] += len(nash.equilibria) > 1 and nash.pure
+        seen["none"] += not nash.pure
+        got = _flat_decision(c, 0)
+        assert got[0] == nash.profile and got[3] == nash.regret and got[4] == nash.epsilon and got[5] == nash.i_max
+        for ties in ("leader", "eq23"):
+            for threshold in (-np.inf, nash.i_max, np.nextafter(nash.i_max, np.inf)):
+                want = equilibria.switching_details(c, threshold, ties=ties)
+                got = _flat_decision(c, 2, threshold, leader_ties=ties == "leader")
+                assert got[:3] == (want.profile, want.mode, -1 if want.leader is None else want.leader)
+                assert got[3] == want.regret and got[4] == want.epsilon and got[5] == want.i_max
+            for leader in range(n):
+                want = equilibria.stackelberg_details(c, leader, ties)
+                got = _flat_decision(c, 1, leader=leader, leader_ties=ties == "leader")
+                assert got[0] == want.profile and got[2] == leader and got[3] == want.regret
+                assert got[4] == want.epsilon
+                seen["stackelberg_ties"] += len(want.equilibria) > 1
+        team = equilibria.team_optimum_details(c)
+        got = _flat_decision(c, 3)
+        assert got[0] == team.profile and got[3] == team.regret
+    if n >= 2:  # the games reach what random env states do not
+        assert seen["several"] > 10 and seen["stackelberg_ties"] > 10
+    if n == 3:  # some of these games have no pure equilibrium (the fallback's ε)
+        assert seen["none"] > 0
+
+
+def test_decide_flat_falls_back_to_least_regret_without_a_pure_equilibrium():
+    """Rock-paper-scissors as costs: no pure equilibrium; every profile has regret 1 or 2."""
+    beats = np.array([[0, 1, -1], [-1, 0, 1], [1, -1, 0]], dtype=float)  # row's cost against column
+    c = np.stack([beats, beats.T])
+    nash = equilibria.nash_details(c)
+    assert not nash.pure
+    got = _flat_decision(c, 0)
+    assert got[0] == nash.profile and got[4] == nash.epsilon > 0
+
+
+def test_decide_flat_team_optimum_ties_go_to_the_smallest_profile():
+    c = np.zeros((2, 3, 3))
+    c[:, 0, 0] = 5.0  # every other profile totals 0: the first of those is (0, 1)
+    assert _flat_decision(c, 3)[0] == (0, 1)
+    tol = 1e-12 * 5.0  # 1e-12·max(1, max |C|)
+    c[:, 0, 1] = 0.6 * tol  # a total of 1.2·tol: beyond tol, within N·tol of the least, still a tie
+    assert _flat_decision(c, 3)[0] == (0, 1)
+    c[:, 0, 1] = 1.1 * tol  # a total of 2.2·tol, beyond N·tol: the next profile, (0, 2) at 0
+    assert _flat_decision(c, 3)[0] == (0, 2)
+
+
+def test_decide_flat_refuses_non_finite_costs():
+    for bad in (np.nan, np.inf, -np.inf):
+        c = np.ones((2, 9))
+        c[1, 4] = bad
+        assert _batch_kernels.decide_flat(c, 2, 7.96, -1, True)[-1] == _batch_kernels.NOT_FINITE
+
