@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ._chipmunk import BODY_POSITION_OFFSET, call_set_vector, call_space_step, read_double
 from ._kernels import cost_terms, fill_observations_using, weighted_cost
@@ -119,9 +119,9 @@ def free_substeps(w: int, pos: np.ndarray, phase_v: np.ndarray, phase_steps: np.
             k += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def step_worlds(
-    f_step: int, f_velocity: int, f_position: int,
+    lo: int, hi: int, f_step: int, f_velocity: int, f_position: int,
     spaces: np.ndarray, robots: np.ndarray, targets: np.ndarray,
     turns: np.ndarray, omegas: np.ndarray,
     pos: np.ndarray, prev_pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray,
@@ -134,7 +134,7 @@ def step_worlds(
     k_obstacles: int, arena: np.ndarray, clear_before: np.ndarray, free: np.ndarray,
     obs: np.ndarray, terms: np.ndarray, costs: np.ndarray, distance: np.ndarray, finished: np.ndarray,
 ) -> None:  # pragma: no cover - compiled; tested against the single env
-    """One control period of every world (see the module docstring), in place.
+    """One control period of worlds lo..hi−1 (see the module docstring), in place.
 
     `turns` (B, N) are the actions; `speed` (B, N) holds Eq. 9's speeds of the current state
     and `g_hat` (B, 2) its ĝ, both updated for the new state. `scalars` = (vg, vmax, Dr, kf,
@@ -146,7 +146,7 @@ def step_worlds(
     world: its bodies are where the arrays say)."""
     vg, vmax, dr, kf, gain, t0, dt, omega_max = (
         scalars[0], scalars[1], scalars[2], scalars[3], scalars[4], scalars[5], scalars[6], scalars[7])
-    n_worlds, n = pos.shape[0], pos.shape[1]
+    n = pos.shape[1]
     tail = dt - t0
     n_sub = durations.shape[0]
     phase_v = np.empty((2, n, 2))
@@ -156,7 +156,7 @@ def step_worlds(
     slots = np.empty((n, 2))
     scratch, taken = np.empty((3, n)), np.zeros(obstacles.shape[1], dtype=np.bool_)
     tx, ty = np.empty(n_sub + 1), np.empty(n_sub + 1)
-    for w in range(n_worlds):
+    for w in range(lo, hi):
         # --- command_velocities: each phase's chord velocity, the heading at the period's end
         for i in range(n):
             omega[i] = omegas[turns[w, i]]
@@ -238,6 +238,16 @@ def step_worlds(
         finished[w] = target_s[w] >= length[w] - 1e-12
         observe(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
                 iref3, weights, gaps, scalars, k_obstacles, slots, scratch, taken, obs, terms, costs, distance)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def step_worlds_parallel(n_ranges: int, *arrays) -> None:  # pragma: no cover - compiled
+    """`step_worlds` of every world, split into `n_ranges` contiguous ranges run on numba's
+    threads (`prange`); `arrays` are `step_worlds`' arguments after lo and hi. The same result
+    for any split: worlds are independent, each its own chipmunk space."""
+    n_worlds = arrays[3].shape[0]
+    for t in prange(n_ranges):
+        step_worlds(t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges, *arrays)
 
 
 @njit(cache=True)

@@ -53,11 +53,15 @@ from .model import GameState
 from .observations import OMEGA_MAX, ObservationLayout, StateLayout, build_state
 from .physics import CONTACT_KINDS, WALL_RADIUS, World, substep_phases, substep_schedule
 from .scenarios import initial_poses, scenario_family
+from .threads import check_threads, using_threads
 from .validation import check_int
 
 #: Largest batch accepted (memory: about 5 kB per world at N = 3 plus its pymunk space).
 MAX_WORLDS = 65_536
 COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
+#: Fewest worlds per thread worth a parallel step (below, the step runs on the calling thread:
+#: waking numba's threads costs more than a few worlds' periods).
+MIN_WORLDS_PER_THREAD = 32
 _FUNCTIONS = tuple(_chipmunk.function_address(f) for f in ("cpSpaceStep", "cpBodySetVelocity", "cpBodySetPosition"))
 
 
@@ -85,6 +89,9 @@ class BatchedEnv:
 
     Args:
         n_worlds: B, 1 to `MAX_WORLDS`.
+        n_threads: threads stepping the worlds (default: all of numba's, i.e. every core);
+            the results do not depend on it. Batches under 32 worlds per thread run on the
+            calling thread.
         **config: the keys of `EnvConfig` (as `parallel_env` takes them); `render_mode` must
             be None (render one world with `parallel_env` instead).
 
@@ -93,7 +100,7 @@ class BatchedEnv:
         observation_layout, state_layout: the single env's layouts.
     """
 
-    def __init__(self, n_worlds: int, **config: Any) -> None:
+    def __init__(self, n_worlds: int, n_threads: int | None = None, **config: Any) -> None:
         self.n_worlds = check_int("n_worlds", n_worlds, 1, MAX_WORLDS)
         self.render_mode = None
         self.config = EnvConfig(**config)
@@ -110,6 +117,7 @@ class BatchedEnv:
         self.observation_space = self.observation_layout.space(2.0 * bound)
         self.state_space = self.state_layout.space(bound)
         self.action_space = spaces.Discrete(3)
+        self.n_threads = check_threads(n_threads)
         p = self.params
         self._scalars = np.array([p.vg, p.vmax, p.Dr, p.kf, p.kp * p.vmax / (p.km * p.Dr), p.T0, p.dt, OMEGA_MAX,
                                   p.obstacle_radius, WALL_RADIUS])
@@ -261,8 +269,17 @@ class BatchedEnv:
         return self._contacts
 
     def _step_kernel(self, turns: np.ndarray) -> None:
-        _batch_kernels.step_worlds(
-            *_FUNCTIONS, self._spaces, self._robots, self._targets, turns, model.OMEGAS,
+        ranges = min(self.n_threads, self.n_worlds // MIN_WORLDS_PER_THREAD)
+        if ranges <= 1:
+            self._step_range(_batch_kernels.step_worlds, 0, self.n_worlds, turns)
+        else:
+            with using_threads(self.n_threads):
+                self._step_range(_batch_kernels.step_worlds_parallel, ranges, turns)
+
+    def _step_range(self, kernel: Any, *head: Any) -> None:
+        turns = head[-1]
+        kernel(
+            *head[:-1], *_FUNCTIONS, self._spaces, self._robots, self._targets, turns, model.OMEGAS,
             self._pos, self._prev_pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt,
             self._prev_tgt, self._g_hat, self._target_s, self._leg, self._last_tv, self._has_last_tv,
             self._waypoints, self._cumulative, self._units, self._headings, self._n_points, self._length,
@@ -448,6 +465,7 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return view
 
 
-def batched_env(n_worlds: int, **config: Any) -> BatchedEnv:
-    """B worlds of one config stepped together (`BatchedEnv`); the config keys are `parallel_env`'s."""
-    return BatchedEnv(n_worlds, **config)
+def batched_env(n_worlds: int, n_threads: int | None = None, **config: Any) -> BatchedEnv:
+    """B worlds of one config stepped together (`BatchedEnv`) on `n_threads` threads (default:
+    every core); the config keys are `parallel_env`'s."""
+    return BatchedEnv(n_worlds, n_threads=n_threads, **config)

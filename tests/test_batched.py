@@ -300,3 +300,32 @@ def test_other_configs_follow_the_single_env(cfg):
             else:
                 assert np.abs(batch.game_states()[k].positions - env.unwrapped.game_state().positions).max() <= 1e-9
             np.testing.assert_allclose(obs[k], stacked(o, env.possible_agents), rtol=0, atol=1e-6)
+
+
+def test_threads_give_the_same_worlds_bit_for_bit():
+    """Two threads (the worlds split in two ranges) against one: same observations, rewards,
+    contacts and auto-resets, in a crowded config where pymunk resolves contacts every step."""
+    cfg = dict(CONFIGS["random-3-crowded"], max_cycles=120)
+    runs = []
+    for threads in (1, 2):
+        batch = batched_env(70, n_threads=threads, **cfg)  # 70 worlds: two uneven ranges of 35
+        obs, _ = batch.reset(seed=11)
+        rng = np.random.default_rng(0)
+        out = [obs]
+        for _ in range(300):
+            obs, rewards, terminated, truncated, infos = batch.step(rng.integers(0, 3, (70, 3)))
+            contacts = sum(infos[f"collisions_{kind}"] for kind in ("robot", "target", "obstacle", "wall"))
+            out += [obs, rewards, terminated, truncated, contacts, batch.game_arrays().positions.copy()]
+        assert batch.free_share < 1.0
+        runs.append(out)
+    assert sum(int(a.sum()) for a in runs[0][5::6]) > 0, "the worlds should meet each other and the obstacles"
+    for a, b in zip(*runs):
+        assert np.array_equal(a, b)
+
+
+def test_bad_thread_counts_are_refused():
+    from gt_tracking_env.threads import MAX_THREADS
+
+    for bad in (0, MAX_THREADS + 1, 1.5, True):
+        with pytest.raises(ValueError, match="n_threads must be"):
+            batched_env(2, n_threads=bad)
