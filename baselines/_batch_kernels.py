@@ -21,7 +21,12 @@ from numba import njit, prange
 
 from gt_tracking_env._kernels import joint_costs, predict_positions
 
-from ._kernels import RELATIVE_TOL, best_scored, candidates, nash, regrets
+from gt_tracking_env._kernels import profile_costs
+
+from ._kernels import (
+    RELATIVE_TOL, _row_in, best_scored, candidates, coordinate_descent, deviation_costs_using, nash,
+    profile_costs_using, profile_regret_using, regrets, search_using, single_cost_parts,
+)
 
 #: Rule codes of `decide_worlds` (the policies' names).
 RULES = ("nash", "stackelberg", "switching", "team_optimum")
@@ -219,3 +224,275 @@ def decide_worlds(
         _unravel(flat, n, omegas.shape[0], profiles[w])
         for i in range(n):
             costs[w, i] = c[i, flat]
+
+
+# --- Large teams: the searched decisions (`equilibria.*_search_details`), compiled ----------
+
+
+@njit(cache=True, nogil=True)
+def _lex_less(a: np.ndarray, b: np.ndarray) -> bool:  # pragma: no cover - compiled
+    for j in range(a.shape[0]):
+        if a[j] != b[j]:
+            return a[j] < b[j]
+    return False
+
+
+@njit(cache=True, nogil=True)
+def search_starts(predicted: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+                  iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, fixed: int, fixed_action: int,
+                  previous: np.ndarray, has_previous: bool, first: np.ndarray, has_first: bool, static: np.ndarray,
+                  slot_distance: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """`equilibria.search_starts`: `first`, the previous decision, all straight and (without
+    `first`) each robot's individually best action against all straight, the robot `fixed`
+    (−1: none) held at `fixed_action`; distinct rows, first occurrences in order."""
+    n = predicted.shape[0]
+    rows = np.empty((4, n), dtype=np.int64)
+    count = 0
+    if has_first:
+        rows[count] = first
+        count += 1
+    if has_previous:
+        rows[count] = previous
+        count += 1
+    straight = np.ones(n, dtype=np.int64)
+    if fixed >= 0:
+        straight[fixed] = fixed_action
+    rows[count] = straight
+    count += 1
+    if not has_first:
+        dev = deviation_costs_using(predicted, straight, g_hat, iref3, weights, gaps, static, slot_distance)
+        for i in range(n):
+            best = 0
+            for b in range(1, dev.shape[1]):
+                if dev[i, b] < dev[i, best]:
+                    best = b
+            rows[count, i] = best
+        count += 1
+    if fixed >= 0:
+        for k in range(count):
+            rows[k, fixed] = fixed_action
+    keep = np.empty((count, n), dtype=np.int64)
+    kept = 0
+    for k in range(count):
+        if not _row_in(rows[k], keep[:kept]):
+            keep[kept] = rows[k]
+            kept += 1
+    return keep[:kept]
+
+
+@njit(cache=True, nogil=True)
+def searched_candidates(predicted: np.ndarray, movers: np.ndarray, starts: np.ndarray, obstacles: np.ndarray,
+                        g_hat: np.ndarray, slots: np.ndarray, iref3: np.ndarray, weights: np.ndarray,
+                        gaps: np.ndarray, max_sweeps: int, static: np.ndarray,
+                        slot_distance: np.ndarray):  # pragma: no cover - compiled
+    """`equilibria._search`: the candidates (equilibria found, or the least-regret fallback) as
+    distinct rows in ascending profile order, ε, the sweeps used, and the candidates' costs
+    (N, K) (`equilibria._costs_of`)."""
+    kept, rho, tol, sweeps, _ = search_using(predicted, movers, starts, obstacles, g_hat, slots, iref3, weights,
+                                             gaps, max_sweeps, static, slot_distance)
+    s, n = kept.shape
+    any_pure = False
+    for k in range(s):
+        any_pure = any_pure or rho[k] <= tol[k]
+    floor, widest = np.inf, 0.0
+    for k in range(s):
+        floor = min(floor, rho[k])
+        widest = max(widest, tol[k])
+    rows = np.empty((s, n), dtype=np.int64)
+    count = 0
+    for k in range(s):
+        chosen = rho[k] <= tol[k] if any_pure else rho[k] <= floor + widest
+        if chosen and not _row_in(kept[k], rows[:count]):
+            at = count  # insertion into ascending order
+            while at > 0 and _lex_less(kept[k], rows[at - 1]):
+                rows[at] = rows[at - 1]
+                at -= 1
+            rows[at] = kept[k]
+            count += 1
+    rows = rows[:count]
+    costs = np.empty((n, count))
+    for k in range(count):
+        costs[:, k] = profile_costs_using(predicted, rows[k], g_hat, iref3, weights, gaps, static, slot_distance)
+    used = 0
+    for k in range(s):
+        used += sweeps[k]
+    return rows, 0.0 if any_pure else floor, used, costs
+
+
+@njit(cache=True, nogil=True)
+def _eq23_columns(costs: np.ndarray, columns: np.ndarray, players: np.ndarray) -> int:  # pragma: no cover
+    """`equilibria._eq23` over `columns` of costs (N, K): Eq. 23 over `players` with the
+    tolerance of those columns' own costs (all robots), ties → the first."""
+    largest = 0.0
+    for i in range(costs.shape[0]):
+        for b in range(columns.shape[0]):
+            largest = max(largest, abs(costs[i, columns[b]]))
+    return _scored_first(costs, columns, players, RELATIVE_TOL * max(1.0, largest))
+
+
+@njit(cache=True, nogil=True)
+def nash_searched(predicted: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+                  iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, previous: np.ndarray,
+                  has_previous: bool, max_sweeps: int):  # pragma: no cover - compiled
+    """`equilibria.nash_search_details`: (profile, its costs, ε, ρ, sweeps)."""
+    n = predicted.shape[0]
+    movers = np.ones(n, dtype=np.bool_)
+    static, slot_distance = single_cost_parts(predicted, obstacles, g_hat, slots, gaps)
+    starts = search_starts(predicted, obstacles, g_hat, slots, iref3, weights, gaps, -1, 0, previous,
+                           has_previous, previous, False, static, slot_distance)
+    rows, eps, used, costs = searched_candidates(predicted, movers, starts, obstacles, g_hat, slots, iref3, weights,
+                                                 gaps, max_sweeps, static, slot_distance)
+    k = _eq23_columns(costs, np.arange(rows.shape[0]), np.arange(n))
+    rho, _ = profile_regret_using(predicted, movers, rows[k], g_hat, iref3, weights, gaps, static, slot_distance)
+    return rows[k].copy(), costs[:, k].copy(), eps, rho, used
+
+
+@njit(cache=True, nogil=True)
+def stackelberg_searched(predicted: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+                         iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, leader: int, leader_ties: bool,
+                         nash_profile: np.ndarray, previous: np.ndarray, has_previous: bool,
+                         max_sweeps: int):  # pragma: no cover - compiled
+    """`equilibria.stackelberg_search_details` with the Nash decision as the followers' first
+    start: (profile, its costs, ε, ρ over the followers, sweeps)."""
+    n = predicted.shape[0]
+    movers = np.ones(n, dtype=np.bool_)
+    movers[leader] = False
+    followers = np.empty(n - 1, dtype=np.int64)
+    f = 0
+    for i in range(n):
+        if i != leader:
+            followers[f] = i
+            f += 1
+    best_cost, best_eps, used = np.inf, 0.0, 0
+    static, slot_distance = single_cost_parts(predicted, obstacles, g_hat, slots, gaps)
+    best = np.empty(n, dtype=np.int64)
+    best_costs = np.empty(n)
+    found = False
+    for d_l in range(predicted.shape[1]):
+        starts = search_starts(predicted, obstacles, g_hat, slots, iref3, weights, gaps, leader, d_l, previous,
+                               has_previous, nash_profile, True, static, slot_distance)
+        rows, eps, sweeps, costs = searched_candidates(predicted, movers, starts, obstacles, g_hat, slots, iref3,
+                                                       weights, gaps, max_sweeps, static, slot_distance)
+        used += sweeps
+        largest = 0.0
+        for i in range(n):
+            for b in range(rows.shape[0]):
+                largest = max(largest, abs(costs[i, b]))
+        tol = RELATIVE_TOL * max(1.0, largest)
+        if leader_ties:
+            low = np.inf
+            for b in range(rows.shape[0]):
+                low = min(low, costs[leader, b])
+            count = 0
+            for b in range(rows.shape[0]):
+                count += costs[leader, b] <= low + tol
+            kept = np.empty(count, dtype=np.int64)
+            count = 0
+            for b in range(rows.shape[0]):
+                if costs[leader, b] <= low + tol:
+                    kept[count] = b
+                    count += 1
+            k = kept[_eq23_columns(costs, kept, followers)]
+        else:
+            k = _eq23_columns(costs, np.arange(rows.shape[0]), followers)
+        if not found or costs[leader, k] < best_cost - tol:
+            found = True
+            best_cost, best_eps = costs[leader, k], eps
+            best[:] = rows[k]
+            best_costs[:] = costs[:, k]
+    rho, _ = profile_regret_using(predicted, movers, best, g_hat, iref3, weights, gaps, static, slot_distance)
+    return best, best_costs, best_eps, rho, used
+
+
+@njit(cache=True, nogil=True)
+def team_optimum_searched(predicted: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+                          iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, previous: np.ndarray,
+                          has_previous: bool, max_sweeps: int):  # pragma: no cover - compiled
+    """`equilibria.team_optimum_search_details`: (profile, its costs, converged, ρ, sweeps)."""
+    n = predicted.shape[0]
+    static, slot_distance = single_cost_parts(predicted, obstacles, g_hat, slots, gaps)
+    starts = search_starts(predicted, obstacles, g_hat, slots, iref3, weights, gaps, -1, 0, previous, has_previous,
+                           previous, False, static, slot_distance)
+    s = starts.shape[0]
+    profiles = np.empty((s, n), dtype=np.int64)
+    totals, converged = np.empty(s), np.empty(s, dtype=np.bool_)
+    used = 0
+    for k in range(s):
+        d, total, sweeps, done = coordinate_descent(predicted, starts[k], obstacles, g_hat, slots, iref3, weights,
+                                                    gaps, max_sweeps)
+        profiles[k], totals[k], converged[k] = d, total, done
+        used += sweeps
+    low = totals.min()
+    pick = -1
+    for k in range(s):  # the smallest profile among the totals within N·tol of the least
+        if totals[k] <= low + n * RELATIVE_TOL * max(1.0, abs(low)):
+            if pick < 0 or _lex_less(profiles[k], profiles[pick]):
+                pick = k
+    movers = np.ones(n, dtype=np.bool_)
+    rho, _ = profile_regret_using(predicted, movers, profiles[pick], g_hat, iref3, weights, gaps, static,
+                                  slot_distance)
+    costs = profile_costs(predicted, profiles[pick], obstacles, g_hat, slots, iref3, weights, gaps)
+    return profiles[pick].copy(), costs, converged[pick], rho, used
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def search_worlds(
+    worlds: np.ndarray, rule: int, threshold: float, realised_leader: bool, leader_ties: bool, max_sweeps: int,
+    positions: np.ndarray, prev_positions: np.ndarray, headings: np.ndarray, prev_v: np.ndarray,
+    prev_omega: np.ndarray, speed: np.ndarray, target: np.ndarray, g_hat: np.ndarray, route_heading: np.ndarray,
+    obstacles: np.ndarray, realised: np.ndarray,
+    offsets: np.ndarray, omegas: np.ndarray, t0: float, dt: float, iref3: np.ndarray, weights: np.ndarray,
+    gaps: np.ndarray, previous: np.ndarray, has_previous: np.ndarray,
+    profiles: np.ndarray, modes: np.ndarray, leaders: np.ndarray, costs: np.ndarray, regret: np.ndarray,
+    epsilon: np.ndarray, i_max: np.ndarray, status: np.ndarray, sweeps: np.ndarray, pure: np.ndarray,
+) -> None:  # pragma: no cover - compiled; tested against the per-world policies
+    """`decide_worlds` by best-response search (`method="best_response"`, any N): the searched
+    decisions of `equilibria` for each world of `worlds`, starting from `previous` (B, N) where
+    `has_previous`; also `sweeps` and `pure` (a checked equilibrium, or for the team optimum a
+    checked local optimum). `previous` and `has_previous` are updated to the decisions."""
+    n = positions.shape[1]
+    for t in prange(worlds.shape[0]):
+        w = worlds[t]
+        slots = np.empty((n, 2))
+        q = world_game(w, positions, prev_positions, headings, prev_v, prev_omega, speed, target, g_hat,
+                       route_heading, offsets, omegas, t0, dt, slots)
+        finite = True
+        for i in range(n):
+            for b in range(q.shape[1]):
+                finite = finite and math.isfinite(q[i, b, 0]) and math.isfinite(q[i, b, 1])
+        if not finite:
+            status[w] = NOT_FINITE
+            continue
+        ob, gh, prev, has = obstacles[w], g_hat[w], previous[w], has_previous[w]
+        leaders[w] = -1
+        if rule == 3:
+            d, c, done, rho, used = team_optimum_searched(q, ob, gh, slots, iref3, weights, gaps, prev, has,
+                                                          max_sweeps)
+            modes[w], epsilon[w], i_max[w], pure[w] = 2, 0.0, np.nan, done
+        else:
+            d, c, eps, rho, used = nash_searched(q, ob, gh, slots, iref3, weights, gaps, prev, has, max_sweeps)
+            top, lead = -np.inf, 0
+            for i in range(n):
+                top = max(top, c[i])
+                if c[i] > c[lead]:
+                    lead = i
+            i_max[w] = top
+            modes[w], epsilon[w] = 0, eps
+            if rule == 1 or (rule == 2 and not top < threshold):
+                if realised_leader:
+                    lead = 0
+                    for i in range(1, n):
+                        if realised[w, i] > realised[w, lead]:
+                            lead = i
+                nash_sweeps = used
+                d, c, eps, rho, used = stackelberg_searched(q, ob, gh, slots, iref3, weights, gaps, lead, leader_ties,
+                                                            d, prev, has, max_sweeps)
+                used += nash_sweeps
+                modes[w], leaders[w], epsilon[w] = 1, lead, eps
+            pure[w] = epsilon[w] == 0.0
+        finite = math.isfinite(rho)
+        for i in range(n):
+            finite = finite and math.isfinite(c[i])
+        status[w] = OK if finite else NOT_FINITE
+        profiles[w], costs[w], regret[w], sweeps[w] = d, c, rho, used
+        previous[w], has_previous[w] = d, True

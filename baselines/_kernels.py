@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from gt_tracking_env._kernels import (
-    EPS_DISTANCE, _robot_cost, deviation_costs, distance, nearest_static, nearest_to, profile_costs, weighted_cost,
+    EPS_DISTANCE, centre, deviation_costs, distance, nearest_static, nearest_to, profile_costs, weighted_cost,
 )
 
 
@@ -142,6 +142,83 @@ def best_response_path(
     very profile, as `profile_regret` does; inf otherwise). A sweep costs 3·N single-cost
     evaluations of O(N + M) each; the team centre is kept as a running sum, so a deviation
     moves it by (q_b − q_i)/N."""
+    static, slot_distance = single_cost_parts(predicted, obstacles, g_hat, slots, gaps)
+    return best_response_path_using(predicted, movers, start, obstacles, g_hat, slots, iref3, weights, gaps,
+                                    max_sweeps, known, static, slot_distance)
+
+
+@njit(cache=True, nogil=True)
+def single_cost_parts(predicted: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+                      gaps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """What robot i's cost at its predicted position p̂_{i,b} takes from i and b alone, (N, A)
+    each: the distance to the nearest of target and obstacles (Eq. 15) and to its slot (Eq. 18)
+    — the same bits as `_robot_cost` computes them, once per decision instead of per evaluation."""
+    n, a = predicted.shape[0], predicted.shape[1]
+    static, slot_distance = np.empty((n, a)), np.empty((n, a))
+    for i in range(n):
+        for b in range(a):
+            x, y = predicted[i, b, 0], predicted[i, b, 1]
+            static[i, b] = nearest_static(x, y, g_hat, obstacles, gaps)
+            slot_distance[i, b] = distance(x, y, slots[i, 0], slots[i, 1])
+    return static, slot_distance
+
+
+@njit(cache=True, nogil=True)
+def single_cost(q: np.ndarray, i: int, b: int, x: float, y: float, cx: float, cy: float, g_hat: np.ndarray,
+                iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
+                slot_distance: np.ndarray) -> float:  # pragma: no cover - compiled
+    """`_robot_cost` of robot i at its predicted position (x, y) = p̂_{i,b}, with its parts that
+    depend on (i, b) alone from `single_cost_parts`: the same bits, without their square roots."""
+    nearest_sq = math.inf
+    for j in range(q.shape[0]):
+        if j != i:
+            nearest_sq = min(nearest_sq, (x - q[j, 0]) ** 2 + (y - q[j, 1]) ** 2)
+    near = min(static[i, b], math.sqrt(nearest_sq) - gaps[0])
+    return weighted_cost(weights, i, 1.0 / max(EPS_DISTANCE, near), distance(x, y, cx, cy),
+                         abs(distance(cx, cy, g_hat[0], g_hat[1]) - iref3[i]), slot_distance[i, b])
+
+
+@njit(cache=True, nogil=True)
+def deviation_costs_using(predicted: np.ndarray, profile: np.ndarray, g_hat: np.ndarray, iref3: np.ndarray,
+                          weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
+                          slot_distance: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """`model.deviation_costs` (the kernel's arithmetic) with `single_cost_parts` given."""
+    n, a = predicted.shape[0], predicted.shape[1]
+    q = _chosen_positions(predicted, profile)
+    sx, sy = 0.0, 0.0
+    for j in range(n):
+        sx += q[j, 0]
+        sy += q[j, 1]
+    out = np.empty((n, a))
+    for i in range(n):
+        for b in range(a):
+            x, y = predicted[i, b, 0], predicted[i, b, 1]
+            cx, cy = (sx - q[i, 0] + x) / n, (sy - q[i, 1] + y) / n
+            out[i, b] = single_cost(q, i, b, x, y, cx, cy, g_hat, iref3, weights, gaps, static, slot_distance)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def profile_costs_using(predicted: np.ndarray, profile: np.ndarray, g_hat: np.ndarray, iref3: np.ndarray,
+                        weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
+                        slot_distance: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """`model.profile_costs` (the kernel's arithmetic) with `single_cost_parts` given."""
+    q = _chosen_positions(predicted, profile)
+    cx, cy = centre(q)
+    out = np.empty(q.shape[0])
+    for i in range(q.shape[0]):
+        out[i] = single_cost(q, i, profile[i], q[i, 0], q[i, 1], cx, cy, g_hat, iref3, weights, gaps, static,
+                             slot_distance)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def best_response_path_using(
+    predicted: np.ndarray, movers: np.ndarray, start: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray,
+    slots: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, max_sweeps: int,
+    known: np.ndarray, static: np.ndarray, slot_distance: np.ndarray,
+):  # pragma: no cover - compiled; tested against equilibria.best_response_reference
+    """`best_response_path` with `single_cost_parts` given (a search computes them once)."""
     n, a = predicted.shape[0], predicted.shape[1]
     d = start.copy()
     q = _chosen_positions(predicted, d)
@@ -162,7 +239,7 @@ def best_response_path(
             for b in range(a):
                 x, y = predicted[i, b, 0], predicted[i, b, 1]
                 cx, cy = (sx - q[i, 0] + x) / n, (sy - q[i, 1] + y) / n
-                costs[b] = _robot_cost(q, i, x, y, cx, cy, g_hat, obstacles, slots, iref3, weights, gaps)
+                costs[b] = single_cost(q, i, b, x, y, cx, cy, g_hat, iref3, weights, gaps, static, slot_distance)
                 best = min(best, costs[b])
                 local = max(local, abs(costs[b]))
             largest = max(largest, local)
@@ -208,7 +285,16 @@ def profile_regret(
     """The exact check of Eq. 19 for one profile: (ρ over the movers, tol), from every mover's
     cost for each of its actions (`model.deviation_costs`); tol = 1e-12·max(1, the largest
     |cost| read). The profile is a pure equilibrium of the movers' game when ρ <= tol."""
-    dev = deviation_costs(predicted, profile, obstacles, g_hat, slots, iref3, weights, gaps)
+    static, slot_distance = single_cost_parts(predicted, obstacles, g_hat, slots, gaps)
+    return profile_regret_using(predicted, movers, profile, g_hat, iref3, weights, gaps, static, slot_distance)
+
+
+@njit(cache=True, nogil=True)
+def profile_regret_using(predicted: np.ndarray, movers: np.ndarray, profile: np.ndarray, g_hat: np.ndarray,
+                         iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
+                         slot_distance: np.ndarray) -> tuple[float, float]:  # pragma: no cover - compiled
+    """`profile_regret` with `single_cost_parts` given."""
+    dev = deviation_costs_using(predicted, profile, g_hat, iref3, weights, gaps, static, slot_distance)
     rho, largest = 0.0, 0.0
     for i in range(dev.shape[0]):
         if not movers[i]:
@@ -226,6 +312,18 @@ def search(
     predicted: np.ndarray, movers: np.ndarray, starts: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray,
     slots: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, max_sweeps: int,
 ):  # pragma: no cover - compiled; tested against equilibria.best_response_reference
+    """`search_using` with `single_cost_parts` computed here (see there)."""
+    static, slot_distance = single_cost_parts(predicted, obstacles, g_hat, slots, gaps)
+    return search_using(predicted, movers, starts, obstacles, g_hat, slots, iref3, weights, gaps, max_sweeps, static,
+                        slot_distance)
+
+
+@njit(cache=True, nogil=True)
+def search_using(
+    predicted: np.ndarray, movers: np.ndarray, starts: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray,
+    slots: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, max_sweeps: int,
+    static: np.ndarray, slot_distance: np.ndarray,
+):  # pragma: no cover - compiled; tested against equilibria.best_response_reference
     """`best_response_path` from each of the starts (S, N), each result checked exactly.
 
     Returns per start: the profile kept (S, N) — the converged one, or when the dynamics did
@@ -241,8 +339,9 @@ def search(
     owner = np.empty(s * (max_sweeps + 1), dtype=np.int64)
     n_seen = 0
     for k in range(s):
-        path, status[k], r, e = best_response_path(predicted, movers, starts[k], obstacles, g_hat, slots, iref3,
-                                                   weights, gaps, max_sweeps, seen[:n_seen])
+        path, status[k], r, e = best_response_path_using(predicted, movers, starts[k], obstacles, g_hat, slots,
+                                                         iref3, weights, gaps, max_sweeps, seen[:n_seen], static,
+                                                         slot_distance)
         sweeps[k] = path.shape[0] - 1
         last = path.shape[0] - 1
         if status[k] == 0:
@@ -256,7 +355,8 @@ def search(
         else:  # no convergence: the least-regret profile met on the way
             rho[k] = np.inf
             for t in range(path.shape[0]):
-                r, e = profile_regret(predicted, movers, path[t], obstacles, g_hat, slots, iref3, weights, gaps)
+                r, e = profile_regret_using(predicted, movers, path[t], g_hat, iref3, weights, gaps, static,
+                                            slot_distance)
                 if r < rho[k]:  # the first of least regret
                     kept[k], rho[k], tol[k] = path[t], r, e
         if status[k] == 0:  # only converged paths are merged into: their end is the answer

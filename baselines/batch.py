@@ -7,16 +7,16 @@
     while True:
         obs, rewards, terminated, truncated, infos = batch.step(controller.act(obs, batch))
 
-The game-theoretic controllers (Nash, Stackelberg, switching, team optimum) decide exhaustively
-(N <= 8 under `method="auto"`) in one compiled call for all worlds (`baselines._batch_kernels`):
+The game-theoretic controllers (Nash, Stackelberg, switching, team optimum) decide — exhaustively
+up to N = 8 under `method="auto"`, by best-response search above, each world's search starting
+from its previous decision — in one compiled call for all worlds (`baselines._batch_kernels`):
 from the engine's arrays (`BatchedEnv.game_arrays()`), spread over numba's threads, with the
 same decisions and reports as the per-world policies bit for bit (tested over whole episodes
 with contacts). Their reports are arrays (`decisions`); `infos[k]` gives world k's `info`
-dict as the per-world policy would (built when read). Everything else — the best-response
-search of large teams, random, straight, a user's own policy — keeps one policy of
-`baselines.policies` per world (each its own state: counters, the previous decision a search
-starts from) and asks each for its world's joint action through `batch.world(k)`. A learned
-policy (`LearnedPolicy`) decides for all worlds in one forward pass (the same actions as
+dict as the per-world policy would (built when read). Everything else — random, straight, a
+user's own policy (including subclasses of the controllers) — keeps one policy per world
+(each its own state) and asks each for its world's joint action through `batch.world(k)`. A
+learned policy (`LearnedPolicy`) decides for all worlds in one forward pass (the same actions as
 world by world in our tests; torch may round a row of a larger batch differently, which could
 flip a near-tie).
 """
@@ -30,10 +30,11 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from gt_tracking_env import model
+from gt_tracking_env.compile_notice import notice_compiling
 from gt_tracking_env.threads import check_threads, using_threads
 from gt_tracking_env.validation import check_int
 
-from . import _batch_kernels
+from . import _batch_kernels, equilibria
 from .learned import LearnedPolicy, _learned_info
 from .policies import (
     NashPolicy, Policy, StackelbergPolicy, SwitchingPolicy, TeamOptimumPolicy, game_info, make_policy, messages_for,
@@ -55,6 +56,8 @@ class BatchDecisions(NamedTuple):
     epsilon: np.ndarray  #: the fallback's ε (0: a pure equilibrium), (B,)
     i_max: np.ndarray  #: max_i I_i at the Nash decision (NaN for the team optimum), (B,)
     status: np.ndarray  #: `_batch_kernels.OK` or `NOT_FINITE`, (B,)
+    sweeps: np.ndarray  #: best-response sweeps used (0 for the exhaustive rules), (B,)
+    pure: np.ndarray  #: a checked pure equilibrium (team optimum: the optimum, or a checked local one), (B,)
 
 
 class _CompiledInfos(Sequence):
@@ -73,12 +76,11 @@ class _CompiledInfos(Sequence):
         d = o.decisions
         mode = _batch_kernels.MODES[d.modes[k]]
         leader = int(d.leaders[k])
-        pure = bool(d.epsilon[k] == 0.0)
         i_max = float(d.i_max[k])
         return game_info(mode, None if leader < 0 else leader, messages_for(mode, d.profiles.shape[1]),
-                         float(d.regret[k]), d.costs[k].tolist(), float(o._decision_time[k]), pure,
+                         float(d.regret[k]), d.costs[k].tolist(), float(o._decision_time[k]), bool(d.pure[k]),
                          float(d.epsilon[k]), None if np.isnan(i_max) else i_max,
-                         tuple(int(x) for x in d.profiles[k]), "exhaustive", 0)
+                         tuple(int(x) for x in d.profiles[k]), o._methods[k], int(d.sweeps[k]))
 
 
 class BatchPolicy:
@@ -104,7 +106,6 @@ class BatchPolicy:
         self.n_threads = check_threads(n_threads)
         make = (lambda: make_policy(policy)) if isinstance(policy, str) else policy
         first = make()
-        self._make = make
         # a learned policy is stateless between steps: one network serves every world at once
         self.shared = first if isinstance(first, LearnedPolicy) else None
         self.rule = _COMPILED_RULES.get(type(first))  # exact types: a subclass may decide otherwise
@@ -121,6 +122,7 @@ class BatchPolicy:
         self.messages = np.zeros(self.n_worlds, dtype=np.int64)
         self._decided = np.zeros(self.n_worlds, dtype=np.bool_)
         self._decision_time = np.zeros(self.n_worlds)
+        self._methods = np.full(self.n_worlds, "exhaustive", dtype=object)
 
     def reset(self, seed: int | None = None, worlds: Any = None) -> None:
         """Reset the policies of `worlds` (default all; indices or a boolean mask); policy k
@@ -129,6 +131,8 @@ class BatchPolicy:
         if self.rule is not None:
             self.steps[chosen] = self.stackelberg_steps[chosen] = self.messages[chosen] = 0
             self._decided[chosen] = False
+            if self.decisions is not None:  # a search starts afresh, as `GamePolicy.reset` has it
+                self._has_previous[chosen] = False
         if self.shared is not None or self.rule is not None:
             return  # stateless between steps: nothing per world to reset
         for k in chosen.tolist():
@@ -144,10 +148,8 @@ class BatchPolicy:
         actions = np.ones((self.n_worlds, batch.n_robots), dtype=np.int64)
         if self.shared is not None:
             return self._act_shared(observations, batch, chosen.tolist(), actions)
-        if self.rule is not None and self.template.method_for(batch.n_robots) == "exhaustive":
-            return self._act_compiled(batch, chosen, actions)
-        if self.rule is not None:  # a search: one policy per world keeps its previous decision
-            self._per_world_policies()
+        if self.rule is not None:
+            return self._act_compiled(batch, chosen, actions, self.template.method_for(batch.n_robots))
         agents = batch.possible_agents
         infos = self.infos if isinstance(self.infos, list) else [{} for _ in range(self.n_worlds)]
         for k in chosen.tolist():
@@ -157,12 +159,6 @@ class BatchPolicy:
             infos[k] = policy.info
         self.infos = infos
         return actions
-
-    def _per_world_policies(self) -> None:
-        """From the compiled path to one policy per world (a searched decision starts from the
-        world's previous one), once: the counters are then the policies' own."""
-        self.policies = [self.template] + [self._make() for _ in range(self.n_worlds - 1)]
-        self.rule = None
 
     def _worlds(self, worlds: Any) -> np.ndarray:
         """`worlds` as sorted unique int64 indices: None (all), a boolean mask (B,) or indices."""
@@ -182,13 +178,15 @@ class BatchPolicy:
             raise ValueError(f"worlds must be indices in 0..{b - 1}, got {int(bad)}")
         return np.unique(w.astype(np.int64))
 
-    def _act_compiled(self, batch: Any, chosen: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    def _act_compiled(self, batch: Any, chosen: np.ndarray, actions: np.ndarray, method: str) -> np.ndarray:
         start = time.perf_counter()
         b, n = self.n_worlds, batch.n_robots
         if self.decisions is None or self.decisions.profiles.shape != (b, n):
             self.decisions = BatchDecisions(
                 np.ones((b, n), dtype=np.int64), np.zeros(b, dtype=np.int64), np.full(b, -1, dtype=np.int64),
-                np.zeros((b, n)), np.zeros(b), np.zeros(b), np.full(b, np.nan), np.zeros(b, dtype=np.int64))
+                np.zeros((b, n)), np.zeros(b), np.zeros(b), np.full(b, np.nan), np.zeros(b, dtype=np.int64),
+                np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.bool_))
+            self._previous, self._has_previous = np.ones((b, n), dtype=np.int64), np.zeros(b, dtype=np.bool_)
             self.infos = _CompiledInfos(self)
         policy, p = self.template, batch.params
         threshold = -np.inf
@@ -196,19 +194,26 @@ class BatchPolicy:
             threshold = p.Ith if policy.threshold is None else policy.threshold
         realised = getattr(policy, "leader_from", "predicted") == "realised"
         leader_ties = getattr(policy, "follower_ties", "leader") == "leader"
-        g, cfg, d = batch.game_arrays(), batch.config, self.decisions
-        with using_threads(self.n_threads):
-            _batch_kernels.decide_worlds(
-                chosen, self.rule, float(threshold), realised, leader_ties,
-                g.positions, g.prev_positions, g.headings, g.prev_v, g.prev_omega, g.speed, g.target,
+        g, d = batch.game_arrays(), self.decisions
+        game = (g.positions, g.prev_positions, g.headings, g.prev_v, g.prev_omega, g.speed, g.target,
                 g.predicted_target, g.route_heading, g.obstacles, g.realised_costs,
-                batch.formation_offsets, model.OMEGAS, p.T0, p.dt, batch.iref3, batch.weights, batch.i1_gaps,
-                *d)
+                batch.formation_offsets, model.OMEGAS, p.T0, p.dt, batch.iref3, batch.weights, batch.i1_gaps)
+        kernel = _batch_kernels.decide_worlds if method == "exhaustive" else _batch_kernels.search_worlds
+        notice_compiling(f"the batched controllers ({method})", kernel, seconds="10 s")
+        with using_threads(self.n_threads):
+            if method == "exhaustive":
+                _batch_kernels.decide_worlds(chosen, self.rule, float(threshold), realised, leader_ties, *game, *d[:8])
+                d.sweeps[chosen] = 0
+                d.pure[chosen] = d.epsilon[chosen] == 0.0
+            else:
+                _batch_kernels.search_worlds(chosen, self.rule, float(threshold), realised, leader_ties,
+                                             equilibria.MAX_SWEEPS, *game, self._previous, self._has_previous, *d)
         bad = chosen[d.status[chosen] != _batch_kernels.OK]
         if bad.size:
             raise ValueError(f"world {int(bad[0])}: cost tensor contains non-finite values (NaN or inf); "
-                             f"check the env's params (cfg {cfg.params})")
+                             f"check the env's params (K1..K4, Iref3)")
         elapsed = (time.perf_counter() - start) / max(1, chosen.size)
+        self._methods[chosen] = method
         self._decision_time[chosen] = elapsed
         self._decided[chosen] = True
         stackelberg = d.modes[chosen] == 1

@@ -360,10 +360,19 @@ def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
 BATCH_SIZES = (1, 64, 1024, 4096)
 
 
-def _batched_stepper(b: int, n: int = 3, scenario: str = "paper", seed: int = 0) -> tuple[Any, Callable[[int], float]]:
-    """Our batched env and a closure running `steps` random-action steps (16 action arrays,
-    pre-sampled, cycled) that returns world-steps/s."""
-    batch = gt_tracking_env.batched_env(b, scenario=scenario, n_robots=n, max_cycles=10**9)
+#: The contact-rich configuration of the batched rows: slots 0.35 m apart around the target and
+#: 12 obstacles, random actions (robots bump into each other, the target and the obstacles).
+CONTACT_RICH = dict(scenario="random", n_obstacles=12, formation=0.2)
+#: Peer versions the batched rows were written for (`pip install -e '.[bench]'`).
+PEER_VERSIONS = {"vmas": "1.5.2", "jaxmarl": "0.2.0"}
+
+
+def _batched_stepper(b: int, n: int = 3, scenario: str = "paper", seed: int = 0, n_threads: int | None = 1,
+                     **config: Any) -> tuple[Any, Callable[[int], float]]:
+    """Our batched env on `n_threads` threads and a closure running `steps` random-action steps
+    (16 action arrays, pre-sampled, cycled) that returns world-steps/s."""
+    batch = gt_tracking_env.batched_env(b, n_threads=n_threads, scenario=scenario, n_robots=n, max_cycles=10**9,
+                                        **config)
     batch.reset(seed=seed)
     rng = np.random.default_rng(seed)
     actions = [rng.integers(0, 3, (b, n)) for _ in range(16)]
@@ -385,44 +394,87 @@ def _steps_for(run: Callable[[int], float], b: int, budget: Budget) -> int:
 
 
 def batched_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> list[dict[str, Any]]:
-    """World-steps/s of our batched engine and of VMAS (torch, one thread, CPU) simple_spread
-    and navigation at N = 3 and B worlds, random discrete actions, beside our single env
-    (B = 1, paper scenario); medians over repeats, the simulators interleaved repeat by repeat."""
+    """World-steps/s at N = 3 and B worlds of our batched engine (the paper scenario, and the
+    contact-rich `CONTACT_RICH` with its free-space share), VMAS simple_spread (torch, CPU) and
+    JaxMARL's MPE simple_spread (jit + vmap + `lax.scan`, CPU; its compile time apart), random
+    discrete actions, beside our single env (B = 1): once on one core and once on every core.
+    Each phase runs in its own process whose CPU affinity is set before anything is imported
+    (XLA sizes its thread pool from it; `taskset` does the same), the simulators interleaved
+    repeat by repeat there; medians over repeats."""
+    import json
+    import os
+    import subprocess
+    import sys
+
     sizes = sizes or (BATCH_SIZES[:2] if budget.steps < 1000 else BATCH_SIZES)
+    cores = sorted(os.sched_getaffinity(0))
+    rows: list[dict[str, Any]] = []
+    for phase in ([cores[:1], cores] if len(cores) > 1 else [cores]):
+        code = ("import json, os, sys; os.sched_setaffinity(0, set(json.loads(sys.argv[1])));"
+                "from experiments import benchmark as bm; print(json.dumps(bm._batched_phase(*json.loads(sys.argv[2]))))")
+        out = subprocess.run([sys.executable, "-c", code, json.dumps(phase),
+                              json.dumps([len(phase), list(sizes), budget.__dict__])],
+                             capture_output=True, text=True, check=True, cwd=Path(__file__).resolve().parents[1])
+        result = json.loads(out.stdout.strip().splitlines()[-1])
+        rows += result["rows"]
+        MISSING.update(result["missing"])
+    for row in rows:  # ours against each peer at the same B and cores
+        for peer, key in (("VMAS simple_spread N=3", "vs_vmas"), ("JaxMARL simple_spread N=3", "vs_jaxmarl")):
+            same = [r for r in rows if r["sim"] == peer and r["worlds"] == row["worlds"] and r["cores"] == row["cores"]]
+            if row["sim"].startswith("ours, batched") and same:
+                row[key] = row["world_steps_per_s"] / same[0]["world_steps_per_s"]
+    one = {(r["sim"], r["worlds"]): r["world_steps_per_s"] for r in rows if r["cores"] == 1}
+    for row in rows:
+        if row["cores"] > 1 and (row["sim"], row["worlds"]) in one:
+            row["vs_one_core"] = row["world_steps_per_s"] / one[(row["sim"], row["worlds"])]
+    return rows
+
+
+def _batched_phase(n_cores: int, sizes: list[int], budget_fields: dict[str, Any]) -> dict[str, Any]:
+    """One phase of `batched_throughput`, in a process limited to `n_cores` cores."""
+    budget = Budget(**budget_fields)
     single = _stepper(lambda: gt_tracking_env.parallel_env(max_cycles=10**9), budget.steps)
-    runners: dict[tuple[str, int], Callable[[], float]] = {("ours, single env (paper, N=3)", 1): single}
-    batches = {}
-    for b in sizes:
-        batches[b], run = _batched_stepper(b)
-        steps = _steps_for(run, b, budget)
-        runners[("ours, batched (paper, N=3)", b)] = lambda run=run, steps=steps: run(steps)
+    runners: dict[tuple[str, int], Callable[[], float]] = {}
+    if n_cores == 1:
+        runners[("ours, single env (paper, N=3)", 1)] = single
+    batches, compile_s = {}, {}
+    for label, config in (("paper", dict(scenario="paper")), ("contact-rich", CONTACT_RICH)):
+        for b in sizes:
+            batches[(label, b)], run = _batched_stepper(b, n_threads=n_cores, **config)
+            steps = _steps_for(run, b, budget)
+            runners[(f"ours, batched ({label}, N=3)", b)] = lambda run=run, steps=steps: run(steps)
+    missing: dict[str, str] = {}
     try:
         import torch
         import vmas
     except ImportError:
-        MISSING["VMAS"] = "pip install -e '.[bench]' (vmas; torch first)"
+        missing["VMAS"] = f"pip install -e '.[bench]' (vmas=={PEER_VERSIONS['vmas']}; torch first)"
     else:
-        torch.set_num_threads(1)
-        for scenario in ("simple_spread", "navigation"):
-            for b in sizes:
-                runners[(f"VMAS {scenario} N=3", b)] = _vmas_runner(vmas, torch, scenario, b, budget)
+        torch.set_num_threads(n_cores)
+        for b in sizes:
+            runners[("VMAS simple_spread N=3", b)] = _vmas_runner(vmas, torch, "simple_spread", b, budget)
+    try:
+        import jax
+        import jaxmarl
+    except ImportError:
+        missing["JaxMARL"] = f"pip install -e '.[bench]' (jaxmarl=={PEER_VERSIONS['jaxmarl']})"
+    else:
+        for b in sizes:
+            runners[("JaxMARL simple_spread N=3", b)], compile_s[b] = _jaxmarl_runner(jax, jaxmarl, b, budget)
     times: dict[tuple[str, int], list[float]] = {key: [] for key in runners}
     for _ in range(budget.repeats):
         for key, run in runners.items():
             times[key].append(run())
-    base = float(np.median(times[("ours, single env (paper, N=3)", 1)]))
     rows = []
     for (sim, b), values in times.items():
-        rate = float(np.median(values))
-        row = {"sim": sim, "worlds": b, "world_steps_per_s": rate, "vs_our_single_env": rate / base}
+        row: dict[str, Any] = {"sim": sim, "worlds": b, "cores": n_cores, "world_steps_per_s": float(np.median(values))}
         if sim.startswith("ours, batched"):
-            row["free_space_share"] = batches[b].free_share  # periods that skipped pymunk, last step
+            label = "paper" if "(paper" in sim else "contact-rich"
+            row["free_space_share"] = batches[(label, b)].free_share  # periods that skipped pymunk, last step
+        if sim.startswith("JaxMARL"):
+            row["compile_s"] = compile_s[b]
         rows.append(row)
-    for row in rows:  # the issue's comparison: ours against VMAS simple_spread at the same B
-        spread = [r for r in rows if r["sim"] == "VMAS simple_spread N=3" and r["worlds"] == row["worlds"]]
-        if row["sim"].startswith("ours, batched") and spread:
-            row["vs_vmas_simple_spread"] = row["world_steps_per_s"] / spread[0]["world_steps_per_s"]
-    return rows
+    return {"rows": rows, "missing": missing}
 
 
 def _vmas_runner(vmas: Any, torch: Any, scenario: str, b: int, budget: Budget) -> Callable[[], float]:
@@ -443,6 +495,48 @@ def _vmas_runner(vmas: Any, torch: Any, scenario: str, b: int, budget: Budget) -
 
     steps = _steps_for(run, b, budget)
     return lambda: run(steps)
+
+
+def _jaxmarl_runner(jax: Any, jaxmarl: Any, b: int, budget: Budget) -> tuple[Callable[[], float], float]:
+    """A closure running JaxMARL's MPE simple_spread (N = 3) as its users do on CPU — B worlds
+    by `vmap`, the steps by `lax.scan`, all jit-compiled, 16 pre-drawn random action arrays
+    cycled — returning world-steps/s; and its compile time [s]."""
+    import jax.numpy as jnp
+
+    env = jaxmarl.make("MPE_simple_spread_v3")
+    keys = jax.random.split(jax.random.PRNGKey(0), b)
+    _, states = jax.vmap(env.reset)(keys)
+    actions = jax.random.randint(jax.random.PRNGKey(1), (16, b, env.num_agents), 0, 5)
+
+    def rollout(steps: int) -> Callable:
+        def body(carry, t):
+            key, state = carry
+            key, sub = jax.random.split(key)
+            act = actions[t % 16]
+            _, state, _, _, _ = jax.vmap(env.step)(jax.random.split(sub, b), state,
+                                                   {a: act[:, i] for i, a in enumerate(env.agents)})
+            return (key, state), None
+
+        return jax.jit(lambda state: jax.lax.scan(body, (jax.random.PRNGKey(2), state), jnp.arange(steps))[0][1])
+
+    probe = rollout(8)
+    t0 = time.perf_counter()
+    jax.block_until_ready(probe(states))
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(probe(states))
+    again = time.perf_counter() - t0
+    compile_s, rate = first - again, 8 * b / again
+    steps = int(max(8, min(budget.steps, 0.5 * rate / b)))
+    fn = rollout(steps)
+    jax.block_until_ready(fn(states))  # compiled before timing
+
+    def run() -> float:
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(states))
+        return b * steps / (time.perf_counter() - t0)
+
+    return run, compile_s
 
 
 _MEMORY_PROBE = """
@@ -511,16 +605,18 @@ def batched_figure(throughput: list[dict[str, Any]], scaling: list[dict[str, Any
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
     pts = sorted((r["worlds"], r["world_steps_per_s"]) for r in scaling if r["n_robots"] == 3)
     ax.plot(*zip(*pts), "o-", ms=4, label="ours batched (random scenario, N = 3)")
-    for sim in dict.fromkeys(r["sim"] for r in throughput if r["sim"] != "ours, single env (paper, N=3)"):
-        pts = sorted((r["worlds"], r["world_steps_per_s"]) for r in throughput if r["sim"] == sim)
-        ax.plot(*zip(*pts), "s--", ms=4, label=sim)
+    for sim, cores in dict.fromkeys((r["sim"], r.get("cores", 1)) for r in throughput
+                                    if r["sim"] != "ours, single env (paper, N=3)"):
+        pts = sorted((r["worlds"], r["world_steps_per_s"]) for r in throughput
+                     if r["sim"] == sim and r.get("cores", 1) == cores)
+        ax.plot(*zip(*pts), "s--" if cores == 1 else "^:", ms=4, label=f"{sim}, {cores} core{'s' * (cores > 1)}")
     single = [r["world_steps_per_s"] for r in throughput if r["sim"] == "ours, single env (paper, N=3)"]
     if single:
         ax.axhline(single[0], color="0.5", ls=":", lw=1, label="ours, one ParallelEnv (paper, N = 3)")
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
     ax.set_xlabel("worlds B")
-    ax.set_ylabel("world-steps/s, one core")
+    ax.set_ylabel("world-steps/s")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both")
     at = max({r["worlds"] for r in scaling if r["n_robots"] != 3} or {0})

@@ -53,6 +53,7 @@ from .model import GameState
 from .observations import OMEGA_MAX, ObservationLayout, StateLayout, build_state
 from .physics import CONTACT_KINDS, WALL_RADIUS, World, substep_phases, substep_schedule
 from .scenarios import initial_poses, scenario_family
+from .compile_notice import notice_compiling
 from .threads import check_threads, using_threads
 from .validation import check_int
 
@@ -118,6 +119,10 @@ class BatchedEnv:
         self.state_space = self.state_layout.space(bound)
         self.action_space = spaces.Discrete(3)
         self.n_threads = check_threads(n_threads)
+        kernels = [_batch_kernels.step_worlds, _batch_kernels.observe]
+        if self.n_threads > 1 and self.n_worlds >= 2 * MIN_WORLDS_PER_THREAD:
+            kernels.append(_batch_kernels.step_worlds_parallel)
+        notice_compiling("the engine's kernels", *kernels, seconds="10 s")
         p = self.params
         self._scalars = np.array([p.vg, p.vmax, p.Dr, p.kf, p.kp * p.vmax / (p.km * p.Dr), p.T0, p.dt, OMEGA_MAX,
                                   p.obstacle_radius, WALL_RADIUS])

@@ -75,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         "large_teams": ("Large teams: best-response decision latency against N", bm.search_latency),
         "episodes": ("Closed-loop paper-scenario episode per policy", bm.episode_times),
         "ppo": ("PPO training throughput (n_steps 128, one torch thread)", bm.ppo_throughput),
-        "batched": ("Batched engines: ours and VMAS, world-steps/s (one core; torch one thread)", bm.batched_throughput),
+        "batched": ("Batched engines: ours, VMAS and JaxMARL, world-steps/s (one core, then every core)",
+                    bm.batched_throughput),
         "batched_scaling": ("Our batched engine against B and N", bm.batched_scaling),
         "render": ("Rendering, rgb_array frames/s", bm.render_throughput),
     }

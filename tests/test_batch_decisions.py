@@ -62,6 +62,28 @@ def test_compiled_decisions_equal_the_per_world_policies(name, cfg):
         assert _drive.contacts > 0, "the crowded episodes should have contacts"
 
 
+SEARCH_CONFIGS = {
+    "random-9": dict(scenario="random", n_robots=9, init_noise=0.05),
+    "crowded-12": dict(scenario="random", n_robots=12, n_obstacles=6, init_noise=0.05, formation=0.45),
+}
+
+
+@pytest.mark.parametrize("name", RULES + ["nash(method=best_response)"])
+@pytest.mark.parametrize("cfg", list(SEARCH_CONFIGS), ids=list(SEARCH_CONFIGS))
+def test_searched_decisions_equal_the_per_world_policies(name, cfg):
+    """Above N = 8 (or with method=best_response) the compiled search, each world starting from
+    its previous decision, against the per-world policies' search."""
+    methods = set()
+    for t, actions, compiled, expected, references in _drive(name, SEARCH_CONFIGS[cfg], 60):
+        assert np.array_equal(actions, expected), (t, actions, expected)
+        for k, policy in enumerate(references):
+            mine, theirs = dict(compiled.infos[k]), dict(policy.info)
+            mine.pop("decision_time"), theirs.pop("decision_time")
+            assert mine == theirs, (t, k)
+            methods.add(mine["method"])
+    assert methods == {"best_response"}
+
+
 def test_compiled_decisions_do_not_depend_on_the_thread_count():
     runs = []
     for threads in (1, 2):
@@ -113,16 +135,41 @@ def test_non_finite_costs_name_the_world():
         BatchPolicy("switching", 2).act(obs, batch)
 
 
-def test_a_search_keeps_one_policy_per_world():
-    cfg = dict(scenario="random", n_robots=9, init_noise=0.05)
+def test_a_reset_world_searches_afresh_like_a_reset_policy():
+    """After `reset(worlds=[0])` world 0's search has no previous decision (as `GamePolicy.reset`
+    leaves it), world 1's keeps its own."""
+    cfg = SEARCH_CONFIGS["random-9"]
     batch = batched_env(2, **cfg)
     obs, _ = batch.reset(seed=0)
-    policy = BatchPolicy("nash", 2)
-    for _ in range(3):
-        actions = policy.act(obs, batch)
+    compiled = BatchPolicy("switching", 2)
+    references = [make_policy("switching") for _ in range(2)]
+    for t in range(30):
+        if t == 15:
+            compiled.reset(worlds=[0])
+            references[0].reset()
+        actions = compiled.act(obs, batch)
+        for k, policy in enumerate(references):
+            joint = policy.act({}, batch.world(k))
+            assert actions[k].tolist() == [joint[a] for a in batch.possible_agents]
+            assert compiled.infos[k]["sweeps"] == policy.info["sweeps"], (t, k)
         obs, *_ = batch.step(actions)
-    assert policy.rule is None and policy.policies[0] is not policy.policies[1]
-    assert policy.infos[0]["method"] == "best_response" and policy.policies[1].steps == 3
+    assert compiled.steps.tolist() == [15, 30]
+
+
+def test_a_subclass_of_a_controller_is_decided_by_its_own_code():
+    from baselines.policies import NashPolicy
+
+    class Cautious(NashPolicy):
+        name = "cautious"
+
+        def decide(self, costs, env):
+            decision = super().decide(costs, env)
+            return decision.__class__(**{**decision.__dict__, "profile": (1,) * len(decision.profile)})
+
+    batch = batched_env(2, **CONFIGS["paper-3"])
+    obs, _ = batch.reset(seed=0)
+    policy = BatchPolicy(Cautious, 2)
+    assert policy.rule is None and (policy.act(obs, batch) == 1).all()
 
 
 # --- the rules on crafted games: ties, several equilibria, no pure equilibrium -------------
@@ -200,3 +247,31 @@ def test_decide_flat_refuses_non_finite_costs():
         c[1, 4] = bad
         assert _batch_kernels.decide_flat(c, 2, 7.96, -1, True)[-1] == _batch_kernels.NOT_FINITE
 
+
+
+def test_compiled_search_starts_equal_the_definition_with_tied_actions():
+    """A robot whose three predicted positions coincide (zero commanded speed) has three equal
+    costs: its individually best start is its lowest action, in both forms; with a leader fixed
+    and a previous decision the rows are the same distinct rows in the same order."""
+    from baselines._kernels import single_cost_parts
+    from gt_tracking_env import model, parallel_env
+
+    env = parallel_env(scenario="random", n_robots=9, init_noise=0.05)
+    env.reset(seed=3)
+    game = model.predicted_game(env.unwrapped.game_state())
+    predicted = game.predicted.copy()
+    predicted[2, :, :] = predicted[2, 1, :]  # robot 2 stands still whatever it chooses
+    game = game._replace(predicted=predicted)
+    parts = single_cost_parts(predicted, game.obstacles, game.predicted_target, game.slots, game.gaps)
+    previous = np.array([0, 2, 1, 1, 0, 2, 2, 1, 0])
+    cases = [(None, None, None), (previous, None, None), (previous, (4, 2), np.ones(9, dtype=np.int64)),
+             (None, (0, 0), previous)]
+    for prev, fixed, first in cases:
+        want = equilibria.search_starts(game, None if fixed is None else {fixed[0]: fixed[1]}, prev, first)
+        got = _batch_kernels.search_starts(
+            predicted, game.obstacles, game.predicted_target, game.slots, game.iref3, game.weights, game.gaps,
+            -1 if fixed is None else fixed[0], 0 if fixed is None else fixed[1],
+            np.ones(9, dtype=np.int64) if prev is None else prev, prev is not None,
+            np.ones(9, dtype=np.int64) if first is None else first, first is not None, *parts)
+        assert np.array_equal(got, want), (prev, fixed, first)
+    assert equilibria.search_starts(game)[-1][2] == 0  # the tie went to action 0

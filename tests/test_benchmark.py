@@ -1,6 +1,7 @@
 """The benchmark script runs end to end with a tiny budget (no timing assertions)."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -55,9 +56,15 @@ def test_benchmark_batched_sections(tmp_path):
         capture_output=True, text=True, check=True, cwd=ROOT,
     )
     data = json.loads(out.read_text())
-    ours = [r for r in data["batched"] if r["sim"] == "ours, batched (paper, N=3)"]
-    assert [r["worlds"] for r in ours] == [1, 64] and all(r["world_steps_per_s"] > 0 for r in ours)
-    assert all(0 <= r["free_space_share"] <= 1 for r in ours)
+    phases = sorted({1, len(os.sched_getaffinity(0))})  # one core, then every core
+    for label in ("paper", "contact-rich"):
+        ours = [r for r in data["batched"] if r["sim"] == f"ours, batched ({label}, N=3)"]
+        assert sorted((r["cores"], r["worlds"]) for r in ours) == [(c, b) for c in phases for b in (1, 64)]
+        assert all(r["world_steps_per_s"] > 0 and 0 <= r["free_space_share"] <= 1 for r in ours)
+    assert all(r["vs_one_core"] > 0 for r in data["batched"] if r["cores"] > 1)
+    for peer, module in (("VMAS", "vmas"), ("JaxMARL", "jaxmarl")):  # a row per peer, or a missing-peer line
+        rows = [r for r in data["batched"] if r["sim"].startswith(peer)]
+        assert rows or f"missing peer: {peer}" in res.stdout, peer
     scaling = data["batched_scaling"]
     assert {(r["worlds"], r["n_robots"]) for r in scaling} == {(1, 3), (16, 3), (256, 3), (256, 8)}
     assert all(r["memory_kib_per_world"] > 0 for r in scaling)
