@@ -275,3 +275,70 @@ def test_compiled_search_starts_equal_the_definition_with_tied_actions():
             np.ones(9, dtype=np.int64) if first is None else first, first is not None, *parts)
         assert np.array_equal(got, want), (prev, fixed, first)
     assert equilibria.search_starts(game)[-1][2] == 0  # the tie went to action 0
+
+
+@pytest.mark.parametrize("still", [(2,), (0, 5), (1, 3, 7)])
+def test_compiled_searches_equal_the_definitions_with_tied_actions(still):
+    """Robots that stand still whatever they choose (their predicted positions coincide) tie
+    exactly: for a still leader every leader action gives the same cost, and the searched
+    Stackelberg keeps the first (d_L = 0); the compiled searches agree with
+    `equilibria`'s on every reading."""
+    from gt_tracking_env import model, parallel_env
+
+    env = parallel_env(scenario="random", n_robots=9, init_noise=0.05)
+    env.reset(seed=5)
+    game = model.predicted_game(env.unwrapped.game_state())
+    predicted = game.predicted.copy()
+    for i in still:
+        predicted[i, :, :] = predicted[i, 1, :]
+    game = game._replace(predicted=predicted)
+    args = (predicted, *game[1:])
+    for previous in (None, np.array([2, 0, 1, 1, 2, 0, 0, 1, 2])):
+        prev = np.ones(9, dtype=np.int64) if previous is None else previous
+        nash = equilibria.nash_search_details(game, previous)
+        got = _batch_kernels.nash_searched(*args, prev, previous is not None, equilibria.MAX_SWEEPS)
+        assert tuple(got[0]) == nash.profile and np.array_equal(got[1], nash.costs)
+        assert (got[2], got[3], got[4]) == (nash.epsilon, nash.regret, nash.sweeps)
+        for leader in (still[0], 4):
+            for ties in equilibria.FOLLOWER_TIES:
+                want = equilibria.stackelberg_search_details(game, leader, ties, nash, previous)
+                got = _batch_kernels.stackelberg_searched(*args, leader, ties == "leader",
+                                                          np.array(nash.profile), prev, previous is not None,
+                                                          equilibria.MAX_SWEEPS)
+                assert tuple(got[0]) == want.profile and np.array_equal(got[1], want.costs), (leader, ties)
+                assert (got[2], got[3], got[4]) == (want.epsilon, want.regret, want.sweeps)
+                if leader == still[0]:
+                    assert want.profile[leader] == 0  # equal leader costs: the first leader action
+        team = equilibria.team_optimum_search_details(game, previous)
+        got = _batch_kernels.team_optimum_searched(*args, prev, previous is not None, equilibria.MAX_SWEEPS)
+        assert tuple(got[0]) == team.profile and (got[2], got[3], got[4]) == (team.pure, team.regret, team.sweeps)
+
+
+def test_cached_single_costs_equal_the_models_costs_bit_for_bit():
+    """The search's cached cost parts (`single_cost_parts`) give exactly `model`'s deviation and
+    profile costs, also with obstacles nearer the robots than the target is (random layouts)."""
+    from baselines import _kernels as bk
+    from gt_tracking_env import _kernels as mk
+    from gt_tracking_env import model, parallel_env
+
+    env = parallel_env(scenario="random", n_robots=9, init_noise=0.05)
+    env.reset(seed=1)
+    game = model.predicted_game(env.unwrapped.game_state())
+    rng = np.random.default_rng(0)
+    nearer = 0
+    for trial in range(40):
+        obstacles = game.predicted[rng.integers(0, 9, 6), 1] + rng.normal(0, 0.15, (6, 2))  # beside some robots
+        gaps = np.array([0.18, 0.18, 0.24]) if trial % 2 else np.zeros(3)
+        g = game._replace(obstacles=obstacles, gaps=gaps)
+        parts = bk.single_cost_parts(g.predicted, g.obstacles, g.predicted_target, g.slots, g.gaps)
+        profile = rng.integers(0, 3, 9)
+        want = mk.deviation_costs(g.predicted, profile, *g[1:])
+        got = bk.deviation_costs_using(g.predicted, profile, g.predicted_target, g.iref3, g.weights, g.gaps, *parts)
+        assert np.array_equal(got, want)
+        want = mk.profile_costs(g.predicted, profile, *g[1:])
+        got = bk.profile_costs_using(g.predicted, profile, g.predicted_target, g.iref3, g.weights, g.gaps, *parts)
+        assert np.array_equal(got, want)
+        to_target = np.hypot(*(g.predicted[:, 1] - g.predicted_target).T)
+        to_obstacle = np.hypot(*(g.predicted[:, None, 1] - obstacles[None]).transpose(2, 0, 1)).min(axis=1)
+        nearer += int((to_obstacle < to_target).sum())
+    assert nearer > 40, "the layouts should put obstacles nearer than the target"
