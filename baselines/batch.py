@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from gt_tracking_env import model
+from gt_tracking_env.batched import MIN_WORLDS_PER_THREAD
 from gt_tracking_env.compile_notice import notice_compiling
 from gt_tracking_env.threads import check_threads, using_threads
 from gt_tracking_env.validation import check_int
@@ -200,7 +201,9 @@ class BatchPolicy:
                 batch.formation_offsets, model.OMEGAS, p.T0, p.dt, batch.iref3, batch.weights, batch.i1_gaps)
         kernel = _batch_kernels.decide_worlds if method == "exhaustive" else _batch_kernels.search_worlds
         notice_compiling(f"the batched controllers ({method})", kernel, seconds="10 s")
-        with using_threads(self.n_threads):
+        # a few worlds per thread cost more to hand out than to decide (as the engine's step)
+        threads = max(1, min(self.n_threads, chosen.size // MIN_WORLDS_PER_THREAD))
+        with using_threads(threads):
             if method == "exhaustive":
                 _batch_kernels.decide_worlds(chosen, self.rule, float(threshold), realised, leader_ties, *game, *d[:8])
                 d.sweeps[chosen] = 0

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import multiprocessing
 import os
 import threading
@@ -127,6 +129,13 @@ class EpisodeRecorder:
              info: dict[str, Any], terminated: bool) -> None:
         """One step's reports: each robot's cost (N,), contacts begun by kind (N, 4), distance
         to the target (N,), the new `GameState`, the policy's info and the env's termination."""
+        self.step_arrays(costs, contacts, distances, state.positions, state.target, model.realised_slots(state), info,
+                         terminated)
+
+    def step_arrays(self, costs: np.ndarray, contacts: np.ndarray, distances: np.ndarray, positions: np.ndarray,
+                    target: np.ndarray, slots: np.ndarray, info: dict[str, Any], terminated: bool) -> None:
+        """`step` with the new state's robot positions (N, 2), target (2,) and realised slots
+        (N, 2) given as arrays (kept as they are: pass copies)."""
         self.i_max.append(costs.max())
         self.mean_cost.append(costs.mean())
         self.modes.append(info.get("mode") == "stackelberg")
@@ -135,9 +144,9 @@ class EpisodeRecorder:
         self.no_pure.append(info.get("pure") is False)
         self.collisions += contacts.sum(axis=0)
         self.lost.append(bool(np.any(distances > self.lost_at)))
-        self.positions.append(state.positions)
-        self.targets.append(state.target)
-        self.slots.append(model.realised_slots(state))
+        self.positions.append(positions)
+        self.targets.append(target)
+        self.slots.append(slots)
         self.terminated = terminated
 
     def result(self, frames: list | None = None) -> EpisodeResult:
@@ -282,16 +291,33 @@ def _run_batch(name: str, init_noise: float, env: EnvConfig, run: list[EpisodeSp
         actions = controller.act(obs, batch, worlds=np.flatnonzero(active))
         obs, rewards, terminated, truncated, infos = batch.step(actions)
         contacts = np.stack([infos[f"collisions_{kind}"] for kind in CONTACT_KINDS], axis=-1)
+        g = batch.game_arrays()
+        slots = realised_slots(g.target, g.route_heading, env.formation_offsets)
         for k in np.flatnonzero(active):
             ended = bool(terminated[k] or truncated[k])
-            state = batch.final_game_states[k] if ended else batch.game_states()[k]
-            recorders[k].step(-rewards[k], contacts[k], infos["distance_to_target"][k], state, controller.infos[k],
-                              bool(terminated[k]))
+            if ended:  # the world has started its next episode: its last state was kept
+                state = batch.final_game_states[k]
+                recorders[k].step(-rewards[k], contacts[k], infos["distance_to_target"][k], state,
+                                  controller.infos[k], bool(terminated[k]))
+            else:
+                recorders[k].step_arrays(-rewards[k], contacts[k], infos["distance_to_target"][k],
+                                         g.positions[k].copy(), g.target[k].copy(), slots[k], controller.infos[k],
+                                         False)
             if ended:
                 active[k] = False
                 out[k] = recorders[k].result()
     batch.close()
     return [r for r in out if r is not None]
+
+
+def realised_slots(targets: np.ndarray, headings: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """`model.realised_slots` of B worlds at once, (B, N, 2): the same operations (C's cos and
+    sin per world, then the rotation written out), so the same bits."""
+    c = np.array([math.cos(h) for h in headings.tolist()])[:, None]
+    s = np.array([math.sin(h) for h in headings.tolist()])[:, None]
+    f = np.asarray(offsets, dtype=float)
+    turned = np.stack([f[:, 0] * c - f[:, 1] * s, f[:, 0] * s + f[:, 1] * c], axis=-1)
+    return targets[:, None, :] + turned
 
 
 def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:

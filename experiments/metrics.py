@@ -121,10 +121,15 @@ def order_reversed(positions: np.ndarray, slots: np.ndarray, tol: float = 1e-9) 
     paper's "reversed alignment" of robots in the formation.
     """
     out = np.zeros(len(positions), dtype=bool)
-    for t, (p, s) in enumerate(zip(positions, slots)):
-        cost = np.linalg.norm(p[:, None, :] - s[None, :, :], axis=-1)
-        rows, cols = linear_sum_assignment(cost)
-        out[t] = cost[rows, cols].sum() < np.trace(cost) - tol
+    if len(positions) == 0:
+        return out
+    costs = np.linalg.norm(positions[:, :, None, :] - slots[:, None, :, :], axis=-1)  # (T, N, N)
+    # where every robot's own slot is its nearest, the identity totals the row minima, a lower
+    # bound of every assignment: nothing beats it, no assignment needs solving
+    own = np.diagonal(costs, axis1=1, axis2=2)
+    for t in np.flatnonzero((own > costs.min(axis=2)).any(axis=1)):
+        rows, cols = linear_sum_assignment(costs[t])
+        out[t] = costs[t][rows, cols].sum() < np.trace(costs[t]) - tol
     return out
 
 
@@ -139,11 +144,12 @@ def angular_order_differs(positions: np.ndarray, slots: np.ndarray, target: np.n
     robot_angles = np.arctan2(positions[..., 1] - target[:, None, 1], positions[..., 0] - target[:, None, 0])
     slot_angles = np.arctan2(slots[..., 1] - target[:, None, 1], slots[..., 0] - target[:, None, 0])
     robots, slots_order = np.argsort(robot_angles, axis=1), np.argsort(slot_angles, axis=1)
-    out = np.zeros(len(positions), dtype=bool)
-    for t, (r, s) in enumerate(zip(robots, slots_order)):
-        start = int(np.flatnonzero(r == s[0])[0])
-        out[t] = not np.array_equal(np.roll(r, -start), s)
-    return out
+    if robots.size == 0:
+        return np.zeros(len(positions), dtype=bool)
+    n = robots.shape[1]
+    start = np.argmax(robots == slots_order[:, :1], axis=1)  # where the slots' first robot sits
+    rolled = np.take_along_axis(robots, (start[:, None] + np.arange(n)) % n, axis=1)
+    return (rolled != slots_order).any(axis=1)
 
 
 def sustained(mask: np.ndarray, min_steps: int) -> np.ndarray:

@@ -29,7 +29,8 @@ space already moves robots in contact by ~1e-6 m). Separate spaces stepped from 
 `max_cycles` (truncation) resets itself within the same `step` (auto-reset, as SB3's and
 Gymnasium's same-step vector envs do): the returned observation is the new episode's first,
 and `infos["final_obs"]` (B, N, D) holds the last observation of the episode that ended, with
-`infos["_final_obs"]` (B,) saying which worlds ended. A world's next episodes continue its own
+`infos["_final_obs"]` (B,) saying which worlds ended (when none did, `final_obs` is one shared
+read-only array of zeros). A world's next episodes continue its own
 random generator, as `reset()` without a seed does in the single env.
 
 **Infos** (a dict of arrays): `cost` (B, N) (= −reward), `I1` … `I4` (B, N), contacts begun
@@ -375,8 +376,13 @@ class BatchedEnv:
             infos[f"collisions_{kind}"] = self._contacts[:, :, k].copy()
         infos["distance_to_target"] = self._distance.copy()
         infos["episode_step"] = self._steps.copy()
-        final_obs = np.zeros_like(self._obs)
-        if final is not None:
+        if final is None:  # no world ended: one shared read-only array of zeros (no 4 kB per world to clear)
+            if getattr(self, "_no_final_obs", None) is None:
+                self._no_final_obs = np.zeros_like(self._obs)
+                self._no_final_obs.flags.writeable = False
+            final_obs = self._no_final_obs
+        else:
+            final_obs = np.zeros_like(self._obs)
             final_obs[ended] = final
         infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
         return infos
