@@ -363,14 +363,18 @@ BATCH_SIZES = (1, 64, 1024, 4096)
 #: The contact-rich configuration of the batched rows: slots 0.35 m apart around the target and
 #: 12 obstacles, random actions (robots bump into each other, the target and the obstacles).
 CONTACT_RICH = dict(scenario="random", n_obstacles=12, formation=0.2)
+#: Steps of each timed run of ours in the batched rows (from a reset: the same segment at every B).
+BATCHED_STEPS = 150
 #: Peer versions the batched rows were written for (`pip install -e '.[bench]'`).
 PEER_VERSIONS = {"vmas": "1.5.2", "jaxmarl": "0.2.0"}
 
 
 def _batched_stepper(b: int, n: int = 3, scenario: str = "paper", seed: int = 0, n_threads: int | None = 1,
                      **config: Any) -> tuple[Any, Callable[[int], float]]:
-    """Our batched env on `n_threads` threads and a closure running `steps` random-action steps
-    (16 action arrays, pre-sampled, cycled) that returns world-steps/s."""
+    """Our batched env on `n_threads` threads and a closure that resets it (`seed`, untimed) and
+    runs `steps` random-action steps (16 action arrays, pre-sampled, cycled), returning
+    world-steps/s: every run covers the same first steps of the same episodes, whatever B,
+    since how many worlds are in contact range changes as random actions wander."""
     batch = gt_tracking_env.batched_env(b, n_threads=n_threads, scenario=scenario, n_robots=n, max_cycles=10**9,
                                         **config)
     batch.reset(seed=seed)
@@ -379,6 +383,7 @@ def _batched_stepper(b: int, n: int = 3, scenario: str = "paper", seed: int = 0,
     batch.step(actions[0])  # warm-up
 
     def run(steps: int) -> float:
+        batch.reset(seed=seed)
         start = time.perf_counter()
         for k in range(steps):
             batch.step(actions[k % 16])
@@ -395,7 +400,8 @@ def _steps_for(run: Callable[[int], float], b: int, budget: Budget) -> int:
 
 def batched_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> list[dict[str, Any]]:
     """World-steps/s at N = 3 and B worlds of our batched engine (the paper scenario, and the
-    contact-rich `CONTACT_RICH` with its free-space share), VMAS simple_spread (torch, CPU) and
+    contact-rich `CONTACT_RICH` with its free-space share; the first `BATCHED_STEPS` steps
+    after a reset), VMAS simple_spread (torch, CPU) and
     JaxMARL's MPE simple_spread (jit + vmap + `lax.scan`, CPU; its compile time apart), random
     discrete actions, beside our single env (B = 1): once on one core and once on every core.
     Each phase runs in its own process whose CPU affinity is set before anything is imported
@@ -438,11 +444,11 @@ def _batched_phase(n_cores: int, sizes: list[int], budget_fields: dict[str, Any]
     if n_cores == 1:
         runners[("ours, single env (paper, N=3)", 1)] = single
     batches, compile_s = {}, {}
+    steps = min(budget.steps, BATCHED_STEPS)
     for label, config in (("paper", dict(scenario="paper")), ("contact-rich", CONTACT_RICH)):
         for b in sizes:
             batches[(label, b)], run = _batched_stepper(b, n_threads=n_cores, **config)
-            steps = _steps_for(run, b, budget)
-            runners[(f"ours, batched ({label}, N=3)", b)] = lambda run=run, steps=steps: run(steps)
+            runners[(f"ours, batched ({label}, N=3)", b)] = lambda run=run: run(steps)
     missing: dict[str, str] = {}
     try:
         import torch
@@ -537,6 +543,54 @@ def _jaxmarl_runner(jax: Any, jaxmarl: Any, b: int, budget: Budget) -> tuple[Cal
         return b * steps / (time.perf_counter() - t0)
 
     return run, compile_s
+
+
+def batched_decisions(budget: Budget) -> list[dict[str, Any]]:
+    """Per-world decision time [µs] of the compiled batched controllers (`BatchPolicy`: one call
+    for all worlds, on one thread and on every core) beside the per-world policies deciding
+    the same worlds' game states one by one (`GamePolicy.act` through `batch.world(k)`): the
+    random scenario after 20 steps of each rule's own play, exhaustive at N = 3 and 8, by
+    best-response search at N = 16 and 32 (each world's search starting from its previous
+    decision); medians over repeats."""
+    import os
+
+    from baselines.batch import BatchPolicy
+
+    quick = budget.steps < 1000
+    grid = [(3, 64 if quick else 1024), (8, 16 if quick else 128), (16, 16 if quick else 256)]
+    grid += [] if quick else [(32, 64)]
+    rules = ("switching",) if quick else ("nash", "stackelberg", "switching", "team_optimum")
+    cores = len(os.sched_getaffinity(0))
+    rows = []
+    for n, b in grid:
+        for rule in rules:
+            batch = gt_tracking_env.batched_env(b, scenario="random", n_robots=n, init_noise=0.05)
+            obs, _ = batch.reset(seed=0)
+            policies = {threads: BatchPolicy(rule, b, n_threads=threads) for threads in sorted({1, cores})}
+            for _ in range(20):  # the rule's own play: states (and previous decisions) it meets
+                obs, *_ = batch.step(policies[1].act(obs, batch))
+            for policy in policies.values():
+                policy.act(obs, batch)  # the same previous decisions for both
+            row: dict[str, Any] = {"n_robots": n, "worlds": b, "rule": rule,
+                                   "method": policies[1].infos[0]["method"]}
+            for threads, policy in policies.items():
+                times = []
+                for _ in range(max(3, budget.repeats)):
+                    start = time.perf_counter()
+                    policy.act(obs, batch)
+                    times.append(time.perf_counter() - start)
+                row[f"compiled_us_{threads}_thread{'s' * (threads > 1)}"] = 1e6 * float(np.median(times)) / b
+            singles = [make_policy(rule) for _ in range(min(b, 32))]
+            for k, p in enumerate(singles):
+                p.act({}, batch.world(k))
+            start = time.perf_counter()
+            for k, p in enumerate(singles):
+                p.act({}, batch.world(k))
+            row["per_world_python_us"] = 1e6 * (time.perf_counter() - start) / len(singles)
+            row["speed-up_1_thread"] = row["per_world_python_us"] / row["compiled_us_1_thread"]
+            rows.append(row)
+            batch.close()
+    return rows
 
 
 _MEMORY_PROBE = """

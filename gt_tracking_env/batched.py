@@ -144,6 +144,7 @@ class BatchedEnv:
         #: The terminal `GameState` of each world that ended in the last `step` (before its reset).
         self.final_game_states: dict[int, GameState] = {}
         self._rngs: list[np.random.Generator] = []
+        self._closed = False
 
     def __getstate__(self) -> dict[str, Any]:
         raise TypeError("a BatchedEnv cannot be copied or pickled (its worlds are live pymunk spaces); build another "
@@ -233,6 +234,7 @@ class BatchedEnv:
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Every world's first observation (B, N, D) and the infos at the start; world k is
         seeded with `seed + k` (with None, each world draws fresh entropy)."""
+        self._require_open("reset()")
         if seed is not None:
             seed = check_int("seed", seed, 0)
         self._rngs = [seeding.np_random(None if seed is None else seed + k)[0] for k in range(self.n_worlds)]
@@ -243,6 +245,7 @@ class BatchedEnv:
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """One control period of every world with `actions` (B, N) integers in {0, 1, 2}."""
+        self._require_open("step()")
         if not self._rngs:
             raise RuntimeError("step() called before reset(); call env.reset() first")
         turns = self._check_actions(actions)
@@ -268,6 +271,7 @@ class BatchedEnv:
         """One control period of every world with checked actions `turns` (B, N) int64 and no
         auto-reset: returns the contacts begun (B, N, 4), a view; the reports are in place.
         What the single env steps its one-world engine with."""
+        self._require_open("advance()")
         self._contacts[:] = 0
         self._states = None
         self._step_kernel(turns)
@@ -337,6 +341,7 @@ class BatchedEnv:
         (Eq. 9 and the observation vectors), each recomputed for every world as a step does;
         the rest of the compiled call is the physics (commands, route, pymunk, record). Steps
         the worlds 2·`repeats` times."""
+        self._require_open("timings()")
         turns = self._check_actions(actions)
         parts: dict[str, list[float]] = {"step": [], "compiled": [], "model": [], "observations": []}
         for _ in range(repeats):
@@ -390,6 +395,7 @@ class BatchedEnv:
     def game_states(self) -> list[GameState]:
         """Each world's `GameState` at t_n (what `env.unwrapped.game_state()` gives a single env);
         built once per step and shared."""
+        self._require_open("game_states()")
         if not self._rngs:
             raise RuntimeError("game_states() called before reset(); call env.reset() first")
         if self._states is None:
@@ -399,6 +405,7 @@ class BatchedEnv:
     def game_arrays(self) -> GameArrays:
         """Every world's game state as arrays (`GameArrays`, read-only views of the engine's
         state: valid until the next `step` or `reset`)."""
+        self._require_open("game_arrays()")
         if not self._rngs:
             raise RuntimeError("game_arrays() called before reset(); call env.reset() first")
         r = _read_only
@@ -410,6 +417,7 @@ class BatchedEnv:
 
     def game_state(self, w: int) -> GameState:
         """World w's `GameState` at t_n (a new snapshot; `game_states()` shares them)."""
+        self._require_open("game_state()")
         f = _frozen_copy
         return GameState(
             positions=f(self._pos[w]), prev_positions=f(self._prev_pos[w]), headings=f(self._head[w]),
@@ -423,20 +431,36 @@ class BatchedEnv:
         """World w seen through the parts of the ParallelEnv API that controllers use
         (`unwrapped`, `possible_agents`, `params`, `game_state()`, the spaces), so that any
         policy of `baselines.policies` can act on it."""
+        self._require_open("world()")
         if isinstance(w, bool) or not isinstance(w, (int, np.integer)) or not 0 <= w < self.n_worlds:
             raise ValueError(f"world must be an index in 0..{self.n_worlds - 1}, got {w!r}")
         return WorldView(self, int(w))
 
     def scenario(self, w: int) -> Any:
         """World w's current scenario (route, obstacles, arena)."""
+        self._require_open("scenario()")
         return self._scenarios[w]
 
     def state(self) -> np.ndarray:
         """Every world's global state vector (B, state_layout.size), as `env.state()`."""
+        self._require_open("state()")
         return np.stack([build_state(s) for s in self.game_states()])
 
     def close(self) -> None:
+        """Free every world's pymunk space; the env refuses every later call (its bodies are
+        gone). Closing twice is harmless."""
+        self._closed = True
         self._worlds = [None] * self.n_worlds
+        self._scenarios = [None] * self.n_worlds
+        self._spaces[:] = 0
+        self._robots[:] = 0
+        self._targets[:] = 0
+        self._states = None
+
+    def _require_open(self, call: str) -> None:
+        if self._closed:
+            raise RuntimeError(f"{call} called on a closed BatchedEnv (close() freed its worlds); build a new one "
+                               f"with batched_env(n_worlds, **env.config.kwargs())")
 
 
 class WorldView:

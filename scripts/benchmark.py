@@ -20,7 +20,8 @@ from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-SECTIONS = ("env", "decisions", "large_teams", "episodes", "ppo", "batched", "batched_scaling", "render")
+SECTIONS = ("env", "decisions", "large_teams", "episodes", "ppo", "batched", "batched_decisions", "batched_scaling",
+            "render")
 
 
 def table(rows: list[dict], title: str) -> str:
@@ -77,6 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         "ppo": ("PPO training throughput (n_steps 128, one torch thread)", bm.ppo_throughput),
         "batched": ("Batched engines: ours, VMAS and JaxMARL, world-steps/s (one core, then every core)",
                     bm.batched_throughput),
+        "batched_decisions": ("Batched controllers: per-world decision time [µs], compiled vs per-world Python",
+                              bm.batched_decisions),
         "batched_scaling": ("Our batched engine against B and N", bm.batched_scaling),
         "render": ("Rendering, rgb_array frames/s", bm.render_throughput),
     }

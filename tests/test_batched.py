@@ -3,6 +3,8 @@ the model's functions, the observation builder) — bit-identical in free space,
 after contacts —, the seeding rule against single envs (one engine: bit for bit, contacts and
 auto-resets included), its infos, game states, adapters and input checks."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -329,3 +331,23 @@ def test_bad_thread_counts_are_refused():
     for bad in (0, MAX_THREADS + 1, 1.5, True):
         with pytest.raises(ValueError, match="n_threads must be"):
             batched_env(2, n_threads=bad)
+
+
+def test_a_closed_engine_refuses_every_call():
+    """close() frees the worlds' pymunk spaces: stepping them afterwards would touch freed memory
+    (a segmentation fault once another engine reuses it), so every call is refused by name."""
+    other = batched_env(2, scenario="paper")  # another engine alive, as when the crash showed
+    other.reset(seed=0)
+    batch = batched_env(2, scenario="paper")
+    batch.reset(seed=0)
+    batch.close()
+    batch.close()  # twice is harmless
+    calls = {"step()": lambda: batch.step(np.ones((2, 3), dtype=int)), "reset()": lambda: batch.reset(seed=1),
+             "advance()": lambda: batch.advance(np.ones((2, 3), dtype=np.int64)), "game_states()": batch.game_states,
+             "game_arrays()": batch.game_arrays, "game_state()": lambda: batch.game_state(0),
+             "world()": lambda: batch.world(0), "scenario()": lambda: batch.scenario(0), "state()": batch.state,
+             "timings()": lambda: batch.timings(np.ones((2, 3), dtype=int), repeats=1)}
+    for name, call in calls.items():
+        with pytest.raises(RuntimeError, match=rf"{re.escape(name)} called on a closed BatchedEnv"):
+            call()
+    other.step(np.ones((2, 3), dtype=int))  # the other engine is untouched

@@ -16,7 +16,7 @@ def test_benchmark_quick_smoke(tmp_path):
     out = tmp_path / "bench.json"
     res = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--quick", "--sections",
-         "env,decisions,large_teams,episodes", "--out", str(out), "--figure", str(tmp_path / "latency.png"),
+         "env,decisions,large_teams,episodes,batched_decisions", "--out", str(out), "--figure", str(tmp_path / "latency.png"),
          "--search-figure", str(tmp_path / "search.png")],
         capture_output=True, text=True, check=True, cwd=ROOT,
     )
@@ -31,6 +31,9 @@ def test_benchmark_quick_smoke(tmp_path):
     assert [r["n_robots"] for r in data["decisions"]] == [2, 3, 4, 5, 6, 7, 8]
     assert {r["policy"] for r in data["episodes"]} >= {"nash", "stackelberg", "switching"}
     assert (tmp_path / "latency.png").stat().st_size > 0
+    assert [(r["n_robots"], r["method"]) for r in data["batched_decisions"]] == [
+        (3, "exhaustive"), (8, "exhaustive"), (16, "best_response")]
+    assert all(r["compiled_us_1_thread"] > 0 and r["per_world_python_us"] > 0 for r in data["batched_decisions"])
     for peer in data["missing_peers"]:  # a missing peer is said, not silently dropped
         assert f"missing peer: {peer}" in res.stdout
 
