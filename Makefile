@@ -10,7 +10,7 @@ export SDL_VIDEODRIVER ?= dummy
 export SDL_AUDIODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test test-floor test-rllib bench train train-actor clean
+.PHONY: demo test test-floor test-rllib bench mutants train train-actor clean
 
 # the oldest versions pyproject.toml declares, for `make test-floor`
 FLOOR       := .venv-floor
@@ -60,6 +60,10 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -e ".[bench]"
 	$(BIN)/python scripts/benchmark.py --out results/benchmark.json --figure docs/decision_latency.png --search-figure docs/search_latency.png --batched-figure docs/batched_throughput.png
+
+# mutation testing: each listed one-line bug applied alone, its tests run (about 30 min; docs/mutants.md)
+mutants: $(STAMP)
+	$(BIN)/python scripts/mutants.py --report docs/mutants.md
 
 # the shipped model's training run (about 22 min on 2 cores; see README)
 train: $(STAMP)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -33,12 +34,14 @@ class Mutant:
     module: str  #: the file, relative to the repository
     original: str  #: text that occurs exactly once in it
     mutant: str  #: what replaces it
-    tests: str  #: pytest node ids or files (space-separated) meant to kill it
+    tests: str  #: pytest arguments (shell-quoted) selecting the tests meant to kill it
     why: str  #: the bug it stands for
     equivalent: str = ""  #: when no test can kill it: why
 
 
 BATCH_TESTS = "tests/test_batch_decisions.py"
+ENGINE_TESTS = "tests/test_batched.py"
+ACTOR_TESTS = "tests/test_actor_training.py -m 'not slow'"
 MUTANTS = [
     Mutant("baselines/_batch_kernels.py", "if best_flat < 0 or min_cost < best_cost - tol:",
            "if best_flat < 0 or min_cost < best_cost + tol:", BATCH_TESTS,
@@ -94,6 +97,55 @@ MUTANTS = [
            "self.stackelberg_steps[chosen] += 1", BATCH_TESTS, "every compiled step counted as Stackelberg"),
     Mutant("baselines/batch.py", "            return np.flatnonzero(w)", "            return w.astype(np.int64)",
            BATCH_TESTS, "a boolean mask taken as indices 0/1"),
+    Mutant("baselines/batch.py", "            flat = np.asarray(observations)[chosen].reshape(-1, observations.shape[-1])",
+           "            flat = np.asarray(observations)[:len(chosen)].reshape(-1, observations.shape[-1])",
+           ACTOR_TESTS, "a learned policy acts on the first worlds' observations, not the chosen ones'"),
+    # the best-response search (shared by the per-world and the batched controllers)
+    Mutant("baselines/_kernels.py", "            b = 0\n            while costs[b] > best:\n                b += 1",
+           "            b = a - 1\n            while costs[b] > best:\n                b -= 1", BATCH_TESTS,
+           "best responses' ties go to the highest action"),
+    Mutant("baselines/_kernels.py", "if _row_in(d, path[:sweep]):", "if _row_in(d, path[sweep - 1:sweep]):", BATCH_TESTS,
+           "a cycle is seen only when it returns to the previous sweep's profile"),
+    Mutant("baselines/_batch_kernels.py", "    k = _eq23_columns(costs, np.arange(rows.shape[0]), np.arange(n))\n",
+           "    k = int(np.argmin(costs.sum(axis=0)))\n", BATCH_TESTS,
+           "the searched Nash decision by least summed cost instead of Eq. 23"),
+    # the engine
+    Mutant("gt_tracking_env/_batch_kernels.py",
+           "            if math.hypot(x - pos[j, 0], y - pos[j, 1]) - 2.0 * dr <= 2.0 * reach:",
+           "            if math.hypot(x - pos[j, 0], y - pos[j, 1]) - 2.0 * dr <= reach:", ENGINE_TESTS,
+           "free-space check: two robots' margin counts one robot's travel"),
+    Mutant("gt_tracking_env/_batch_kernels.py", "        if math.hypot(x - tgt[0], y - tgt[1]) - 2.0 * dr <= reach + vg * dt:",
+           "        if math.hypot(x - tgt[0], y - tgt[1]) - 2.0 * dr <= reach:", ENGINE_TESTS,
+           "free-space check: the target's own travel left out"),
+    Mutant("gt_tracking_env/_batch_kernels.py",
+           "            if math.hypot(x - obstacles[o, 0], y - obstacles[o, 1]) - dr - r_obstacle <= reach:",
+           "            if math.hypot(x - obstacles[o, 0], y - obstacles[o, 1]) - dr <= reach:", ENGINE_TESTS,
+           "free-space check: the obstacle's radius left out"),
+    Mutant("gt_tracking_env/_batch_kernels.py",
+           "step_worlds(t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges, *arrays)",
+           "step_worlds(t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges - 1, *arrays)", ENGINE_TESTS,
+           "threads: the last world of each range is not stepped"),
+    Mutant("gt_tracking_env/batched.py", "        self._closed = True\n", "        self._closed = False\n", ENGINE_TESTS,
+           "a closed engine keeps stepping freed spaces"),
+    # the actor file and the trainers
+    Mutant("baselines/actor.py", 'torch.load(path, map_location="cpu", weights_only=True)',
+           'torch.load(path, map_location="cpu", weights_only=False)', ACTOR_TESTS,
+           "an actor file's pickle may run code"),
+    Mutant("baselines/actor.py", "    except (ValueError, KeyError, TypeError, RuntimeError, EOFError, OSError) as err:",
+           "    except (ValueError, TypeError, RuntimeError, EOFError, OSError) as err:", ACTOR_TESTS,
+           "a missing key escapes as a raw KeyError"),
+    Mutant("baselines/actor.py", "        if k < len(sizes) - 2:", "        if k < len(sizes) - 1:", ACTOR_TESTS,
+           "a tanh after the actor's output layer"),
+    Mutant("scripts/train_imitation.py", "            action = label.copy()", "            action = label", ACTOR_TESTS,
+           "the perturbation overwrites the teacher's labels"),
+    Mutant("experiments/learning.py", "    return TRAIN_SEED_BASE + run_seed * TRAIN_SEED_STRIDE + round_ * n_worlds",
+           "    return TRAIN_SEED_BASE + run_seed * TRAIN_SEED_STRIDE + round_", ACTOR_TESTS,
+           "DAgger rounds reuse each other's worlds"),
+    Mutant("experiments/learning.py", 'f"seed-{VALIDATION_SEED_BASE + k}", VALIDATION_SEED_BASE + k, init_noise, env)',
+           'f"seed-{VALIDATION_SEED_BASE + k}", k, init_noise, env)', ACTOR_TESTS,
+           "validation on the evaluation seeds"),
+    Mutant("experiments/metrics.py", "(own > costs.min(axis=2)).any(axis=1)", "(own > costs.min(axis=2)).all(axis=1)",
+           "tests/test_evaluation.py", "reversed order: the assignment solved only where no robot has its own slot nearest"),
 ]
 
 
@@ -109,7 +161,7 @@ def run(mutant: Mutant, python: str) -> tuple[str, float]:
         (copy / mutant.module).write_text(source.replace(mutant.original, mutant.mutant))
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(scratch) / "numba"), PYTHONPATH=str(copy))
         start = time.perf_counter()
-        result = subprocess.run([python, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *mutant.tests.split()],
+        result = subprocess.run([python, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *shlex.split(mutant.tests)],
                                 cwd=copy, env=env, capture_output=True, text=True)
         return ("survived" if result.returncode == 0 else "killed"), time.perf_counter() - start
 

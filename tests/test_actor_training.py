@@ -339,3 +339,139 @@ def test_training_validation_and_evaluation_seeds_never_meet():
     assert lowest == TRAIN_SEED_BASE > validation[-1]
     # a run's rounds of worlds stay inside its own stride, so runs of different seeds never share worlds
     assert train_seed(0, 100, MAX_WORLDS) + MAX_WORLDS <= train_seed(1, 0, MAX_WORLDS)
+
+
+def test_batch_policy_decides_a_learned_policy_on_chosen_worlds_only():
+    """A learned policy in a BatchPolicy acts on the chosen worlds' own observations (not the
+    first worlds'); the others get action 1."""
+    from baselines.batch import BatchPolicy
+
+    batch = gt_tracking_env.batched_env(5, scenario="paper", init_noise=0.05)
+    obs, _ = batch.reset(seed=3)
+    shipped = str(Path(__file__).resolve().parents[1] / "models" / "actor_n3.pt")
+    full = BatchPolicy(f"actor:{shipped}", 5).act(obs, batch)
+    policy = BatchPolicy(f"actor:{shipped}", 5)
+    for chosen in ([3, 1], np.array([False, False, True, False, True])):
+        actions = policy.act(obs, batch, worlds=chosen)
+        picked = np.flatnonzero(chosen) if np.asarray(chosen).dtype == bool else np.sort(chosen)
+        rest = np.setdiff1d(np.arange(5), picked)
+        assert np.array_equal(actions[picked], full[picked]) and (actions[rest] == 1).all()
+        assert all(policy.infos[k]["mode"] == "learned" for k in picked)
+    # the worlds differ (jittered starts), so taking the first worlds' observations would show
+    assert len({tuple(row) for row in full.tolist()}) > 1
+
+
+def test_shipped_actor_gives_its_recorded_logits():
+    """A fixed input through models/actor_n3.pt gives the logits recorded when it was shipped
+    (a changed layer, activation or weight shows here; argmax tests alone would not see a tanh
+    squashing the output)."""
+    actor, data = load_actor(Path(__file__).resolve().parents[1] / "models" / "actor_n3.pt")
+    x = np.linspace(-1, 1, data["observation_size"], dtype=np.float32)
+    with torch.no_grad():
+        logits = actor(torch.from_numpy(np.stack([x, np.zeros_like(x), np.cos(3 * x)]))).numpy()
+    recorded = [[-0.363460, -0.093737, 0.173143], [3.248088, -1.428189, -1.584906], [-0.854462, 2.773463, -1.073308]]
+    np.testing.assert_allclose(logits, recorded, rtol=0, atol=2e-6)
+
+
+class _RunsCode:
+    """A pickle payload: unpickling it would call `open(marker, "w")`."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (str(self.marker), "w"))
+
+
+@pytest.mark.parametrize("payload", ["state_dict", "meta", "whole"])
+def test_an_actor_file_whose_pickle_runs_code_is_refused_without_running_it(tmp_path, payload):
+    marker, path = tmp_path / "ran", tmp_path / "evil.pt"
+    good = {"format": "gt-tracking-actor/1", "observation_size": 4, "n_actions": 3, "hidden": [8],
+            "state_dict": make_actor(4, (8,)).state_dict(), "meta": {}}
+    if payload == "whole":
+        content = _RunsCode(marker)
+    else:
+        content = dict(good, **{payload: _RunsCode(marker)})
+    torch.save(content, path)
+    with pytest.raises(ValueError, match="is not an actor file we can load"):
+        load_actor(path)
+    assert not marker.exists(), "loading ran code from the file"
+
+
+@pytest.mark.parametrize("missing", ["n_actions", "observation_size", "hidden", "state_dict"])
+def test_an_actor_file_missing_a_key_is_one_clear_error(tmp_path, missing):
+    path = tmp_path / "a.pt"
+    data = {"format": "gt-tracking-actor/1", "observation_size": 4, "n_actions": 3, "hidden": [8],
+            "state_dict": make_actor(4, (8,)).state_dict(), "meta": {}}
+    del data[missing]
+    torch.save(data, path)
+    with pytest.raises(ValueError, match="is not an actor file we can load"):
+        load_actor(path)
+
+
+class _Recording:
+    """Wraps an object and records its calls' arguments and results (copies)."""
+
+    def __init__(self, inner, name, log):
+        self.inner, self.name, self.log = inner, name, log
+
+    def __getattr__(self, attr):
+        value = getattr(self.inner, attr)
+        if not callable(value):
+            return value
+
+        def call(*args, **kwargs):
+            out = value(*args, **kwargs)
+            self.log.append((self.name, attr, [np.copy(a) if isinstance(a, np.ndarray) else a for a in args], kwargs,
+                             np.copy(out) if isinstance(out, np.ndarray) else out))
+            return out
+        return call
+
+
+def test_imitation_labels_stay_the_teachers_under_perturbation_and_rounds_use_new_worlds():
+    """`collect` with half the executed actions perturbed: every label is what the teacher
+    returned at that state (not the perturbed action), the executed actions differ from the
+    labels, and each round resets onto worlds no other round (or run seed) uses."""
+    from baselines.batch import BatchPolicy
+    from experiments.learning import train_seed
+
+    class Bar:
+        def update(self, n):
+            pass
+
+    args = imitation.Args(n_worlds=3, round_steps=25, perturb=0.5)
+    log: list = []
+    batch = _Recording(gt_tracking_env.batched_env(3, **imitation.TRAIN_ENV.kwargs()), "batch", log)
+    teacher = _Recording(BatchPolicy(args.teacher, 3), "teacher", log)
+    actor = make_actor(batch.observation_layout.size, (8,))
+    seeds = []
+    for round_ in (0, 1, 2):
+        log.clear()
+        _, labels = imitation.collect(batch, teacher, actor, round_, args, np.random.default_rng(round_), Bar())
+        decided = np.concatenate([out.ravel() for name, attr, _, _, out in log if (name, attr) == ("teacher", "act")])
+        executed = np.concatenate([a[0].ravel() for name, attr, a, _, _ in log if (name, attr) == ("batch", "step")])
+        assert np.array_equal(labels, decided.astype(np.int8))
+        assert (executed != labels).mean() > 0.2  # the perturbation (and, from round 1, the actor) drove
+        (seed,) = [kw.get("seed", a[0] if a else None) for name, attr, a, kw, _ in log if (name, attr) == ("batch", "reset")]
+        assert seed == train_seed(args.seed, round_, args.n_worlds)
+        seeds.append(set(range(seed, seed + args.n_worlds)))  # world k of the batch is seeded seed + k
+    assert not (seeds[0] & seeds[1] or seeds[1] & seeds[2] or seeds[0] & seeds[2]), seeds
+    other_run = set(range(train_seed(1, 0, 3), train_seed(1, 0, 3) + 3))
+    assert not other_run & set().union(*seeds)
+
+
+def test_validation_runs_on_its_own_seeds(monkeypatch):
+    """`validate` asks for episodes seeded from VALIDATION_SEED_BASE, none an evaluation seed."""
+    from experiments import learning
+
+    asked = []
+
+    def fake_run(specs):
+        asked.extend(specs)
+        return []
+
+    monkeypatch.setattr(learning, "run_batched", fake_run)
+    monkeypatch.setattr(learning, "mean_metrics", lambda rows: {})
+    learning.validate("straight", gt_tracking_env.EnvConfig(scenario="random"), 4)
+    assert [s.seed for s in asked] == [learning.VALIDATION_SEED_BASE + k for k in range(4)]
+    assert not {s.seed for s in asked} & set(range(100))  # the evaluation script's seeds are small

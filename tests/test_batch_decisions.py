@@ -342,3 +342,63 @@ def test_cached_single_costs_equal_the_models_costs_bit_for_bit():
         to_obstacle = np.hypot(*(g.predicted[:, None, 1] - obstacles[None]).transpose(2, 0, 1)).min(axis=1)
         nearer += int((to_obstacle < to_target).sum())
     assert nearer > 40, "the layouts should put obstacles nearer than the target"
+
+
+def _made_up_games(count, n=4, seed=0):
+    """Random geometries (predicted positions, obstacles, slots, weights): unlike env states, they
+    cycle under best responses and hold several equilibria. Every third game gives one robot the
+    same place for actions 0 and 2 (exact ties between two actions other than the current)."""
+    from gt_tracking_env import _kernels as mk
+    from gt_tracking_env.model import PredictedGame
+
+    rng = np.random.default_rng(seed)
+    for k in range(count):
+        predicted = rng.uniform(-0.6, 0.6, (n, 3, 2))
+        if k % 3 == 0:
+            predicted[k % n, 2] = predicted[k % n, 0]
+        game = PredictedGame(predicted, rng.uniform(-1, 1, (2, 2)), np.zeros(2), rng.uniform(-0.8, 0.8, (n, 2)),
+                             rng.uniform(0, 0.5, n), rng.uniform(0.1, 2, (n, 4)), np.zeros(3))
+        costs = mk.joint_costs(*game).reshape((n,) + (3,) * n)
+        yield game, costs, rng
+
+
+def test_compiled_best_responses_equal_the_definition_on_made_up_games():
+    """The compiled dynamics (`_kernels.best_response_path`) walk the path of
+    `equilibria.best_response_reference` on the cost tensor, cycles and ties included."""
+    from baselines import _kernels as bk
+
+    statuses = {0: 0, 1: 0, 2: 0}
+    for game, costs, rng in _made_up_games(400):
+        n = costs.shape[0]
+        for _ in range(3):
+            start = rng.integers(0, 3, n)
+            movers = np.ones(n, dtype=np.bool_) if rng.random() < 0.7 else rng.random(n) < 0.7
+            players = [i for i in range(n) if movers[i]]
+            path, status, _, _ = bk.best_response_path(game.predicted, movers, start, *game[1:], 12,
+                                                       np.empty((0, n), dtype=np.int64))
+            want_path, want_status = equilibria.best_response_reference(costs, tuple(start), players, 12)
+            assert [tuple(p) for p in path] == want_path
+            assert equilibria.SEARCH_STATUS[status] == want_status
+            statuses[status] += 1
+    assert statuses[1] > 10, "made-up games should cycle"
+
+
+def test_compiled_nash_search_equals_its_definition_on_games_with_several_equilibria():
+    """`nash_searched` against `equilibria.nash_search_reference` from the same starts: Eq. 23
+    among the equilibria found, which differs from the least summed cost in some games."""
+    from baselines._kernels import single_cost_parts
+
+    several = eq23_matters = 0
+    for game, costs, rng in _made_up_games(300, seed=1):
+        n = costs.shape[0]
+        parts = single_cost_parts(game.predicted, game.obstacles, game.predicted_target, game.slots, game.gaps)
+        previous = rng.integers(0, 3, n)
+        starts = _batch_kernels.search_starts(*game[:], -1, 0, previous, True, previous, False, *parts)
+        found, decision, eps = equilibria.nash_search_reference(costs, [tuple(s) for s in starts])
+        got = _batch_kernels.nash_searched(*game[:], previous, True, equilibria.MAX_SWEEPS)
+        assert tuple(got[0]) == decision and got[2] == eps
+        if len(found) > 1:
+            several += 1
+            sums = [costs[(slice(None),) + d].sum() for d in found]
+            eq23_matters += found[int(np.argmin(sums))] != decision
+    assert several > 20 and eq23_matters > 0

@@ -129,6 +129,8 @@ def test_engine_equals_the_readable_physics(name):
             ref_obs, ref_costs, ref_contacts, ended = ref.step(actions[k])
             assert ended == (terminated[k] or truncated[k])
             contacts += int(ref_contacts.sum())
+            mine = np.stack([infos[f"collisions_{kind}"][k] for kind in CONTACT_KINDS], axis=-1)
+            np.testing.assert_array_equal(mine, ref_contacts)  # the same contacts begun, by robot and kind
             if ended:
                 np.testing.assert_allclose(infos["final_obs"][k], ref_obs, rtol=0, atol=1e-6)
                 ref.start()
@@ -351,3 +353,59 @@ def test_a_closed_engine_refuses_every_call():
         with pytest.raises(RuntimeError, match=rf"{re.escape(name)} called on a closed BatchedEnv"):
             call()
     other.step(np.ones((2, 3), dtype=int))  # the other engine is untouched
+
+
+def _free_space_check(pos, tgt, obstacles, arena=(-10.0, -10.0, 10.0, 10.0)):
+    from gt_tracking_env import _batch_kernels
+    from gt_tracking_env.observations import OMEGA_MAX
+    from gt_tracking_env.params import Params
+    from gt_tracking_env.physics import WALL_RADIUS
+
+    p = Params()
+    scalars = np.array([p.vg, p.vmax, p.Dr, p.kf, p.kp * p.vmax / (p.km * p.Dr), p.T0, p.dt, OMEGA_MAX,
+                        p.obstacle_radius, WALL_RADIUS])
+    return _batch_kernels.no_contact_possible(np.array(pos, dtype=float), np.array(tgt, dtype=float),
+                                              np.array(obstacles, dtype=float).reshape(-1, 2),
+                                              np.array(arena, dtype=float), scalars)
+
+
+def test_free_space_check_per_margin():
+    """Each pair pymunk collides is free exactly while its gap exceeds what both bodies can travel
+    in a period (robot vmax·dt, target vg·dt, plus 1 µm): 10 µm either side of each margin."""
+    from gt_tracking_env.params import Params
+    from gt_tracking_env.physics import WALL_RADIUS
+
+    p = Params()
+    reach = p.vmax * p.dt + 1e-6
+    far = [5.0, 5.0]
+    margins = {  # the centre distance at which contact becomes possible, and the layout at distance d
+        "robot-robot": (2 * p.Dr + 2 * reach, lambda d: ([[0.0, 0.0], [d, 0.0]], far, [])),
+        "robot-target": (2 * p.Dr + reach + p.vg * p.dt, lambda d: ([[0.0, 0.0]], [d, 0.0], [])),
+        "robot-obstacle": (p.Dr + p.obstacle_radius + reach, lambda d: ([[0.0, 0.0]], far, [[0.0, d]])),
+        "robot-wall": (p.Dr + WALL_RADIUS + reach, lambda d: ([[-10.0 + d, 0.0]], far, [])),
+    }
+    for name, (margin, layout) in margins.items():
+        assert _free_space_check(*layout(margin + 1e-5)), f"{name}: free just outside its margin"
+        assert not _free_space_check(*layout(margin - 1e-5)), f"{name}: contact possible just inside its margin"
+
+
+def test_head_on_robots_collide_as_in_the_readable_physics():
+    """Two robots behind the target turning toward each other for 3 s, then straight, meet head
+    on: the engine's contact counts and positions follow `World` stepping pymunk at every
+    substep (the free-space check must hand the periods to pymunk before they touch)."""
+    cfg = dict(scenario="random", n_robots=2, n_obstacles=0, obs_obstacles=0, init_noise=0.0,
+               formation=[[-0.5, 0.3], [-0.5, -0.3]])
+    batch = batched_env(1, **cfg)
+    batch.reset(seed=0)
+    ref = ReferenceWorld(cfg, 0)
+    begun, pymunk_periods = 0, 0
+    for t in range(170):
+        actions = np.array([[0, 2]]) if t < 30 else np.array([[1, 1]])  # right / left, then straight
+        obs, rewards, terminated, truncated, infos = batch.step(actions)
+        ref_obs, ref_costs, ref_contacts, ended = ref.step(actions[0])
+        mine = np.stack([infos[f"collisions_{kind}"][0] for kind in CONTACT_KINDS], axis=-1)
+        np.testing.assert_array_equal(mine, ref_contacts)
+        assert np.abs(batch.game_states()[0].positions - ref.world.positions).max() <= 1e-9
+        begun += int(ref_contacts[:, 0].sum())
+        pymunk_periods += batch.free_share == 0.0
+    assert begun > 0 and pymunk_periods > 0, "the robots should have met each other"
