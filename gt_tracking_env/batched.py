@@ -215,6 +215,7 @@ class BatchedEnv:
         self._head[w], self._prev_v[w], self._prev_w[w] = world.headings, 0.0, 0.0
         self._tgt[w] = self._prev_tgt[w] = world.target
         self._target_s[w], self._leg[w], self._has_last_tv[w], self._steps[w] = 0.0, 0, False, 0
+        self._finished[w] = False  # a new episode's target is at its route's start
         self._obstacles[w] = world.obstacles
         self._arena[w] = scenario.arena
         self._clear_before[w] = True  # a new space holds no cached contact
@@ -363,10 +364,12 @@ class BatchedEnv:
 
     def _check_actions(self, actions: Any) -> np.ndarray:
         expected = (self.n_worlds, self.n_robots)
+        if isinstance(actions, np.ma.MaskedArray):  # np.asarray would drop the mask silently
+            raise ValueError(f"actions must be a plain integer array of shape {expected}, got a masked array")
         a = np.asarray(actions)
         if a.shape != expected:
             raise ValueError(f"actions must have shape (n_worlds, n_robots) = {expected}, got shape {a.shape}")
-        if a.dtype == np.bool_ or not np.issubdtype(a.dtype, np.integer):
+        if a.dtype.kind not in "iu":  # not bool, float, timedelta64 (a numpy integer subtype) or objects
             raise ValueError(f"actions must be integers in {{0, 1, 2}} of shape {expected}, got dtype {a.dtype}")
         if a.size and (a.min() < 0 or a.max() > 2):
             bad = a[(a < 0) | (a > 2)][0]

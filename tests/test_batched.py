@@ -199,6 +199,8 @@ def test_unseeded_worlds_differ():
     (np.full((2, 3), 3), r"in \{0, 1, 2\}, got 3"),
     (np.full((2, 3), -1), r"got -1"),
     ([[0, 1, "x"], [0, 1, 2]], "dtype <U21"),
+    (np.ones((2, 3), dtype="timedelta64[s]"), "dtype timedelta64"),
+    (np.ma.masked_array(np.ones((2, 3), dtype=int), mask=[[1, 0, 0], [0, 0, 0]]), "got a masked array"),
 ])
 def test_bad_actions_are_refused(actions, match):
     batch = batched_env(2)
@@ -409,3 +411,17 @@ def test_head_on_robots_collide_as_in_the_readable_physics():
         begun += int(ref_contacts[:, 0].sum())
         pymunk_periods += batch.free_share == 0.0
     assert begun > 0 and pymunk_periods > 0, "the robots should have met each other"
+
+
+def test_finished_is_cleared_by_an_auto_reset():
+    """A world whose target reached its route's end restarts in the same step: `finished` then
+    describes the new episode (False), while the step's `terminated` reported the end."""
+    batch = batched_env(1, scenario="paper")
+    batch.reset(seed=0)
+    ended = False
+    for _ in range(10_000):
+        _, _, terminated, truncated, _ = batch.step(np.ones((1, 3), dtype=int))
+        if terminated[0]:
+            ended = True
+            break
+    assert ended and not batch.finished[0]
