@@ -76,17 +76,24 @@ def _scored_first(c: np.ndarray, columns: np.ndarray, players: np.ndarray, tol: 
 
 
 @njit(cache=True, nogil=True)
+def _followers(n: int, leader: int) -> np.ndarray:  # pragma: no cover - compiled
+    """The robots other than the leader, in index order."""
+    out = np.empty(n - 1, dtype=np.int64)
+    k = 0
+    for i in range(n):
+        if i != leader:
+            out[k] = i
+            k += 1
+    return out
+
+
+@njit(cache=True, nogil=True)
 def stackelberg_flat(c: np.ndarray, shape: np.ndarray, leader: int, leader_ties: bool,
                      tol: float):  # pragma: no cover - compiled; tested against equilibria.stackelberg_details
     """`equilibria.stackelberg_details` on the flat tensor c (N, F): (flat index of the profile,
     ε of the chosen leader action, ρ over the followers at the profile)."""
     n, total = c.shape
-    followers = np.empty(n - 1, dtype=np.int64)
-    k = 0
-    for i in range(n):
-        if i != leader:
-            followers[k] = i
-            k += 1
+    followers = _followers(n, leader)
     rho = regrets(c, shape, followers)
     stride = 1
     for i in range(leader + 1, n):
@@ -357,12 +364,7 @@ def stackelberg_searched(predicted: np.ndarray, obstacles: np.ndarray, g_hat: np
     n = predicted.shape[0]
     movers = np.ones(n, dtype=np.bool_)
     movers[leader] = False
-    followers = np.empty(n - 1, dtype=np.int64)
-    f = 0
-    for i in range(n):
-        if i != leader:
-            followers[f] = i
-            f += 1
+    followers = _followers(n, leader)
     best_cost, best_eps, used = np.inf, 0.0, 0
     static, slot_distance = single_cost_parts(predicted, obstacles, g_hat, slots, gaps)
     best = np.empty(n, dtype=np.int64)
