@@ -125,6 +125,8 @@ MUTANTS = [
            "step_worlds(t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges, *arrays)",
            "step_worlds(t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges - 1, *arrays)", ENGINE_TESTS,
            "threads: the last world of each range is not stepped"),
+    Mutant("gt_tracking_env/_batch_kernels.py", "                if k == n_sub:", "                if k == n_sub - 1:",
+           ENGINE_TESTS, "a corner period's progress stops one substep short"),
     Mutant("gt_tracking_env/batched.py", "        self._closed = True\n", "        self._closed = False\n", ENGINE_TESTS,
            "a closed engine keeps stepping freed spaces"),
     # the actor file and the trainers

@@ -425,3 +425,31 @@ def test_finished_is_cleared_by_an_auto_reset():
             ended = True
             break
     assert ended and not batch.finished[0]
+
+
+def test_route_corners_follow_the_readable_physics():
+    """A world driven by the switching controller through its route's first two corners (seed
+    98 of the random scenario has the shortest two first legs, 4.3 m, ~2,540 steps): target,
+    robots and observations as `World` and the model give them at every step, including the
+    corner periods, where the target follows the polyline within the period."""
+    from baselines.batch import BatchPolicy
+
+    cfg = dict(scenario="random", n_robots=3, n_obstacles=0, obs_obstacles=0, init_noise=0.05)
+    batch = batched_env(1, **cfg)
+    obs, _ = batch.reset(seed=98)
+    ref = ReferenceWorld(cfg, 98)
+    controller = BatchPolicy("switching", 1)
+    corners, heading = 0, batch.game_states()[0].target_heading
+    for _ in range(2700):
+        actions = controller.act(obs, batch)
+        obs, rewards, terminated, truncated, infos = batch.step(actions)
+        ref_obs, ref_costs, ref_contacts, ended = ref.step(actions[0])
+        assert not ended
+        state = batch.game_states()[0]
+        np.testing.assert_array_equal(state.target, ref.world.target)
+        assert np.abs(state.positions - ref.world.positions).max() <= 1e-9
+        np.testing.assert_allclose(obs[0], ref_obs, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(-rewards[0], ref_costs, rtol=1e-9)
+        corners += state.target_heading != heading
+        heading = state.target_heading
+    assert corners >= 2, "the target should have passed two corners"
