@@ -309,7 +309,8 @@ def make_policy(name: str) -> Policy:
 
 
 def _parse_settings(name: str) -> tuple[str, dict[str, Any]]:
-    """'switching(leader_from=realised,threshold=8.4)' → ('switching', {...}); numbers become floats."""
+    """'switching(leader_from=realised,threshold=8.4)' → ('switching', {...}); integers become
+    ints, other numbers floats; a key given twice is refused."""
     if not name.endswith(")") or "(" not in name:
         return name, {}
     base, _, body = name[:-1].partition("(")
@@ -318,9 +319,13 @@ def _parse_settings(name: str) -> tuple[str, dict[str, Any]]:
         key, eq, value = item.partition("=")
         if not eq or not key.isidentifier():
             raise ValueError(f"policy {name!r}: expected key=value settings, got {item!r}")
-        try:
-            settings[key] = float(value)
-        except ValueError:
-            settings[key] = value
+        if key in settings:
+            raise ValueError(f"policy {name!r}: setting {key!r} given twice")
+        for kind in (int, float):
+            try:
+                settings[key] = kind(value)
+                break
+            except ValueError:
+                settings[key] = value
     return base, settings
 

@@ -31,6 +31,9 @@ def seed_list(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
     if any(s < 0 for s in seeds):
         raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
+    repeated = sorted({s for s in seeds if seeds.count(s) > 1})
+    if repeated:  # the same episode twice would count twice in every summary
+        raise argparse.ArgumentTypeError(f"expected distinct seeds, got {text!r} (repeated: {repeated})")
     return seeds
 
 

@@ -343,3 +343,13 @@ def test_batched_evaluation_script_gives_the_same_rows(short_run, tmp_path):
             return [{k: v for k, v in r.items() if k != "decision_time_ms"} for r in csv.DictReader(f)]
 
     assert rows(tmp_path) == rows(short_run)
+
+
+def test_seed_lists_refuse_repeated_seeds():
+    import argparse
+
+    from experiments.cli import seed_list
+
+    assert seed_list("0,2,1") == (0, 2, 1)
+    with pytest.raises(argparse.ArgumentTypeError, match=r"expected distinct seeds, got '0,0,1' \(repeated: \[0\]\)"):
+        seed_list("0,0,1")

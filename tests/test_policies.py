@@ -150,3 +150,11 @@ def test_policy_settings_by_name_and_the_paper_readings():
     tie.act(obs, env)
     leader = eq.leader_of(eq.nash_details(c))
     assert tie.info["profile"] == eq.stackelberg_decision(c, leader, "eq23")
+
+
+def test_policy_settings_keep_integers_and_refuse_a_key_given_twice():
+    first, second = make_policy("random(seed=3)"), make_policy("random(seed=3)")
+    assert first.rng.integers(0, 3, 20).tolist() == second.rng.integers(0, 3, 20).tolist()
+    assert make_policy("switching(threshold=8)").threshold == 8.0
+    with pytest.raises(ValueError, match="setting 'threshold' given twice"):
+        make_policy("switching(threshold=1,threshold=2)")
