@@ -265,16 +265,8 @@ def run_batched(
                 on_done(specs[k], result)
 
     batches.sort(key=lambda batch: -len(batch[3]))  # the largest first: the pool's workers finish together
-    if workers <= 1:
-        for name, init_noise, env, run in batches:
-            finish(run, _run_batch(name, init_noise, env, [specs[k] for k in run]))
-    else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
-            futures = {pool.submit(_run_batch, name, init_noise, env, [specs[k] for k in run]): run
-                       for name, init_noise, env, run in batches}
-            for fut in as_completed(futures):
-                finish(futures[fut], fut.result())
+    tasks = [((name, init_noise, env, [specs[k] for k in run]), run) for name, init_noise, env, run in batches]
+    run_tasks(_run_batch, tasks, finish, workers, lambda run: (specs[run[0]].policy, [specs[k].seed for k in run]))
     return [r for r in results if r is not None]
 
 
@@ -343,19 +335,84 @@ def run_many(
     Each episode is seeded by its spec alone, so the results do not depend on `workers`.
     """
     results: list[EpisodeResult | None] = [None] * len(specs)
+
+    def finish(k: int, result: EpisodeResult) -> None:
+        results[k] = result
+        if on_done:
+            on_done(specs[k], result)
+
+    run_tasks(run_episode, [((spec,), k) for k, spec in enumerate(specs)], finish, workers,
+              lambda k: (specs[k].policy, [specs[k].seed]))
+    return [r for r in results if r is not None]
+
+
+class EpisodesFailed(RuntimeError):
+    """Some episodes raised; every other episode ran and was reported (`on_done`)."""
+
+
+def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple[tuple, Any]], finish: Callable[[Any, Any], None],
+              workers: int, describe: Callable[[Any], tuple[str, list[int]]]) -> None:
+    """`finish(key, fn(*args))` for every (args, key) of `tasks`, in a spawned process pool when
+    workers > 1 (as the tasks complete) or in this process. A task that raises loses only its
+    own results: the others run on, then `EpisodesFailed` names each failed policy and its
+    seeds (`describe(key)`). A KeyboardInterrupt (or any other BaseException) stops at once:
+    the tasks not yet finished are cancelled and the workers ended (they ignore SIGINT, so
+    Ctrl-C in a terminal reaches only this process); what finished has been reported."""
+    failures: list[str] = []
+
+    def failed(key: Any, err: BaseException) -> None:
+        policy, seeds = describe(key)
+        first = (str(err).splitlines() or [""])[0]
+        failures.append(f"policy {policy!r}, seeds {seeds}: {type(err).__name__}: {first}")
+
     if workers <= 1:
-        for k, spec in enumerate(specs):
-            results[k] = run_episode(spec)
-            if on_done:
-                on_done(spec, results[k])
+        for args, key in tasks:
+            try:
+                result = fn(*args)
+            except Exception as err:  # noqa: BLE001 - reported with its policy and seeds below
+                failed(key, err)
+                continue
+            finish(key, result)
     else:
         # spawn, not fork: a forked child of a process that has loaded torch (PPO) can hang
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
-            futures = {pool.submit(run_episode, spec): k for k, spec in enumerate(specs)}
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_pool_worker, initargs=(os.getpid(),))
+        try:
+            futures = {pool.submit(fn, *args): key for args, key in tasks}
             for fut in as_completed(futures):
-                k = futures[fut]
-                results[k] = fut.result()
-                if on_done:
-                    on_done(specs[k], results[k])
-    return [r for r in results if r is not None]
+                try:
+                    result = fut.result()
+                except Exception as err:  # noqa: BLE001 - a worker's exception, reported below
+                    failed(futures[fut], err)
+                    continue
+                finish(futures[fut], result)
+        except BaseException:
+            _stop_pool(pool)
+            raise
+        pool.shutdown(wait=True)
+    if failures:
+        raise EpisodesFailed(f"{len(failures)} of {len(tasks)} runs failed (the others' rows are kept): "
+                             + "; ".join(failures))
+
+
+def _pool_worker(parent_pid: int) -> None:
+    """Pool-worker initializer: Ctrl-C is the parent's to handle (it ends the workers), and the
+    worker ends itself when the parent dies (`exit_with_parent`)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    exit_with_parent(parent_pid)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and end the workers now (shutdown alone would wait for the
+    running tasks)."""
+    processes = list(getattr(pool, "_processes", {}).values())  # the executor keeps no public list
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(timeout=5)
+        if process.is_alive():
+            process.kill()

@@ -353,3 +353,56 @@ def test_seed_lists_refuse_repeated_seeds():
     assert seed_list("0,2,1") == (0, 2, 1)
     with pytest.raises(argparse.ArgumentTypeError, match=r"expected distinct seeds, got '0,0,1' \(repeated: \[0\]\)"):
         seed_list("0,0,1")
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_a_batched_evaluation_at_once_keeping_the_finished_rows(tmp_path):
+    """SIGINT to the whole process group (what Ctrl-C does) during `--batched --workers 2`: the
+    script ends within seconds with exit code 130, the workers with it, and metrics.csv keeps
+    every row that had finished (the quick straight-line batches), readable by --resume."""
+    import os
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), "--policies", "straight,switching,nash,stackelberg",
+                             "--seeds", "0,1,2", "--max-cycles", "20000", "--batched", "--workers", "2",
+                             "--no-figures", "--quiet", "--out", str(tmp_path)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    kids: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (tmp_path / "metrics.csv").exists():
+            time.sleep(0.2)
+            kids = _children(proc.pid) or kids
+        assert (tmp_path / "metrics.csv").exists(), "no batch finished in time"
+        os.killpg(proc.pid, signal.SIGINT)
+        start = time.monotonic()
+        _, err = proc.communicate(timeout=20)
+        assert time.monotonic() - start < 10 and proc.returncode == 130, (proc.returncode, err)
+        assert "interrupted" in err and "rerun with --resume" in err and "Traceback" not in err, err
+        deadline = time.monotonic() + 5
+        while any(_running(k) for k in kids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [k for k in kids if _running(k)]
+        rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
+        assert rows and len(rows) < 16
+    finally:
+        proc.kill()
+        for k in kids:
+            if _running(k):
+                os.kill(k, signal.SIGKILL)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_a_failing_policy_loses_only_its_own_rows(tmp_path, workers):
+    """Costs that overflow make the game policies refuse their decisions; the straight policy's
+    episodes still finish and are written, and the error names the failed policy and seeds."""
+    res = run_script("--policies", "straight,switching", "--seeds", "0,1", "--max-cycles", "30",
+                     "--params", "K1=1e308,K2=1e308", "--batched", "--workers", workers, "--no-figures", "--quiet",
+                     "--out", str(tmp_path), check=False)
+    assert res.returncode == 1, res.stderr
+    assert "policy 'switching', seeds [0, 1]" in res.stderr and "non-finite" in res.stderr
+    rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
+    assert sorted((r["policy"], r["episode"]) for r in rows) == [
+        ("straight", "canonical"), ("straight", "seed-0"), ("straight", "seed-1")]
