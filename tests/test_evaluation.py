@@ -364,8 +364,10 @@ def test_ctrl_c_ends_a_batched_evaluation_at_once_keeping_the_finished_rows(tmp_
     import signal
     import time
 
+    # N = 8 (exhaustive, ~0.4 ms a decision): the game policies' batches take tens of seconds
     proc = subprocess.Popen([sys.executable, str(SCRIPT), "--policies", "straight,switching,nash,stackelberg",
-                             "--seeds", "0,1,2", "--max-cycles", "20000", "--batched", "--workers", "2",
+                             "--n-robots", "8", "--scenario", "random", "--seeds", "0,1,2", "--max-cycles", "3000",
+                             "--batched", "--workers", "2",
                              "--no-figures", "--quiet", "--out", str(tmp_path)], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     kids: list[int] = []
