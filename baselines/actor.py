@@ -138,5 +138,7 @@ class ActorPolicy(LearnedPolicy):
         torch = _torch()
         if torch_threads is not None:
             torch.set_num_threads(torch_threads)
-        actor, _ = load_actor(path)
-        return cls(ActorModel(actor), deterministic, label=f"actor:{path}")
+        actor, data = load_actor(path)
+        n = data.get("meta", {}).get("n_robots") if isinstance(data.get("meta"), dict) else None
+        n = n if isinstance(n, int) and not isinstance(n, bool) and n >= 1 else None
+        return cls(ActorModel(actor), deterministic, label=f"actor:{path}", n_robots=n)

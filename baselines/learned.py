@@ -112,6 +112,24 @@ def load_policy_network(path: str | Path) -> Any:
     return policy
 
 
+def trained_team_size(path: str | Path) -> int | None:
+    """The `n_robots` a saved model's training arguments name — `<name>.args.json` beside
+    `<name>.zip` (the shipped models) or the run folder's `args.json` — or None when no such
+    file says it (the model is then checked by its observation size only)."""
+    import json
+
+    path = Path(path)
+    for candidate in (path.with_suffix(".args.json"), path.parent / "args.json"):
+        try:
+            args = json.loads(candidate.read_text())
+        except (OSError, ValueError):
+            continue
+        n = args.get("n_robots", (args.get("env") or {}).get("n_robots") if isinstance(args.get("env"), dict) else None)
+        if isinstance(n, int) and not isinstance(n, bool) and n >= 1:
+            return n
+    return None
+
+
 def _learned_info(start: float) -> dict[str, Any]:
     """The protocol's `info` for a learned policy: no game, no messages, the decision time."""
     return {"mode": "learned", "leader": None, "messages": 0, "regret": None, "costs": None,
@@ -124,10 +142,15 @@ class LearnedPolicy:
 
     name = "ppo"
 
-    def __init__(self, model: Any, deterministic: bool = True, label: str = "ppo") -> None:
+    def __init__(self, model: Any, deterministic: bool = True, label: str = "ppo",
+                 n_robots: int | None = None) -> None:
         self.model = model
         self.deterministic = deterministic
         self.name = label
+        #: The team size the model was trained at, when its files say, checked against the env's:
+        #: two configs can give observations of one size laid out differently (N = 3 with 4
+        #: obstacles observed and N = 6 with 2 are both 29 long).
+        self.n_robots = n_robots
         self.info: dict[str, Any] = {}
         self._checked_env: int | None = None
 
@@ -146,7 +169,7 @@ class LearnedPolicy:
             raise ValueError("loading a PPO model needs the train extra: pip install -e '.[train]'") from err
         if torch_threads is not None:
             torch.set_num_threads(torch_threads)
-        return cls(load_policy_network(path), deterministic, label=f"ppo:{path}")
+        return cls(load_policy_network(path), deterministic, label=f"ppo:{path}", n_robots=trained_team_size(path))
 
     def reset(self, seed: int | None = None) -> None:
         self.info = {}
@@ -162,6 +185,10 @@ class LearnedPolicy:
                 f"the model's observation space (shape {mine}) does not match the env's (shape {theirs}): "
                 f"different N, obs_obstacles or layout?"
             )
+        n = len(base.possible_agents)
+        if self.n_robots is not None and self.n_robots != n:
+            raise ValueError(f"{self.name} was trained with N={self.n_robots} robots; the env has N={n} (its "
+                             f"observations have the same size {theirs} but another layout)")
         if getattr(self.model.action_space, "n", None) != 3:
             raise ValueError(f"the model's action space {self.model.action_space} is not Discrete(3)")
         self._checked_env = id(base)

@@ -475,3 +475,21 @@ def test_validation_runs_on_its_own_seeds(monkeypatch):
     learning.validate("straight", gt_tracking_env.EnvConfig(scenario="random"), 4)
     assert [s.seed for s in asked] == [learning.VALIDATION_SEED_BASE + k for k in range(4)]
     assert not {s.seed for s in asked} & set(range(100))  # the evaluation script's seeds are small
+
+
+@pytest.mark.parametrize("name", ["actor:models/actor_n3.pt", "ppo:models/ppo_n3.zip"])
+def test_a_learned_policy_for_another_team_size_is_refused_even_when_the_sizes_match(name):
+    """N = 6 with 2 obstacles observed gives observations as long as N = 3 with 4 (29): the
+    shipped models' files say N = 3, so the env at N = 6 is refused; at N = 3 they act."""
+    root = Path(__file__).resolve().parents[1]
+    kind, path = name.split(":")
+    policy = make_policy(f"{kind}:{root / path}")
+    assert policy.n_robots == 3
+    env = gt_tracking_env.parallel_env(n_robots=6, obs_obstacles=2, max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space("robot_0").shape == (29,)
+    with pytest.raises(ValueError, match="was trained with N=3 robots; the env has N=6"):
+        policy.act(obs, env)
+    env = gt_tracking_env.parallel_env(max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    assert set(policy.act(obs, env)) == set(env.possible_agents)
