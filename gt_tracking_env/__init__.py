@@ -9,6 +9,10 @@ Registered with PettingZoo as ``gt_tracking/TargetTracking-v0`` (parallel and AE
 PettingZoo has a registry (1.27 and later; `parallel_env` / `env` work on every version).
 """
 
+from ._numba_cache import ensure_cache_dir as _ensure_cache_dir
+
+_ensure_cache_dir()  # before any kernel is defined: a read-only install still imports
+
 try:
     from pettingzoo import register as _register
 except ImportError:  # PettingZoo < 1.27: no registry, nothing to register with

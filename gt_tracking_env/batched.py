@@ -229,6 +229,7 @@ class BatchedEnv:
             self._gaps, self._scalars, c.obs_obstacles, np.empty((self.n_robots, 2)), np.empty((3, self.n_robots)),
             np.zeros(c.n_obstacles, dtype=np.bool_), self._obs, self._terms, self._costs, self._distance,
         )
+        self._check_costs(self._costs[w:w + 1], w)
 
     # --- API ------------------------------------------------------------------------------
 
@@ -286,6 +287,18 @@ class BatchedEnv:
         else:
             with using_threads(self.n_threads):
                 self._step_range(_batch_kernels.step_worlds_parallel, ranges, turns)
+        self._check_costs(self._costs)
+
+    def _check_costs(self, costs: np.ndarray, first: int = 0) -> None:
+        """The realised costs (of worlds `first`, ... in `costs`) are finite, or a ValueError
+        names the world and the weights (an overflowing K1..K4 would otherwise travel on as inf
+        or NaN rewards)."""
+        if not np.isfinite(costs).all():
+            w = first + int(np.flatnonzero(~np.isfinite(costs).all(axis=1))[0])
+            p = self.params
+            raise ValueError(f"world {w}: the realised costs {self._costs[w].tolist()} are not finite; the cost "
+                             f"weights K1={p.K1}, K2={p.K2}, K3={p.K3}, K4={p.K4} overflow (expected weights "
+                             f"whose weighted terms stay finite)")
 
     def _step_range(self, kernel: Any, *head: Any) -> None:
         turns = head[-1]

@@ -128,10 +128,17 @@ def test_bad_worlds_are_refused(worlds, message):
             BatchPolicy(name, 4).act(obs, batch, worlds=worlds)
 
 
-def test_non_finite_costs_name_the_world():
-    batch = batched_env(2, scenario="paper", params={"K1": 1e308, "K2": 1e308})
+@pytest.mark.parametrize("n_robots", [3, 9])
+def test_non_finite_costs_name_the_world(n_robots):
+    """A NaN in a world's state (injected: the env refuses non-finite costs itself) makes the
+    compiled decision refuse, naming the world, exhaustive and searched alike."""
+    batch = batched_env(2, scenario="random", n_robots=n_robots)
     obs, _ = batch.reset(seed=0)
-    with pytest.raises(ValueError, match="world 0: cost tensor contains non-finite values"):
+    arrays = batch.game_arrays()
+    positions = arrays.positions.copy()
+    positions[1, 0, 0] = np.nan
+    batch.game_arrays = lambda: arrays._replace(positions=positions)
+    with pytest.raises(ValueError, match="world 1: cost tensor contains non-finite values"):
         BatchPolicy("switching", 2).act(obs, batch)
 
 

@@ -453,3 +453,12 @@ def test_route_corners_follow_the_readable_physics():
         corners += state.target_heading != heading
         heading = state.target_heading
     assert corners >= 2, "the target should have passed two corners"
+
+
+def test_overflowing_cost_weights_are_refused_not_passed_on():
+    """K1 = K2 = 1e308 make the realised costs inf: reset (single env and batch) refuses, naming
+    the world and the weights, instead of handing out inf rewards."""
+    cfg = dict(scenario="paper", params={"K1": 1e308, "K2": 1e308})
+    for env in (gt_tracking_env.parallel_env(**cfg), batched_env(3, **cfg)):
+        with pytest.raises(ValueError, match=r"world 0: the realised costs .* are not finite; the cost weights K1=1e\+308"):
+            env.reset(seed=0)

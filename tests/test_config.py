@@ -48,3 +48,24 @@ def test_command_line_overrides_reach_the_config():
         env_config(base, {"n_robots": 70})
     with pytest.raises(ValueError, match=r"Params.Ith must be finite"):
         env_config(base, {"params": {"Ith": float("inf")}})
+
+
+def test_a_read_only_install_caches_the_kernels_in_a_temporary_folder(monkeypatch, tmp_path):
+    """With the package folders and the user's cache unwritable (os.access says so; as root the
+    file modes would not), numba is pointed at a folder of the temporary directory, so the
+    kernels still import; a NUMBA_CACHE_DIR the user set is kept."""
+    import os
+
+    from numba.core import config as numba_config
+
+    from gt_tracking_env import _numba_cache
+
+    monkeypatch.setattr(numba_config, "CACHE_DIR", "")
+    monkeypatch.setattr(os, "access", lambda path, mode: False)
+    monkeypatch.setattr(_numba_cache.tempfile, "gettempdir", lambda: str(tmp_path))
+    chosen = _numba_cache.ensure_cache_dir()
+    assert chosen and chosen.startswith(str(tmp_path)) and numba_config.CACHE_DIR == chosen
+    assert _numba_cache.ensure_cache_dir() is None  # now set: kept
+    monkeypatch.setattr(numba_config, "CACHE_DIR", "")
+    monkeypatch.setattr(os, "access", lambda path, mode: True)
+    assert _numba_cache.ensure_cache_dir() is None and numba_config.CACHE_DIR == ""

@@ -395,16 +395,31 @@ def test_ctrl_c_ends_a_batched_evaluation_at_once_keeping_the_finished_rows(tmp_
                 os.kill(k, signal.SIGKILL)
 
 
+def _square_unless_two(x):
+    if x == 2:
+        raise ValueError("two is refused\nsecond line")
+    return x * x
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_failing_run_loses_only_its_own_results(workers):
+    """`run_tasks` (the evaluation's pool): the task that raises is reported with its policy and
+    seeds, in one line each; every other task finishes and is reported first."""
+    from experiments.episodes import EpisodesFailed, run_tasks
+
+    done = {}
+    tasks = [((x,), x) for x in range(5)]
+    with pytest.raises(EpisodesFailed) as err:
+        run_tasks(_square_unless_two, tasks, done.__setitem__, workers, lambda key: (f"p{key}", [key]))
+    assert done == {0: 0, 1: 1, 3: 9, 4: 16}
+    assert str(err.value) == ("1 of 5 runs failed (the others' rows are kept): policy 'p2', seeds [2]: "
+                              "ValueError: two is refused")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("workers", ["1", "2"])
-def test_a_failing_policy_loses_only_its_own_rows(tmp_path, workers):
-    """Costs that overflow make the game policies refuse their decisions; the straight policy's
-    episodes still finish and are written, and the error names the failed policy and seeds."""
-    res = run_script("--policies", "straight,switching", "--seeds", "0,1", "--max-cycles", "30",
-                     "--params", "K1=1e308,K2=1e308", "--batched", "--workers", workers, "--no-figures", "--quiet",
+def test_overflowing_weights_fail_in_one_line_naming_the_policies(tmp_path):
+    res = run_script("--policies", "straight,switching", "--seeds", "0", "--max-cycles", "30",
+                     "--params", "K1=1e308,K2=1e308", "--batched", "--workers", "2", "--no-figures", "--quiet",
                      "--out", str(tmp_path), check=False)
-    assert res.returncode == 1, res.stderr
-    assert "policy 'switching', seeds [0, 1]" in res.stderr and "non-finite" in res.stderr
-    rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
-    assert sorted((r["policy"], r["episode"]) for r in rows) == [
-        ("straight", "canonical"), ("straight", "seed-0"), ("straight", "seed-1")]
+    assert res.returncode == 1 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert "policy 'straight'" in res.stderr and "policy 'switching'" in res.stderr and "not finite" in res.stderr
