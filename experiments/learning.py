@@ -78,30 +78,94 @@ def parse_run_args(cls: type, ap: OneLineParser, argv: Sequence[str] | None, fix
             base = read_run_args(cls, Path(given.get("out", base.out)) / "args.json")
         args = dataclasses.replace(base, **given, env=env_config(base.env, env_given))
         if given.get("resume"):
-            changed = [k for k in fixed_on_resume if getattr(args, k) != getattr(base, k)]
-            changed += [f"env.{k}" for k in ("n_robots", "obs_obstacles") if getattr(args.env, k) != getattr(base.env, k)]
+            fixed = (*fixed_on_resume, *RESUME_FIXED_EVERYWHERE)
+            changed = [k for k in fixed if hasattr(base, k) and getattr(args, k) != getattr(base, k)]
+            old_env, new_env = base.env.to_dict(), args.env.to_dict()
+            changed += [f"env.{k}" for k in sorted(old_env.keys() | new_env.keys()) if old_env.get(k) != new_env.get(k)]
             if changed:
-                raise ValueError(f"cannot resume with another {', '.join(changed)}: it fixes the run's "
-                                 f"network or data; start a new run in another --out")
+                raise ValueError(f"cannot resume with another {', '.join(changed)}: it fixes the run's network, "
+                                 f"data or the scale its validations compare on; start a new run in another --out")
         args.check()
     except ValueError as err:
         ap.error(str(err))
     return args
 
 
+#: What no resume may change, in every actor trainer: what validations are measured on (so the
+#: best-actor choice compares like with like). The env is fixed whole, too (`parse_run_args`).
+RESUME_FIXED_EVERYWHERE = ("val_episodes", "val_max_cycles", "reward")
+#: A run folder's lock file: held (flock) by the process writing the folder.
+LOCK = ".lock"
+_HELD_LOCKS: list[Any] = []
+
+
+def lock_run_folder(out: Path) -> str | None:
+    """Take `out`'s lock until `release_run_folders` or this process ends (however it ends);
+    returns None, or who holds it when another writer does."""
+    import fcntl
+    import os
+
+    out.mkdir(parents=True, exist_ok=True)
+    handle = open(out / LOCK, "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.seek(0)
+        holder = handle.read().strip() or "another process"
+        handle.close()
+        return holder
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"pid {os.getpid()}\n")
+    handle.flush()
+    _HELD_LOCKS.append(handle)
+    return None
+
+
+def release_run_folders() -> None:
+    """Release every run-folder lock this process holds (a trainer's main returns)."""
+    while _HELD_LOCKS:
+        _HELD_LOCKS.pop().close()
+
+
 def start_run_folder(ap: OneLineParser, args: Any) -> Path:
-    """The run folder `args.out` for a run that trains an actor: a new run is refused where one
-    is (a checkpoint.pt or an actor.pt), a resumed one needs its checkpoint.pt (one-line errors);
-    the folder is created and args.json written. Returns the checkpoint's path."""
+    """The run folder `args.out` for a run that trains an actor, locked against a second
+    writer: a new run is refused where one has a checkpoint.pt, a resumed one needs it
+    (one-line errors). A folder whose run was killed before its first checkpoint (records but
+    no checkpoint.pt) can start afresh: those records move to `killed-before-checkpoint-<n>/`.
+    Returns the checkpoint's path; args.json is written by `accept_run_args` once the
+    scripts' own checks pass."""
     out = Path(args.out)
     checkpoint = out / "checkpoint.pt"
-    if not args.resume and (checkpoint.exists() or (out / "actor.pt").exists()):
+    try:
+        holder = lock_run_folder(out)
+    except OSError as err:
+        ap.error(f"--out {str(out)!r} cannot be written: {err.strerror or err}")
+    if holder is not None:
+        ap.error(f"{str(out)!r} is being written by another run ({holder}); wait for it or choose another --out")
+    if not args.resume and checkpoint.exists():
         ap.error(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
     if args.resume and not checkpoint.is_file():
-        ap.error(f"--resume: no checkpoint.pt in {str(out)!r}")
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "args.json", args_json(args))
+        hint = " (its run was killed before its first checkpoint: start it again without --resume)" \
+            if (out / "args.json").exists() else ""
+        ap.error(f"--resume: no checkpoint.pt in {str(out)!r}{hint}")
+    if not args.resume:
+        stale = [p for p in out.iterdir() if p.name != LOCK and not p.name.startswith("killed-before-checkpoint-")]
+        if stale:
+            k = 0
+            while (out / f"killed-before-checkpoint-{k}").exists():
+                k += 1
+            keep = out / f"killed-before-checkpoint-{k}"
+            keep.mkdir()
+            for p in stale:
+                p.rename(keep / p.name)
     return checkpoint
+
+
+def accept_run_args(out: Path, args: Any) -> None:
+    """Write the run's args.json: after every check of a new or resumed run has passed, so a
+    refused resume leaves the record as it was."""
+    atomic_write(Path(out) / "args.json", args_json(args))
 
 
 def read_run_args(cls: type, path: Path) -> Any:

@@ -138,6 +138,15 @@ def fit(actor, optimizer, observations: np.ndarray, labels: np.ndarray, args: Ar
 
 
 def main(argv: list[str] | None = None) -> int:
+    from experiments.learning import release_run_folders
+
+    try:
+        return _main(argv)
+    finally:
+        release_run_folders()  # the run folder's lock, also when main() runs in another program
+
+
+def _main(argv: list[str] | None = None) -> int:
     from experiments.learning import dataclass_parser, parse_run_args
 
     ap = dataclass_parser(Args, __doc__.split("\n\n")[0], TRAIN_ENV)
@@ -149,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.actor import make_actor, parse_hidden, save_actor
     from baselines.batch import BatchPolicy
     from experiments.files import atomic_write
-    from experiments.learning import RunRecords, start_run_folder, validate, validation_env, write_json
+    from experiments.learning import RunRecords, accept_run_args, start_run_folder, validate, validation_env, write_json
 
     out = Path(args.out)
     checkpoint = start_run_folder(ap, args)
@@ -171,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         if start_round >= args.rounds:
             ap.error(f"the run already has {start_round} rounds >= --rounds {args.rounds}")
         print(f"resuming after round {start_round - 1}")
+    accept_run_args(out, args)
     for g in optimizer.param_groups:
         g["lr"] = args.learning_rate
     teacher = BatchPolicy(args.teacher, args.n_worlds)

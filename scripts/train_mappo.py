@@ -150,6 +150,15 @@ def critic_inputs(obs: np.ndarray, state: np.ndarray | None) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from experiments.learning import release_run_folders
+
+    try:
+        return _main(argv)
+    finally:
+        release_run_folders()  # the run folder's lock, also when main() runs in another program
+
+
+def _main(argv: list[str] | None = None) -> int:
     from experiments.learning import dataclass_parser, parse_run_args
 
     ap = dataclass_parser(Args, __doc__.split("\n\n")[0], TRAIN_ENV)
@@ -160,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     import gt_tracking_env
     from baselines.actor import load_actor, make_actor, mlp, parse_hidden, save_actor
     from experiments.files import atomic_write
-    from experiments.learning import RunRecords, start_run_folder, train_seed, validate, validation_env, write_json
+    from experiments.learning import RunRecords, accept_run_args, start_run_folder, train_seed, validate, validation_env, write_json
     from gt_tracking_env.observations import build_state
 
     out = Path(args.out)
@@ -206,6 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.manual_seed(args.seed + updates)
         obs, _ = batch.reset(seed=train_seed(args.seed, updates, args.n_worlds))
         print(f"resuming at {timesteps:,} timesteps (the worlds restart)")
+    accept_run_args(out, args)
     for group, lr in zip(optimizer.param_groups, (args.actor_lr, args.critic_lr)):
         group["lr"] = lr
 

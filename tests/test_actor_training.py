@@ -493,3 +493,60 @@ def test_a_learned_policy_for_another_team_size_is_refused_even_when_the_sizes_m
     env = gt_tracking_env.parallel_env(max_cycles=5)
     obs, _ = env.reset(seed=0)
     assert set(policy.act(obs, env)) == set(env.possible_agents)
+
+
+def test_a_run_folder_is_locked_against_a_second_writer(tmp_path):
+    """While one process holds a run folder, a trainer pointed at it refuses in one line."""
+    from experiments.learning import lock_run_folder
+
+    out = tmp_path / "r"
+    code = ("import sys, time; from pathlib import Path; from experiments.learning import lock_run_folder; "
+            "assert lock_run_folder(Path(sys.argv[1])) is None; print('locked', flush=True); time.sleep(60)")
+    holder = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True,
+                              cwd=Path(__file__).resolve().parents[1])
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert lock_run_folder(out) == f"pid {holder.pid}"
+        for script, extra in (("train_imitation.py", []), ("train_mappo.py", ["--kl-coef", "0"])):
+            assert_one_line_error(script, ["--out", str(out), *extra], "is being written by another run")
+    finally:
+        holder.kill()
+        holder.wait()
+    assert lock_run_folder(out) is None  # released with its process
+
+
+def test_a_run_killed_before_its_first_checkpoint_can_start_again(tmp_path):
+    """Records but no checkpoint.pt (killed early): --resume says to start again; a new run
+    starts, keeping the old records aside."""
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "actor.pt").write_bytes(b"half a run")
+    (out / "args.json").write_text(__import__("experiments.learning", fromlist=["args_json"]).args_json(
+        imitation.Args(out=str(out))))
+    assert_one_line_error("train_imitation.py", ["--out", str(out), "--resume"],
+                          "killed before its first checkpoint: start it again without --resume")
+    from experiments.learning import start_run_folder
+
+    class Parser:
+        def error(self, message):
+            raise AssertionError(message)
+
+    args = imitation.Args(out=str(out))
+    start_run_folder(Parser(), args)
+    kept = out / "killed-before-checkpoint-0"
+    assert (kept / "actor.pt").read_bytes() == b"half a run" and not (out / "actor.pt").exists()
+
+
+@pytest.mark.slow
+def test_a_refused_resume_changes_nothing_and_meaning_changes_are_refused(tmp_path):
+    out = tmp_path / "r"
+    assert imitation.main(["--out", str(out), "--rounds", "1", *TINY_IMITATION]) == 0
+    before = (out / "args.json").read_bytes()
+    assert_one_line_error("train_imitation.py", ["--out", str(out), "--resume", "--rounds", "1", "--epochs", "7"],
+                          "already has 1 rounds")
+    assert (out / "args.json").read_bytes() == before
+    for flags, what in ((["--params", "K1=2"], "env.params"), (["--formation", "0.9"], "env.formation"),
+                        (["--scenario", "paper"], "env.scenario"), (["--val-episodes", "3"], "val_episodes")):
+        assert_one_line_error("train_imitation.py", ["--out", str(out), "--resume", "--rounds", "2", *flags],
+                              f"cannot resume with another {what}")
+    assert (out / "args.json").read_bytes() == before
