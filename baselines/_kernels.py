@@ -16,7 +16,8 @@ import numpy as np
 from numba import njit
 
 from gt_tracking_env._kernels import (
-    EPS_DISTANCE, centre, deviation_costs, distance, nearest_static, nearest_to, profile_costs, weighted_cost,
+    EPS_DISTANCE, _chosen_positions, deviation_costs, deviation_costs_using, distance, nearest_static, nearest_to,
+    profile_costs, profile_costs_using, single_cost, single_cost_parts, weighted_cost,
 )
 
 
@@ -106,20 +107,11 @@ def nash(c: np.ndarray, shape: np.ndarray, tol: float):  # pragma: no cover
 #
 # These read a `model.PredictedGame` (predicted positions p̂_{i,d} and what the costs depend
 # on) and evaluate single costs I_i(b, d_−i) through the model's own compiled cost
-# (`gt_tracking_env._kernels._robot_cost`), O(N) each. `equilibria.best_response_reference`
+# (`gt_tracking_env._kernels.single_cost`), O(N) each. `equilibria.best_response_reference`
 # states the same dynamics on a cost tensor; the tests check that both walk the same path.
 
 #: Relative tolerance of ties and zero regret (SPEC: tol = 1e-12·max(1, |C|max)).
 RELATIVE_TOL = 1e-12
-
-
-@njit(cache=True, nogil=True)
-def _chosen_positions(predicted: np.ndarray, profile: np.ndarray) -> np.ndarray:  # pragma: no cover
-    n = predicted.shape[0]
-    q = np.empty((n, 2))
-    for i in range(n):
-        q[i, 0], q[i, 1] = predicted[i, profile[i], 0], predicted[i, profile[i], 1]
-    return q
 
 
 @njit(cache=True, nogil=True)
@@ -145,71 +137,6 @@ def best_response_path(
     static, slot_distance = single_cost_parts(predicted, obstacles, g_hat, slots, gaps)
     return best_response_path_using(predicted, movers, start, obstacles, g_hat, slots, iref3, weights, gaps,
                                     max_sweeps, known, static, slot_distance)
-
-
-@njit(cache=True, nogil=True)
-def single_cost_parts(predicted: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
-                      gaps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """What robot i's cost at its predicted position p̂_{i,b} takes from i and b alone, (N, A)
-    each: the distance to the nearest of target and obstacles (Eq. 15) and to its slot (Eq. 18)
-    — the same bits as `_robot_cost` computes them, once per decision instead of per evaluation."""
-    n, a = predicted.shape[0], predicted.shape[1]
-    static, slot_distance = np.empty((n, a)), np.empty((n, a))
-    for i in range(n):
-        for b in range(a):
-            x, y = predicted[i, b, 0], predicted[i, b, 1]
-            static[i, b] = nearest_static(x, y, g_hat, obstacles, gaps)
-            slot_distance[i, b] = distance(x, y, slots[i, 0], slots[i, 1])
-    return static, slot_distance
-
-
-@njit(cache=True, nogil=True)
-def single_cost(q: np.ndarray, i: int, b: int, x: float, y: float, cx: float, cy: float, g_hat: np.ndarray,
-                iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
-                slot_distance: np.ndarray) -> float:  # pragma: no cover - compiled
-    """`_robot_cost` of robot i at its predicted position (x, y) = p̂_{i,b}, with its parts that
-    depend on (i, b) alone from `single_cost_parts`: the same bits, without their square roots."""
-    nearest_sq = math.inf
-    for j in range(q.shape[0]):
-        if j != i:
-            nearest_sq = min(nearest_sq, (x - q[j, 0]) ** 2 + (y - q[j, 1]) ** 2)
-    near = min(static[i, b], math.sqrt(nearest_sq) - gaps[0])
-    return weighted_cost(weights, i, 1.0 / max(EPS_DISTANCE, near), distance(x, y, cx, cy),
-                         abs(distance(cx, cy, g_hat[0], g_hat[1]) - iref3[i]), slot_distance[i, b])
-
-
-@njit(cache=True, nogil=True)
-def deviation_costs_using(predicted: np.ndarray, profile: np.ndarray, g_hat: np.ndarray, iref3: np.ndarray,
-                          weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
-                          slot_distance: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """`model.deviation_costs` (the kernel's arithmetic) with `single_cost_parts` given."""
-    n, a = predicted.shape[0], predicted.shape[1]
-    q = _chosen_positions(predicted, profile)
-    sx, sy = 0.0, 0.0
-    for j in range(n):
-        sx += q[j, 0]
-        sy += q[j, 1]
-    out = np.empty((n, a))
-    for i in range(n):
-        for b in range(a):
-            x, y = predicted[i, b, 0], predicted[i, b, 1]
-            cx, cy = (sx - q[i, 0] + x) / n, (sy - q[i, 1] + y) / n
-            out[i, b] = single_cost(q, i, b, x, y, cx, cy, g_hat, iref3, weights, gaps, static, slot_distance)
-    return out
-
-
-@njit(cache=True, nogil=True)
-def profile_costs_using(predicted: np.ndarray, profile: np.ndarray, g_hat: np.ndarray, iref3: np.ndarray,
-                        weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
-                        slot_distance: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """`model.profile_costs` (the kernel's arithmetic) with `single_cost_parts` given."""
-    q = _chosen_positions(predicted, profile)
-    cx, cy = centre(q)
-    out = np.empty(q.shape[0])
-    for i in range(q.shape[0]):
-        out[i] = single_cost(q, i, profile[i], q[i, 0], q[i, 1], cx, cy, g_hat, iref3, weights, gaps, static,
-                             slot_distance)
-    return out
 
 
 @njit(cache=True, nogil=True)

@@ -201,13 +201,47 @@ def joint_costs(
 
 
 @njit(cache=True, nogil=True)
-def _robot_cost(q: np.ndarray, i: int, x: float, y: float, cx: float, cy: float, g_hat: np.ndarray,
-                obstacles: np.ndarray, slots: np.ndarray, iref3: np.ndarray, weights: np.ndarray,
-                gaps: np.ndarray) -> float:  # pragma: no cover
-    """Robot i's cost at (x, y) with the others at q[j] (j != i) and the team centre (cx, cy)."""
-    nearest = nearest_to(q, i, x, y, g_hat, obstacles, gaps)
-    return weighted_cost(weights, i, 1.0 / max(EPS_DISTANCE, nearest), distance(x, y, cx, cy),
-                         abs(distance(cx, cy, g_hat[0], g_hat[1]) - iref3[i]), distance(x, y, slots[i, 0], slots[i, 1]))
+def _chosen_positions(predicted: np.ndarray, profile: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Each robot's predicted position under `profile`, (N, 2)."""
+    n = predicted.shape[0]
+    q = np.empty((n, 2))
+    for i in range(n):
+        q[i, 0], q[i, 1] = predicted[i, profile[i], 0], predicted[i, profile[i], 1]
+    return q
+
+
+@njit(cache=True, nogil=True)
+def single_cost_parts(predicted: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+                      gaps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """What robot i's cost at its predicted position p̂_{i,b} takes from i and b alone, (N, A)
+    each: the distance to the nearest of target and obstacles (Eq. 15, less their gaps) and to
+    its slot (Eq. 18), computed once per decision instead of once per evaluation of a cost."""
+    n, a = predicted.shape[0], predicted.shape[1]
+    static, slot_distance = np.empty((n, a)), np.empty((n, a))
+    for i in range(n):
+        for b in range(a):
+            x, y = predicted[i, b, 0], predicted[i, b, 1]
+            static[i, b] = nearest_static(x, y, g_hat, obstacles, gaps)
+            slot_distance[i, b] = distance(x, y, slots[i, 0], slots[i, 1])
+    return static, slot_distance
+
+
+@njit(cache=True, nogil=True)
+def single_cost(q: np.ndarray, i: int, b: int, x: float, y: float, cx: float, cy: float, g_hat: np.ndarray,
+                iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
+                slot_distance: np.ndarray) -> float:  # pragma: no cover - compiled
+    """Robot i's cost (Eq. 14) at its predicted position (x, y) = p̂_{i,b} with the others at
+    q[j] (j != i) and the team centre (cx, cy); the parts that depend on (i, b) alone come from
+    `single_cost_parts`. The nearest robot is found on squared distances, one square root at
+    the end (the same bits as the minimum of the distances: sqrt is monotone and correctly
+    rounded)."""
+    nearest_sq = math.inf
+    for j in range(q.shape[0]):
+        if j != i:
+            nearest_sq = min(nearest_sq, (x - q[j, 0]) ** 2 + (y - q[j, 1]) ** 2)
+    near = min(static[i, b], math.sqrt(nearest_sq) - gaps[0])
+    return weighted_cost(weights, i, 1.0 / max(EPS_DISTANCE, near), distance(x, y, cx, cy),
+                         abs(distance(cx, cy, g_hat[0], g_hat[1]) - iref3[i]), slot_distance[i, b])
 
 
 @njit(cache=True, nogil=True)
@@ -217,15 +251,8 @@ def profile_costs(
 ) -> np.ndarray:  # pragma: no cover - compiled; tested against model.cost_tensor
     """Every robot's cost for one joint action (`model.profile_costs`): predicted (N, A, 2),
     profile (N,) → (N,). O(N²), no 3^N."""
-    n = predicted.shape[0]
-    q = np.empty((n, 2))
-    for i in range(n):
-        q[i, 0], q[i, 1] = predicted[i, profile[i], 0], predicted[i, profile[i], 1]
-    cx, cy = centre(q)
-    out = np.empty(n)
-    for i in range(n):
-        out[i] = _robot_cost(q, i, q[i, 0], q[i, 1], cx, cy, g_hat, obstacles, slots, iref3, weights, gaps)
-    return out
+    static, slot_distance = single_cost_parts(predicted, obstacles, g_hat, slots, gaps)
+    return profile_costs_using(predicted, profile, g_hat, iref3, weights, gaps, static, slot_distance)
 
 
 @njit(cache=True, nogil=True)
@@ -236,10 +263,17 @@ def deviation_costs(
     """Robot i's cost for each of its actions b with the others held at `profile`
     (`model.deviation_costs`): (N, A). O(A·N²), no 3^N: the team centre moves by the deviation
     only, (q_b − q_i)/N."""
+    static, slot_distance = single_cost_parts(predicted, obstacles, g_hat, slots, gaps)
+    return deviation_costs_using(predicted, profile, g_hat, iref3, weights, gaps, static, slot_distance)
+
+
+@njit(cache=True, nogil=True)
+def deviation_costs_using(predicted: np.ndarray, profile: np.ndarray, g_hat: np.ndarray, iref3: np.ndarray,
+                          weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
+                          slot_distance: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """`model.deviation_costs` (the kernel's arithmetic) with `single_cost_parts` given."""
     n, a = predicted.shape[0], predicted.shape[1]
-    q = np.empty((n, 2))
-    for i in range(n):
-        q[i, 0], q[i, 1] = predicted[i, profile[i], 0], predicted[i, profile[i], 1]
+    q = _chosen_positions(predicted, profile)
     sx, sy = 0.0, 0.0
     for j in range(n):
         sx += q[j, 0]
@@ -249,7 +283,21 @@ def deviation_costs(
         for b in range(a):
             x, y = predicted[i, b, 0], predicted[i, b, 1]
             cx, cy = (sx - q[i, 0] + x) / n, (sy - q[i, 1] + y) / n
-            out[i, b] = _robot_cost(q, i, x, y, cx, cy, g_hat, obstacles, slots, iref3, weights, gaps)
+            out[i, b] = single_cost(q, i, b, x, y, cx, cy, g_hat, iref3, weights, gaps, static, slot_distance)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def profile_costs_using(predicted: np.ndarray, profile: np.ndarray, g_hat: np.ndarray, iref3: np.ndarray,
+                        weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
+                        slot_distance: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """`model.profile_costs` (the kernel's arithmetic) with `single_cost_parts` given."""
+    q = _chosen_positions(predicted, profile)
+    cx, cy = centre(q)
+    out = np.empty(q.shape[0])
+    for i in range(q.shape[0]):
+        out[i] = single_cost(q, i, profile[i], q[i, 0], q[i, 1], cx, cy, g_hat, iref3, weights, gaps, static,
+                             slot_distance)
     return out
 
 
