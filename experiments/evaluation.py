@@ -96,6 +96,28 @@ def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def output_files(cfg: EvaluationConfig) -> list[Path]:
+    """Every file a run of `cfg` writes in `cfg.out` (besides the traces)."""
+    out = Path(cfg.out)
+    files = [out / name for name in ("metrics.csv", RESULT_SET, "summary.md", "summary.json")]
+    if cfg.figures:
+        files += [out / name for name in ("trajectories.png", "max_cost.png", "switching_mode.png",
+                                          "communication.png")]
+    for name in cfg.policies if cfg.gif or cfg.mp4 else ():
+        stem = f"episode_{trace_file(out, name).stem}"
+        files += [out / f"{stem}.gif"] * cfg.gif + [out / f"{stem}.mp4"] * cfg.mp4
+    return files
+
+
+def check_outputs(cfg: EvaluationConfig) -> None:
+    """`ResultSetError` before anything runs when a file the run will write is a folder (it
+    would fail only at the end, after every episode)."""
+    for path in output_files(cfg):
+        if path.is_dir():
+            raise ResultSetError(f"{str(path)!r} is a folder; the evaluation writes a file there: move it or "
+                                 f"choose another --out")
+
+
 def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
     """Run every episode of `cfg` not yet in the result set at `cfg.out` (see
     `open_result_set`), then write metrics.csv, summary.md, summary.json, the figures and
@@ -106,6 +128,7 @@ def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
     from tqdm import tqdm
 
     out = Path(cfg.out)
+    check_outputs(cfg)
     (out / "traces").mkdir(parents=True, exist_ok=True)
     done = open_result_set(cfg)
     atomic_write(out / RESULT_SET, json.dumps(result_set_config(cfg), indent=2) + "\n")

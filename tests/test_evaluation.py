@@ -423,3 +423,14 @@ def test_overflowing_weights_fail_in_one_line_naming_the_policies(tmp_path):
                      "--out", str(tmp_path), check=False)
     assert res.returncode == 1 and len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert "policy 'straight'" in res.stderr and "policy 'switching'" in res.stderr and "not finite" in res.stderr
+
+
+def test_an_output_that_is_a_folder_is_refused_before_anything_runs(tmp_path):
+    from experiments.evaluation import EvaluationConfig, ResultSetError, output_files, run_evaluation
+
+    cfg = EvaluationConfig(out=tmp_path, policies=("straight",), seeds=(0,), gif=True, progress=False)
+    gif = [p for p in output_files(cfg) if p.suffix == ".gif"][0]
+    gif.mkdir(parents=True)
+    with pytest.raises(ResultSetError, match=r"episode_straight\.gif' is a folder"):
+        run_evaluation(cfg)
+    assert not (tmp_path / "metrics.csv").exists()
