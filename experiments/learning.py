@@ -137,6 +137,8 @@ def start_run_folder(ap: OneLineParser, args: Any) -> Path:
     scripts' own checks pass."""
     out = Path(args.out)
     checkpoint = out / "checkpoint.pt"
+    if out.exists() and not out.is_dir():
+        ap.error(f"--out {str(out)!r} is a file, not a folder")
     try:
         holder = lock_run_folder(out)
     except OSError as err:

@@ -550,3 +550,11 @@ def test_a_refused_resume_changes_nothing_and_meaning_changes_are_refused(tmp_pa
         assert_one_line_error("train_imitation.py", ["--out", str(out), "--resume", "--rounds", "2", *flags],
                               f"cannot resume with another {what}")
     assert (out / "args.json").read_bytes() == before
+
+
+def test_trainers_refuse_an_out_that_is_a_file(tmp_path):
+    path = tmp_path / "a-file"
+    path.write_text("mine")
+    for script, extra in (("train_imitation.py", []), ("train_mappo.py", ["--kl-coef", "0"])):
+        assert_one_line_error(script, ["--out", str(path), *extra], "is a file, not a folder")
+    assert path.read_text() == "mine"
