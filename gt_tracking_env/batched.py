@@ -67,6 +67,36 @@ MIN_WORLDS_PER_THREAD = 32
 _FUNCTIONS = tuple(_chipmunk.function_address(f) for f in ("cpSpaceStep", "cpBodySetVelocity", "cpBodySetPosition"))
 
 
+def world_memory_kib(n_robots: int, n_obstacles: int) -> float:
+    """About what one world takes [KiB], its pymunk space most of it: measured 190 at N = 3 with
+    2 obstacles, 466 with 32, 1,463 at N = 64 (the reliability probe and `scripts/benchmark.py`'s
+    batched_scaling); the estimate stays at or above those."""
+    return 160.0 + 20.0 * n_robots + 10.0 * n_obstacles
+
+
+def available_memory_bytes() -> int | None:
+    """MemAvailable of /proc/meminfo, or None where it cannot be read."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_memory(n_worlds: int, n_robots: int, n_obstacles: int) -> None:
+    """ValueError when B worlds would not fit the memory available now (instead of the machine
+    swapping or the process being killed half-way through building them)."""
+    need = n_worlds * world_memory_kib(n_robots, n_obstacles) * 1024
+    free = available_memory_bytes()
+    if free is not None and need > free:
+        raise ValueError(f"n_worlds={n_worlds} needs about {need / 2**30:.1f} GiB ({world_memory_kib(n_robots, n_obstacles):.0f} "
+                         f"KiB a world at N={n_robots} with {n_obstacles} obstacles); {free / 2**30:.1f} GiB is available: "
+                         f"use fewer worlds")
+
+
 class GameArrays(NamedTuple):
     """Every world's game state at t_n as read-only arrays (B leading): what `game_state(w)`
     holds, plus what the engine has already derived from it — for compiled controllers that
@@ -110,6 +140,7 @@ class BatchedEnv:
             raise ValueError(f"render_mode must be None for a batched env, got {self.config.render_mode!r}; "
                              f"render one world with parallel_env(render_mode=...) instead")
         c = self.config
+        check_memory(self.n_worlds, c.n_robots, c.n_obstacles)
         self.n_robots, self.params = c.n_robots, c.params
         self.possible_agents = [f"robot_{i}" for i in range(c.n_robots)]  # the single env's names
         self.family = scenario_family(c.scenario)

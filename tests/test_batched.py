@@ -462,3 +462,12 @@ def test_overflowing_cost_weights_are_refused_not_passed_on():
     for env in (gt_tracking_env.parallel_env(**cfg), batched_env(3, **cfg)):
         with pytest.raises(ValueError, match=r"world 0: the realised costs .* are not finite; the cost weights K1=1e\+308"):
             env.reset(seed=0)
+
+
+def test_a_batch_that_would_not_fit_in_memory_is_refused(monkeypatch):
+    from gt_tracking_env import batched
+
+    monkeypatch.setattr(batched, "available_memory_bytes", lambda: 64 * 2**20)  # 64 MiB left
+    with pytest.raises(ValueError, match=r"n_worlds=1024 needs about 0\.2 GiB .* 0\.1 GiB is available"):
+        batched_env(1024, scenario="random", n_robots=3)
+    assert batched_env(64, scenario="random", n_robots=3).n_worlds == 64  # ~12 MiB: fits
