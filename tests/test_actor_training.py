@@ -495,13 +495,16 @@ def test_a_learned_policy_for_another_team_size_is_refused_even_when_the_sizes_m
     assert set(policy.act(obs, env)) == set(env.possible_agents)
 
 
+@pytest.mark.slow
 def test_a_run_folder_is_locked_against_a_second_writer(tmp_path):
     """While one process holds a run folder, a trainer pointed at it refuses in one line."""
     from experiments.learning import lock_run_folder
 
     out = tmp_path / "r"
-    code = ("import sys, time; from pathlib import Path; from experiments.learning import lock_run_folder; "
-            "assert lock_run_folder(Path(sys.argv[1])) is None; print('locked', flush=True); time.sleep(60)")
+    # the holder takes the lock as lock_run_folder does, without importing the package (fast)
+    code = ("import fcntl, os, sys, time; os.makedirs(sys.argv[1], exist_ok=True); "
+            "f = open(os.path.join(sys.argv[1], '.lock'), 'a+'); fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB); "
+            "f.truncate(0); f.write(f'pid {os.getpid()}\\n'); f.flush(); print('locked', flush=True); time.sleep(60)")
     holder = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True,
                               cwd=Path(__file__).resolve().parents[1])
     try:
@@ -552,6 +555,7 @@ def test_a_refused_resume_changes_nothing_and_meaning_changes_are_refused(tmp_pa
     assert (out / "args.json").read_bytes() == before
 
 
+@pytest.mark.slow
 def test_trainers_refuse_an_out_that_is_a_file(tmp_path):
     path = tmp_path / "a-file"
     path.write_text("mine")
