@@ -309,6 +309,9 @@ def test_compiled_searches_equal_the_definitions_with_tied_actions(still):
         for leader in (still[0], 4):
             for ties in equilibria.FOLLOWER_TIES:
                 want = equilibria.stackelberg_search_details(game, leader, ties, nash, previous)
+                assert want.profile == tuple(_batch_kernels.stackelberg_searched(
+                    *args, leader, ties == "leader", np.array(nash.profile), prev, previous is not None,
+                    equilibria.MAX_SWEEPS)[0])
                 got = _batch_kernels.stackelberg_searched(*args, leader, ties == "leader",
                                                           np.array(nash.profile), prev, previous is not None,
                                                           equilibria.MAX_SWEEPS)
@@ -404,6 +407,8 @@ def test_compiled_nash_search_equals_its_definition_on_games_with_several_equili
         found, decision, eps = equilibria.nash_search_reference(costs, [tuple(s) for s in starts])
         got = _batch_kernels.nash_searched(*game[:], previous, True, equilibria.MAX_SWEEPS)
         assert tuple(got[0]) == decision and got[2] == eps
+        readable = equilibria.nash_search_details(game, previous)  # the per-world policies' form
+        assert readable.profile == decision and readable.epsilon == eps
         if len(found) > 1:
             several += 1
             sums = [costs[(slice(None),) + d].sum() for d in found]
