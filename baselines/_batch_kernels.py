@@ -137,6 +137,16 @@ def stackelberg_flat(c: np.ndarray, shape: np.ndarray, leader: int, leader_ties:
 
 
 @njit(cache=True, nogil=True)
+def realised_leader_of(realised: np.ndarray, w: int) -> int:  # pragma: no cover - compiled
+    """The "realised" reading's leader of world w: argmax of its realised costs, ties → lowest."""
+    leader = 0
+    for i in range(1, realised.shape[1]):
+        if realised[w, i] > realised[w, leader]:
+            leader = i
+    return leader
+
+
+@njit(cache=True, nogil=True)
 def _unravel(flat: int, n: int, a: int, out: np.ndarray) -> None:  # pragma: no cover - compiled
     for i in range(n - 1, -1, -1):
         out[i] = flat % a
@@ -220,12 +230,7 @@ def decide_worlds(
         q = world_game(w, positions, prev_positions, headings, prev_v, prev_omega, speed, target, g_hat,
                        route_heading, offsets, omegas, t0, dt, slots)
         c = joint_costs(q, obstacles[w], g_hat[w], slots, iref3, weights, gaps)
-        leader = -1
-        if realised_leader:
-            leader = 0
-            for i in range(1, n):
-                if realised[w, i] > realised[w, leader]:
-                    leader = i
+        leader = realised_leader_of(realised, w) if realised_leader else -1
         flat, modes[w], leaders[w], regret[w], epsilon[w], i_max[w], status[w] = decide_flat(
             c, rule, threshold, leader, leader_ties)
         _unravel(flat, n, omegas.shape[0], profiles[w])
@@ -482,10 +487,7 @@ def search_worlds(
             modes[w], epsilon[w] = 0, eps
             if rule == 1 or (rule == 2 and not top < threshold):
                 if realised_leader:
-                    lead = 0
-                    for i in range(1, n):
-                        if realised[w, i] > realised[w, lead]:
-                            lead = i
+                    lead = realised_leader_of(realised, w)
                 nash_sweeps = used
                 d, c, eps, rho, used = stackelberg_searched(q, ob, gh, slots, iref3, weights, gaps, lead, leader_ties,
                                                             d, prev, has, max_sweeps)

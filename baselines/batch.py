@@ -222,7 +222,7 @@ class BatchPolicy:
         stackelberg = d.modes[chosen] == 1
         self.steps[chosen] += 1
         self.stackelberg_steps[chosen] += stackelberg
-        self.messages[chosen] += np.where(stackelberg, n + 1, 0)
+        self.messages[chosen] += np.where(stackelberg, messages_for("stackelberg", n), messages_for("nash", n))
         actions[chosen] = d.profiles[chosen]
         return actions
 

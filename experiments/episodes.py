@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 
 import multiprocessing
 import os
@@ -284,7 +283,7 @@ def _run_batch(name: str, init_noise: float, env: EnvConfig, run: list[EpisodeSp
         obs, rewards, terminated, truncated, infos = batch.step(actions)
         contacts = np.stack([infos[f"collisions_{kind}"] for kind in CONTACT_KINDS], axis=-1)
         g = batch.game_arrays()
-        slots = realised_slots(g.target, g.route_heading, env.formation_offsets)
+        slots = model.realised_slots_of_worlds(g.target, g.route_heading, env.formation_offsets)
         for k in np.flatnonzero(active):
             ended = bool(terminated[k] or truncated[k])
             if ended:  # the world has started its next episode: its last state was kept
@@ -300,16 +299,6 @@ def _run_batch(name: str, init_noise: float, env: EnvConfig, run: list[EpisodeSp
                 out[k] = recorders[k].result()
     batch.close()
     return [r for r in out if r is not None]
-
-
-def realised_slots(targets: np.ndarray, headings: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """`model.realised_slots` of B worlds at once, (B, N, 2): the same operations (C's cos and
-    sin per world, then the rotation written out), so the same bits."""
-    c = np.array([math.cos(h) for h in headings.tolist()])[:, None]
-    s = np.array([math.sin(h) for h in headings.tolist()])[:, None]
-    f = np.asarray(offsets, dtype=float)
-    turned = np.stack([f[:, 0] * c - f[:, 1] * s, f[:, 0] * s + f[:, 1] * c], axis=-1)
-    return targets[:, None, :] + turned
 
 
 def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:

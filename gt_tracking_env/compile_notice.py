@@ -12,7 +12,7 @@ import os
 import sys
 from typing import Any
 
-_NOTIFIED: set[str] = set()
+_CHECKED: set[str] = set()  # checked once per process: the check reads files, `act` runs every step
 
 
 def is_cached(kernel: Any) -> bool:
@@ -30,8 +30,10 @@ def is_cached(kernel: Any) -> bool:
 def notice_compiling(what: str, *kernels: Any, seconds: str) -> None:
     """Print once per process, to stderr, that `what` is being compiled (about `seconds`) when
     any of `kernels` is not cached yet."""
-    if what in _NOTIFIED or all(is_cached(k) for k in kernels):
+    if what in _CHECKED:
         return
-    _NOTIFIED.add(what)
+    _CHECKED.add(what)
+    if all(is_cached(k) for k in kernels):
+        return
     print(f"gt_tracking_env: compiling {what} for this machine (first use, about {seconds}; cached afterwards)",
           file=sys.stderr, flush=True)

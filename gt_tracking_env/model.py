@@ -430,6 +430,17 @@ def realised_slots(state: GameState) -> np.ndarray:
     return formation_slots(state.target, state.target_heading, state.formation_offsets)
 
 
+def realised_slots_of_worlds(targets: np.ndarray, headings: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """`realised_slots` of B worlds at once from their targets (B, 2) and route headings (B,),
+    (B, N, 2): `formation_slots`' operations (C's cos and sin per world, the rotation written
+    out), so the same bits."""
+    c = np.array([math.cos(h) for h in np.asarray(headings).tolist()])[:, None]
+    s = np.array([math.sin(h) for h in np.asarray(headings).tolist()])[:, None]
+    f = np.asarray(offsets, dtype=float)
+    turned = np.stack([f[:, 0] * c - f[:, 1] * s, f[:, 0] * s + f[:, 1] * c], axis=-1)
+    return np.asarray(targets)[:, None, :] + turned
+
+
 def realised_cost_terms(state: GameState) -> np.ndarray:
     """[resolved] The four cost elements on the real positions (the reward's basis), (N, 4)."""
     # the state's arrays are C-contiguous floats already: straight to the kernel (every step)

@@ -207,3 +207,14 @@ def test_profile_costs_need_no_tensor_at_large_n():
     for bad in ((1, 2), [0] * 39 + [3], [0.0] * 40, [True] * 40, "x" * 40, None):
         with pytest.raises(ValueError, match="profile"):
             model.profile_costs(s, bad)
+
+
+def test_realised_slots_of_worlds_equal_the_per_world_slots_bit_for_bit():
+    from gt_tracking_env import model
+
+    rng = np.random.default_rng(0)
+    targets, headings = rng.normal(0, 3, (50, 2)), rng.uniform(-np.pi, np.pi, 50)
+    offsets = model.default_formation(5, 0.19)
+    many = model.realised_slots_of_worlds(targets, headings, offsets)
+    for k in range(50):
+        assert np.array_equal(many[k], model.formation_slots(targets[k], float(headings[k]), offsets))
