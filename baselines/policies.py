@@ -271,6 +271,13 @@ class StraightPolicy(_FixedRulePolicy):
         return dict.fromkeys(agents, 1)
 
 
+def _rollout(**settings: Any) -> Any:
+    """`baselines.rollout.RolloutPolicy` (imported when asked for: it builds on `baselines.batch`)."""
+    from .rollout import RolloutPolicy
+
+    return RolloutPolicy(**settings)
+
+
 #: Policy names accepted by `make_policy` (and the evaluation script).
 POLICIES: dict[str, Callable[[], Any]] = {
     "nash": NashPolicy,
@@ -279,6 +286,7 @@ POLICIES: dict[str, Callable[[], Any]] = {
     "team_optimum": TeamOptimumPolicy,
     "random": RandomPolicy,
     "straight": StraightPolicy,
+    "rollout": _rollout,
 }
 
 

@@ -30,12 +30,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import literal_unroll, njit, prange
 
-from ._chipmunk import BODY_POSITION_OFFSET, call_set_vector, call_space_step, read_double
+from ._chipmunk import BODY_BIAS_OFFSET, BODY_POSITION_OFFSET, call_set_vector, call_space_step, read_double, write_double
 from ._kernels import cost_terms, fill_observations_using, weighted_cost
 
-_POSITION = BODY_POSITION_OFFSET
+_POSITION, _BIAS = BODY_POSITION_OFFSET, BODY_BIAS_OFFSET
 
 
 @njit(cache=True)
@@ -324,3 +324,50 @@ def time_reports(
         else:
             observations(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
                          scalars, k_obstacles, slots, obs, scratch, taken)
+
+
+# --- snapshots: one world's state packed into one float64 row and back ---------------------
+#
+# `state` is the tuple of the engine's per-world arrays in `batched._WORLD_STATE` order: the
+# dynamic state (positions, previous positions, headings, previous commands v and ω, target,
+# previous target, the target's arc length and leg, the episode step, finished, clear_before,
+# free), then the reports derived from it (Eq. 9's speeds, ĝ, observations, cost terms, costs,
+# distances), copied rather than recomputed: a copy is cheaper than `observe`. Integers, flags
+# and float32 observations are exact in float64.
+
+
+@njit(cache=True)
+def pack_world(w: int, state: tuple, robots: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """World w's rows of every array of `state`, one after another, then its robot bodies' bias
+    velocities (2N: what the solver's position correction carries into the next step), into
+    `out`."""
+    k = 0
+    for a in literal_unroll(state):
+        for x in a[w:w + 1].reshape(-1):  # a view: the worlds' rows are contiguous
+            out[k] = x
+            k += 1
+    for i in range(robots.shape[1]):
+        out[k] = read_double(robots[w, i] + _BIAS)
+        out[k + 1] = read_double(robots[w, i] + _BIAS + 8)
+        k += 2
+
+
+@njit(cache=True)
+def unpack_worlds(targets: np.ndarray, row: np.ndarray, state: tuple, f_position: int, robots: np.ndarray,
+                  target_bodies: np.ndarray) -> None:  # pragma: no cover - compiled
+    """`row` (of `pack_world`) into each world of `targets`: its arrays, and its bodies moved to
+    it with their bias velocities (the velocities are set by the next step)."""
+    for j in targets:
+        k = 0
+        for a in literal_unroll(state):
+            flat = a[j:j + 1].reshape(-1)
+            for x in range(flat.size):
+                flat[x] = row[k]
+                k += 1
+        pos, tgt = state[0], state[5]
+        for i in range(pos.shape[1]):
+            call_set_vector(f_position, robots[j, i], pos[j, i, 0], pos[j, i, 1])
+            write_double(robots[j, i] + _BIAS, row[k])
+            write_double(robots[j, i] + _BIAS + 8, row[k + 1])
+            k += 2
+        call_set_vector(f_position, target_bodies[j], tgt[j, 0], tgt[j, 1])

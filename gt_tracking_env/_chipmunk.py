@@ -10,6 +10,7 @@ from compiled code (below).
 from __future__ import annotations
 
 import pymunk
+from pymunk._chipmunk import ffi as _ffi
 from pymunk._chipmunk import lib as _lib
 
 set_velocity = _lib.cpBodySetVelocity
@@ -27,6 +28,67 @@ def space_handle(space: pymunk.Space):
     """The chipmunk pointer of a pymunk space; step it with `space_step` only after the space
     has been stepped once through pymunk (`space.step(0.0)`), which runs pymunk's checks."""
     return space._space
+
+
+def _cached_arbiters(space: pymunk.Space) -> list:
+    found: list = []
+    _lib.cpSpaceEachCachedArbiter(space._space, _lib.ext_cpArbiterIteratorFunc, _ffi.new_handle(found))
+    return found
+
+
+def cached_contacts(space: pymunk.Space) -> int:
+    """How many contacts chipmunk caches in `space` (touching now, or within its collision
+    persistence, three steps, of parting)."""
+    return len(_cached_arbiters(space))
+
+
+_CONTACT_FIELDS = ("nMass", "tMass", "bounce", "jnAcc", "jtAcc", "jBias", "bias", "hash")
+
+
+def time_step(space: pymunk.Space) -> float:
+    """The space's last step length: chipmunk scales the cached impulses it warm-starts with by
+    the ratio of the next step's to it."""
+    return _lib.cpSpaceGetCurrentTimeStep(space._space)
+
+
+def set_time_step(space: pymunk.Space, dt: float) -> None:
+    _lib.cpSpaceSetCurrentTimeStep(space._space, dt)
+
+
+def contact_cache(space: pymunk.Space, shapes: list[pymunk.Shape]) -> tuple:
+    """Chipmunk's cached contacts (arbiters) of `space` as plain values, the shapes named by
+    their place in `shapes`: what warm-starts its solver and decides whether a touch is a new
+    contact, for `add_contact_cache` into another space holding the same shapes in the same
+    order (pymunk's own pickling of a space carries the same fields)."""
+    place = {address(shape._shape): k for k, shape in enumerate(shapes)}
+    now = _lib.cpSpaceGetTimestamp(space._space)
+    records = []
+    for arb in _cached_arbiters(space):
+        contacts = tuple(
+            ((c.r1.x, c.r1.y), (c.r2.x, c.r2.y), *(getattr(c, f) for f in _CONTACT_FIELDS))
+            for c in (arb.contacts[i] for i in range(arb.count)))
+        records.append((place[address(arb.a)], place[address(arb.b)], arb.e, arb.u,
+                        (arb.surface_vr.x, arb.surface_vr.y), (arb.n.x, arb.n.y), contacts, arb.swapped,
+                        now - arb.stamp, arb.state, arb.processCollision))
+    return tuple(records)
+
+
+def add_contact_cache(space: pymunk.Space, shapes: list[pymunk.Shape], records: tuple) -> None:
+    """Put `contact_cache`'s records into `space`, whose cache must be empty, its shapes
+    `shapes` in the same order as the space the records came from."""
+    now = _lib.cpSpaceGetTimestamp(space._space)
+    for a, b, e, u, surface_vr, normal, contacts, swapped, ticks, state, process in records:
+        arb = _lib.cpArbiterNew(shapes[a]._shape, shapes[b]._shape)
+        arb.e, arb.u, arb.surface_vr, arb.n = e, u, surface_vr, normal
+        arb.count = len(contacts)
+        arb.contacts = _lib.cpContactArrAlloc(len(contacts))  # chipmunk's memory, as pymunk's unpickling does
+        for i, (r1, r2, *values) in enumerate(contacts):
+            c = arb.contacts[i]
+            c.r1, c.r2 = r1, r2
+            for f, value in zip(_CONTACT_FIELDS, values):
+                setattr(c, f, value)
+        arb.swapped, arb.stamp, arb.state, arb.processCollision = swapped, now - ticks, state, process
+        _lib.cpSpaceAddCachedArbiter(space._space, arb)
 
 
 def positions(handles: list) -> list[tuple[float, float]]:
@@ -50,7 +112,6 @@ import numpy as np  # noqa: E402
 from llvmlite import ir  # noqa: E402
 from numba import types  # noqa: E402
 from numba.extending import intrinsic  # noqa: E402
-from pymunk._chipmunk import ffi as _ffi  # noqa: E402
 
 
 def address(cdata) -> int:
@@ -88,6 +149,15 @@ def call_set_vector(typingctx, function, body, x, y):  # pragma: no cover - comp
 
 
 @intrinsic
+def write_double(typingctx, at, value):  # pragma: no cover - compiled
+    """Store the double `value` at address `at`."""
+    def codegen(context, builder, signature, args):
+        builder.store(args[1], builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
+        return context.get_dummy_value()
+    return types.void(types.uintp, types.float64), codegen
+
+
+@intrinsic
 def read_double(typingctx, at):  # pragma: no cover - compiled
     """The double stored at address `at`."""
     def codegen(context, builder, signature, args):
@@ -111,3 +181,25 @@ def _position_offset() -> int:
 
 #: Byte offset of the position (x, y) in chipmunk's cpBody struct.
 BODY_POSITION_OFFSET = _position_offset()
+
+
+def _bias_offset() -> int:
+    """Byte offset of cpBody.v_bias, the velocity the solver's position correction leaves for
+    the next step (a state pymunk does not expose): chipmunk 7's layout has, after p, the
+    velocity, force, angle, angular velocity, torque, the transform (whose translation repeats
+    p) and the user data; each is checked here, so another layout fails loudly."""
+    body = pymunk.Body(1.0, 1.0)
+    set_position(body._body, (1.5, -2.5))
+    set_velocity(body._body, (0.25, 0.75))
+    raw = ctypes.string_at(address(body._body) + BODY_POSITION_OFFSET, 128)
+    doubles = np.frombuffer(raw, dtype=np.float64)
+    user = np.frombuffer(raw[120:128], dtype=np.uint64)[0]
+    if (tuple(doubles[2:4]) != (0.25, 0.75) or tuple(doubles[13:15]) != (1.5, -2.5)
+            or user != address(_ffi.cast("uintptr_t", _lib.cpBodyGetUserData(body._body)))):  # pragma: no cover
+        raise RuntimeError(f"pymunk {pymunk.version}: cpBody's layout is not chipmunk 7's; world snapshots read "
+                           f"the bodies' bias velocities directly and need it")
+    return BODY_POSITION_OFFSET + 128
+
+
+#: Byte offset of the bias velocity (x, y) in chipmunk's cpBody struct.
+BODY_BIAS_OFFSET = _bias_offset()

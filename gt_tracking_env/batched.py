@@ -97,6 +97,37 @@ def check_memory(n_worlds: int, n_robots: int, n_obstacles: int) -> None:
                          f"use fewer worlds")
 
 
+#: The arrays holding one world's dynamic state (a row per world): what a snapshot copies. The
+#: route, obstacles and walls belong to the scenario, which a snapshot holds by reference.
+#: Then the reports derived from it (Eq. 9's speeds, ĝ, observations, costs).
+_WORLD_STATE = ("_pos", "_prev_pos", "_head", "_prev_v", "_prev_w", "_tgt", "_prev_tgt", "_target_s", "_leg",
+                "_steps", "_finished", "_clear_before", "_free",
+                "_speed", "_g_hat", "_obs", "_terms", "_costs", "_distance")
+
+
+class WorldSnapshot(NamedTuple):
+    """One world's state at one step (`BatchedEnv.snapshot`), for `BatchedEnv.restore`."""
+
+    config: EnvConfig  #: the config of the engine it was taken from
+    scenario: Any  #: the world's scenario (route, obstacles, arena), shared, not copied
+    row: np.ndarray  #: the world's state arrays and bodies' bias velocities (`_batch_kernels.pack_world`)
+    rng: dict | None  #: the world's random generator's state (None in a single env's engine)
+    contacts: tuple  #: chipmunk's cached contacts (`_chipmunk.contact_cache`), () when none
+    time_step: float  #: the pymunk space's last step length (it scales the cached impulses)
+
+
+def _config_difference(a: EnvConfig, b: EnvConfig) -> str:
+    keys = [k for k in a.kwargs() if not _same(getattr(a, k), getattr(b, k))]
+    return ", ".join(f"{k}={getattr(a, k)!r} against {getattr(b, k)!r}" for k in keys) or "equal keys"
+
+
+def _same(x: Any, y: Any) -> bool:
+    try:
+        return bool(x == y)
+    except ValueError:
+        return False
+
+
 class GameArrays(NamedTuple):
     """Every world's game state at t_n as read-only arrays (B leading): what `game_state(w)`
     holds, plus what the engine has already derived from it — for compiled controllers that
@@ -202,6 +233,9 @@ class BatchedEnv:
         self._arena = np.zeros((b, 4))
         self._clear_before, self._free = np.ones(b, dtype=np.bool_), np.zeros(b, dtype=np.bool_)
         self._contacts = np.zeros((b, n, len(CONTACT_KINDS)), dtype=np.int64)
+        self._state_arrays = tuple(getattr(self, name) for name in _WORLD_STATE)
+        self._observe_work = (np.empty((n, 2)), np.empty((3, n)), np.zeros(m, dtype=np.bool_))
+        self._packed_size = sum(a[0].size for a in self._state_arrays) + 2 * n  # + the bodies' bias velocities
         self._routes(n_points)
 
     def _routes(self, n_points: int) -> None:
@@ -238,29 +272,134 @@ class BatchedEnv:
         c = self.config
         scenario = self.family.build(rng, c.n_obstacles, c.formation_offsets)
         positions, headings = initial_poses(scenario, c.formation_offsets, c.params, rng, init_noise)
-        world = World(scenario, c.params, positions, headings, c.substeps, contacts=self._contacts[w])
-        self._worlds[w], self._scenarios[w] = world, scenario
-        self._states = None
-        self._put_route(w, world)
+        world = self._attach_world(w, scenario, positions, headings)
         self._pos[w] = self._prev_pos[w] = world.positions
         self._head[w], self._prev_v[w], self._prev_w[w] = world.headings, 0.0, 0.0
         self._tgt[w] = self._prev_tgt[w] = world.target
         self._target_s[w], self._leg[w], self._has_last_tv[w], self._steps[w] = 0.0, 0, False, 0
         self._finished[w] = False  # a new episode's target is at its route's start
-        self._obstacles[w] = world.obstacles
-        self._arena[w] = scenario.arena
         self._clear_before[w] = True  # a new space holds no cached contact
-        self._spaces[w] = _chipmunk.address(world._space_handle)
-        self._robots[w] = [_chipmunk.address(h) for h in world._robot_handles]
-        self._targets[w] = _chipmunk.address(world._target_handle)
         self._free[w] = False  # the new bodies are where the arrays say
+        self._observe(w)
+        self._check_costs(self._costs[w:w + 1], w)
+
+    def _observe(self, w: int) -> None:
+        """World w's reports (Eq. 9's speeds, ĝ, realised costs, observations) of its state."""
         _batch_kernels.observe(
             w, self._pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt, self._prev_tgt,
             self._g_hat, self._leg, self._headings, self._obstacles, self._offsets, self._iref3, self._weights,
-            self._gaps, self._scalars, c.obs_obstacles, np.empty((self.n_robots, 2)), np.empty((3, self.n_robots)),
-            np.zeros(c.n_obstacles, dtype=np.bool_), self._obs, self._terms, self._costs, self._distance,
+            self._gaps, self._scalars, self.config.obs_obstacles, *self._observe_work, self._obs, self._terms,
+            self._costs, self._distance,
         )
-        self._check_costs(self._costs[w:w + 1], w)
+
+    def _attach_world(self, w: int, scenario: Any, positions: np.ndarray, headings: np.ndarray) -> World:
+        """A new pymunk space for world w holding `scenario` with the robots at `positions`
+        (its bodies' addresses, route, obstacles and walls into the arrays)."""
+        c = self.config
+        world = World(scenario, c.params, positions, headings, c.substeps, contacts=self._contacts[w])
+        self._worlds[w], self._scenarios[w] = world, scenario
+        self._states = None
+        self._put_route(w, world)
+        self._obstacles[w] = world.obstacles
+        self._arena[w] = scenario.arena
+        self._spaces[w] = _chipmunk.address(world._space_handle)
+        self._robots[w] = [_chipmunk.address(h) for h in world._robot_handles]
+        self._targets[w] = _chipmunk.address(world._target_handle)
+        return world
+
+    # --- snapshots ------------------------------------------------------------------------
+
+    def snapshot(self, w: int) -> WorldSnapshot:
+        """World w's whole state now (`WorldSnapshot`), for `restore` into worlds of this or
+        another engine of the same config: positions, headings, commands, the target's place on
+        its route, the reports, the episode step and the world's random generator. Costs no
+        more late in an episode than early (about 10 µs at N = 3)."""
+        self._require_open("snapshot()")
+        w = self._world_index(w)
+        row = np.empty(self._packed_size)
+        _batch_kernels.pack_world(w, self._state_arrays, self._robots, row)
+        rng = self._rngs[w].bit_generator.state if self._rngs else None
+        world = self._worlds[w]
+        cache = _chipmunk.contact_cache(world.space, world.shapes) if self._holds_contacts(w) else ()
+        return WorldSnapshot(self.config, self._scenarios[w], row, rng, cache, _chipmunk.time_step(world.space))
+
+    def restore(self, snapshot: Any, worlds: Any) -> None:
+        """Put `snapshot` (of `snapshot(w)` or a single env's `snapshot()`) into `worlds` (an
+        index, indices or a boolean mask of B): each continues as the world it was taken from.
+
+        Stepping after a restore gives the original's trajectory bit for bit in free space. The
+        restored world's pymunk space is its own (built afresh when it held another scenario or
+        a contact of its own); what chipmunk carries from one step to the next is carried: the
+        cached contacts with their accumulated impulses, state and age (`_chipmunk.contact_cache`:
+        a contact in progress continues, is not counted again as begun, and warm-starts the
+        solver as in the original), the bodies' bias velocities (the position correction the
+        solver leaves for the next step) and the space's last step length (which scales the
+        warm start). Not carried: the order in which the space's broad phase lists contact pairs
+        (it depends on the space's whole history); with several contacts at once the solver may
+        visit them in another order, which moves robots in contact by ~1e-15 m (measured over
+        500 contact-rich steps; the tests hold 1e-9 m). Taking a snapshot changes nothing in the
+        world it is taken from."""
+        self._require_open("restore()")
+        snap = getattr(snapshot, "world", snapshot)  # a single env's snapshot carries a world's
+        if not isinstance(snap, WorldSnapshot):
+            raise TypeError(f"snapshot must be a WorldSnapshot (BatchedEnv.snapshot) or a single env's snapshot(), "
+                            f"got {type(snapshot).__name__}")
+        if snap.config is not self.config and snap.config != self.config:
+            raise ValueError(f"the snapshot is of another config ({_config_difference(snap.config, self.config)}); "
+                             f"restore it into an engine built with the same keys")
+        targets = self._world_indices(worlds)
+        n = self.n_robots
+        # a target whose space may cache a contact of its own, or holds another scenario, is rebuilt
+        for j in targets.tolist():
+            if self._scenarios[j] is not snap.scenario or self._holds_contacts(j):
+                self._attach_world(j, snap.scenario, snap.row[:2 * n].reshape(n, 2), snap.row[4 * n:5 * n])
+        _batch_kernels.unpack_worlds(targets, snap.row, self._state_arrays, _FUNCTIONS[2], self._robots, self._targets)
+        rows = targets.tolist()
+        for j in rows if len(rows) < 8 else (rows,):  # a few worlds: plain indexing is faster
+            self._has_last_tv[j] = False  # the target body's velocity is set at the next step
+            self._contacts[j] = 0
+        self._states = None
+        for j in rows:
+            space = self._worlds[j].space
+            if snap.contacts:
+                _chipmunk.add_contact_cache(space, self._worlds[j].shapes, snap.contacts)
+            _chipmunk.set_time_step(space, snap.time_step)
+        if snap.rng is not None and self._rngs:
+            for j in rows:
+                self._rngs[j].bit_generator.state = snap.rng
+
+    def _holds_contacts(self, w: int) -> bool:
+        """Whether world w's pymunk space may cache a contact (chipmunk keeps one for three
+        substeps after the bodies part): never after a period in which no contact was possible
+        (with at least three substeps); else asked of the bodies."""
+        if self._clear_before[w] and self.config.substeps >= 3:
+            return False
+        world = self._worlds[w]
+        return world is not None and _chipmunk.cached_contacts(world.space) > 0
+
+    def _world_index(self, w: Any) -> int:
+        if isinstance(w, bool) or not isinstance(w, (int, np.integer)) or not 0 <= w < self.n_worlds:
+            raise ValueError(f"world must be an index in 0..{self.n_worlds - 1}, got {w!r}")
+        return int(w)
+
+    def _world_indices(self, worlds: Any) -> np.ndarray:
+        """`worlds` as int64 indices: one index, indices, or a boolean mask of B."""
+        b = self.n_worlds
+        if type(worlds) is int and 0 <= worlds < b:  # the common case, checked first
+            return np.full(1, worlds, dtype=np.int64)
+        if isinstance(worlds, (int, np.integer)) and not isinstance(worlds, (bool, np.bool_)):
+            return np.array([self._world_index(worlds)])
+        w = np.asarray(worlds)
+        if w.dtype == np.bool_:
+            if w.shape != (b,):
+                raise ValueError(f"worlds as a mask must have shape ({b},), got shape {w.shape}")
+            return np.flatnonzero(w)
+        if w.ndim != 1 or not np.issubdtype(w.dtype, np.integer):
+            raise ValueError(f"worlds must be a world index, indices in 0..{b - 1} or a boolean mask of {b}, "
+                             f"got {worlds!r}")
+        if w.size and (w.min() < 0 or w.max() >= b):
+            raise ValueError(f"worlds must be indices in 0..{b - 1}, got {int(w[(w < 0) | (w >= b)][0])}")
+        return np.unique(w.astype(np.int64))
 
     # --- API ------------------------------------------------------------------------------
 
@@ -479,9 +618,7 @@ class BatchedEnv:
         (`unwrapped`, `possible_agents`, `params`, `game_state()`, the spaces), so that any
         policy of `baselines.policies` can act on it."""
         self._require_open("world()")
-        if isinstance(w, bool) or not isinstance(w, (int, np.integer)) or not 0 <= w < self.n_worlds:
-            raise ValueError(f"world must be an index in 0..{self.n_worlds - 1}, got {w!r}")
-        return WorldView(self, int(w))
+        return WorldView(self, self._world_index(w))
 
     def scenario(self, w: int) -> Any:
         """World w's current scenario (route, obstacles, arena)."""
@@ -527,6 +664,14 @@ class WorldView:
 
     def state(self) -> np.ndarray:
         return build_state(self.game_state())
+
+    def snapshot(self) -> WorldSnapshot:
+        """This world's `BatchedEnv.snapshot`."""
+        return self.batch.snapshot(self.index)
+
+    @property
+    def config(self) -> EnvConfig:
+        return self.batch.config
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self.batch.observation_space

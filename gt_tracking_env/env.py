@@ -6,7 +6,7 @@ from __future__ import annotations
 import copy
 import warnings
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -15,7 +15,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
 from . import model
-from .batched import BatchedEnv
+from .batched import BatchedEnv, WorldSnapshot
 from .config import RENDER_MODES, EnvConfig, check_init_noise, coordinate_bound
 from .validation import check_int
 from .model import GameState
@@ -197,7 +197,10 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         keeps the episode's start (the random generator as it was at `reset`, the start jitter)
         and every action since, and replays them: bit-identical, at one step's cost per step
         played (about 35 µs at N = 3). An open renderer is left behind."""
-        return {k: v for k, v in self.__dict__.items() if k not in self._EPISODE_STATE}
+        state = {k: v for k, v in self.__dict__.items() if k not in self._EPISODE_STATE}
+        if self._episode is not None:  # the chain of actions as a list (a deep chain would exhaust recursion)
+            state["_episode"] = {**self._episode, "turns": _unrolled(self._episode["turns"])}
+        return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -206,8 +209,38 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         episode = state.get("_episode")
         if episode is not None:
             self._start_episode(copy.deepcopy(episode["rng"]), episode["init_noise"])
+            chain = None
             for turns in episode["turns"]:
                 self._advance(turns)
+                chain = (turns, chain)
+            self._episode = {**episode, "turns": chain}
+
+    # --- snapshots ---------------------------------------------------------------------
+
+    def snapshot(self) -> EnvSnapshot:
+        """The episode's state now, for `restore` (this env or another of the same config) and
+        for `BatchedEnv.restore` (a planner's worlds): the world (`BatchedEnv.snapshot`: what
+        chipmunk carries between steps included), the step count, the random generator and what
+        a copy replays. Costs the same late in an episode as early (about 20 µs at N = 3)."""
+        self._require_reset("snapshot")
+        return EnvSnapshot(self._engine.snapshot(0), self._state, self._step_count, bool(self.agents), self._episode,
+                           self.np_random.bit_generator.state, self._last_step)
+
+    def restore(self, snapshot: EnvSnapshot) -> None:
+        """Continue from `snapshot` (of `snapshot()`): the same actions give the same trajectory
+        as after the snapshot was taken — bit for bit in free space, within ~1e-15 m once
+        several contacts meet (see `BatchedEnv.restore`). A copy of the env (`deepcopy`,
+        pickle) then replays the restored episode from its start."""
+        if not isinstance(snapshot, EnvSnapshot):
+            raise TypeError(f"snapshot must be an EnvSnapshot (of env.snapshot()), got {type(snapshot).__name__}")
+        self._engine.restore(snapshot.world, 0)
+        self._scenario = self._engine.scenario(0)
+        self._state = snapshot.state  # frozen: shared, not copied
+        self._step_count = snapshot.step_count
+        self.agents = list(self.possible_agents) if snapshot.running else []
+        self._episode = snapshot.episode
+        self.np_random.bit_generator.state = snapshot.rng
+        self._last_step = snapshot.last_step
 
     # --- PettingZoo API -----------------------------------------------------------------
 
@@ -240,7 +273,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
                 warnings.warn(f"reset() ignores unknown options {sorted(unknown)}; known: ['init_noise']", stacklevel=2)
             init_noise = check_init_noise(options.get("init_noise", init_noise))
         # what a copy needs to rebuild this episode exactly (see __getstate__)
-        self._episode = {"rng": copy.deepcopy(self.np_random), "init_noise": init_noise, "turns": []}
+        # "turns": every action since, as a chain (turns, earlier chain), shared by snapshots
+        self._episode = {"rng": copy.deepcopy(self.np_random), "init_noise": init_noise, "turns": None}
         self._start_episode(self.np_random, init_noise)
         self._step_count = 0
         self.agents = list(self.possible_agents)
@@ -271,7 +305,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         if missing:
             raise ValueError(f"missing action(s) for {missing}; every agent in {self.agents} must act")
         turns = [_check_action(a, actions[a]) for a in self.possible_agents]
-        self._episode["turns"].append(turns)
+        self._episode = {**self._episode, "turns": (turns, self._episode["turns"])}  # a snapshot keeps the old one
         contacts = self._advance(turns)
         self._step_count += 1
 
@@ -405,6 +439,27 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+class EnvSnapshot(NamedTuple):
+    """A single env's state at one step (`TargetTrackingEnv.snapshot`)."""
+
+    world: WorldSnapshot  #: the world's state, as `BatchedEnv.snapshot` gives it
+    state: GameState  #: `game_state()` then (frozen)
+    step_count: int  #: steps since `reset`
+    running: bool  #: whether the episode had not ended
+    episode: dict  #: what a copy replays: the generator at `reset`, the start jitter, the actions since
+    rng: dict  #: the env's random generator's state (the next `reset` without a seed draws from it)
+    last_step: tuple  #: the last step's costs and contacts (the rendered panel's)
+
+
+def _unrolled(chain: tuple | None) -> list:
+    """The actions of a chain (turns, earlier chain), first first."""
+    out = []
+    while chain is not None:
+        out.append(chain[0])
+        chain = chain[1]
+    return out[::-1]
 
 
 def parallel_env(**config: Any) -> TargetTrackingEnv:

@@ -166,6 +166,8 @@ class World:
         space.collision_bias = 1e-12
 
         self.bodies: list[pymunk.Body] = []
+        #: every shape in the order added: robots, target, obstacles, walls (snapshots name them so)
+        self.shapes: list[pymunk.Shape] = []
         shape_robot: dict[pymunk.Shape, int] = {}
         for i in range(self.n_robots):
             body = pymunk.Body(ROBOT_MASS, math.inf)
@@ -176,17 +178,20 @@ class World:
             shape.collision_type = _ROBOT
             space.add(body, shape)
             self.bodies.append(body)
+            self.shapes.append(shape)
             shape_robot[shape] = i
         self.target_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         self.target_body.position = tuple(self.route.point(0.0))
         target_shape = pymunk.Circle(self.target_body, params.Dr)
         target_shape.collision_type = _TARGET
         space.add(self.target_body, target_shape)
+        self.shapes.append(target_shape)
         for o in self.obstacles:
             shape = pymunk.Circle(space.static_body, params.obstacle_radius, offset=tuple(o))
             shape.collision_type = _OBSTACLE
             shape.friction = 0.0
             space.add(shape)
+            self.shapes.append(shape)
         x0, y0, x1, y1 = scenario.arena
         corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
         for a, b in zip(corners, corners[1:] + corners[:1]):
@@ -194,6 +199,7 @@ class World:
             wall.collision_type = _WALL
             wall.friction = 0.0
             space.add(wall)
+            self.shapes.append(wall)
 
         for column, other in enumerate((_ROBOT, _TARGET, _OBSTACLE, _WALL)):
             # the counter's state travels as the handler's data, so a copy of the space counts

@@ -42,6 +42,8 @@ class Mutant:
 BATCH_TESTS = "tests/test_batch_decisions.py"
 ENGINE_TESTS = "tests/test_batched.py"
 ACTOR_TESTS = "tests/test_actor_training.py -m 'not slow'"
+SNAPSHOT_TESTS = "tests/test_snapshots.py"
+ROLLOUT_TESTS = "tests/test_rollout.py"
 MUTANTS = [
     Mutant("baselines/_batch_kernels.py", "if best_flat < 0 or min_cost < best_cost - tol:",
            "if best_flat < 0 or min_cost < best_cost + tol:", BATCH_TESTS,
@@ -156,6 +158,32 @@ MUTANTS = [
            "validation on the evaluation seeds"),
     Mutant("experiments/metrics.py", "(own > costs.min(axis=2)).any(axis=1)", "(own > costs.min(axis=2)).all(axis=1)",
            "tests/test_evaluation.py", "reversed order: the assignment solved only where no robot has its own slot nearest"),
+    # world snapshots: what chipmunk carries from one step to the next must travel with them
+    Mutant("gt_tracking_env/_batch_kernels.py", "            write_double(robots[j, i] + _BIAS, row[k])\n",
+           "", SNAPSHOT_TESTS, "a restored robot keeps its own bias velocity (x)"),
+    Mutant("gt_tracking_env/batched.py", "                _chipmunk.add_contact_cache(space, self._worlds[j].shapes, snap.contacts)",
+           "                pass", SNAPSHOT_TESTS, "the contact cache is not carried"),
+    Mutant("gt_tracking_env/batched.py", "            _chipmunk.set_time_step(space, snap.time_step)",
+           "            pass", SNAPSHOT_TESTS, "the space's last step length is not carried (no warm start)"),  # killed white-box
+    Mutant("gt_tracking_env/batched.py", "if self._scenarios[j] is not snap.scenario or self._holds_contacts(j):",
+           "if self._scenarios[j] is not snap.scenario:", SNAPSHOT_TESTS,
+           "a target keeps a contact of its own in its cache",
+           equivalent="chipmunk marks a stale contact cached after one step and meets it again as a first collision "
+                      "(counted); its impulses only warm-start a solver that, in every contact we produced, converges "
+                      "to the same bits without them"),
+    Mutant("gt_tracking_env/batched.py", "                self._rngs[j].bit_generator.state = snap.rng",
+           "                pass", SNAPSHOT_TESTS, "a restored world keeps its own random generator"),
+    Mutant("gt_tracking_env/_batch_kernels.py", "        call_set_vector(f_position, target_bodies[j], tgt[j, 0], tgt[j, 1])\n",
+           "", SNAPSHOT_TESTS, "the target body is left where the target world had it"),
+    Mutant("gt_tracking_env/batched.py", "        if self._clear_before[w] and self.config.substeps >= 3:",
+           "        if not self._free[w]:", SNAPSHOT_TESTS, "a world in contact range is taken as holding no contact"),
+    # the rollout planner
+    Mutant("baselines/rollout.py", "best = int(np.argmin(totals))", "best = len(totals) - 1 - int(np.argmin(totals[::-1]))",
+           ROLLOUT_TESTS, "a tie goes to the candidate listed last, not the base's action"),
+    Mutant("baselines/rollout.py", "            if t > 0:\n                turns = batch.act", "            if t >= 0:\n                turns = batch.act",
+           ROLLOUT_TESTS, "the candidate is never played: the base acts from the first period"),
+    Mutant("baselines/rollout.py", "            totals += engine.costs.max(axis=1)", "            totals += engine.costs.max(axis=1) * (t > 0)",
+           ROLLOUT_TESTS, "J leaves out the first period's cost"),
 ]
 
 
@@ -180,8 +208,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--module", default=None, help="only the mutants of this file (default: all)")
     parser.add_argument("--report", default=None, help="write the table as Markdown here (default: print only)")
+    parser.add_argument("--tests", default=None, help="only the mutants whose tests include this text (default: all)")
     args = parser.parse_args(argv)
-    chosen = [m for m in MUTANTS if args.module in (None, m.module)]
+    chosen = [m for m in MUTANTS if args.module in (None, m.module) and (args.tests or "") in m.tests]
     if not chosen:
         raise SystemExit(f"--module {args.module!r} has no listed mutants; modules: "
                          f"{sorted({m.module for m in MUTANTS})}")

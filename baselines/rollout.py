@@ -1,0 +1,169 @@
+"""A rollout planner over the game-theoretic controllers (Bertsekas' rollout algorithm).
+
+At each control period the planner tries candidate joint actions a of the current step, each
+in a copy of the world (`snapshot` / `BatchedEnv.restore`: one world of a batched engine per
+candidate), plays a and then lets the base controller (switching by default, decided for every
+copy at once by the compiled batched controllers) act for the next H − 1 periods, and plays the
+candidate of lowest
+
+    J(a) = Σ_{t=1..H} I_MAX(t) + w_f · Σ_{t=1..H} E_f(t),
+
+I_MAX(t) = max_i I_i(t) being the team's largest realised cost (= −min reward) t periods
+ahead and E_f(t) the mean distance of the robots from their realised formation slots [m]
+(w_f = `formation_weight`, default 0). Ties go to the base controller's own action, then to the
+candidate listed first. H = 0 plays the base controller's decision (the planner reduces to it);
+with H ≥ 1 the base's action is always a candidate, so the planner's predicted J is never
+worse than the base's own over the horizon — a standard property of rollout. Candidates: every
+joint action of the step (3^N) up to N = `MAX_EXHAUSTIVE` robots, above it the base decision
+and every one-robot deviation from it (2N + 1).
+
+The planner reads the game as the controllers do (it copies the world: positions, headings,
+commands, the target's route), so like them it is centralised: each step it counts N state
+reports and one broadcast decision (N + 1 messages, as a Stackelberg step).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from gt_tracking_env import model
+from gt_tracking_env.batched import BatchedEnv
+from gt_tracking_env.validation import check_choice, check_int, check_real
+
+from .batch import BatchPolicy
+from .policies import game_info, make_policy
+
+#: Largest team whose every joint action is a candidate (3^4 = 81 copies of the world).
+MAX_EXHAUSTIVE = 4
+#: Base controllers the planner can roll out (decided for all copies by the compiled kernels).
+BASES = ("switching", "nash", "stackelberg", "team_optimum")
+CANDIDATES = ("auto", "all", "deviations")
+
+
+class RolloutPolicy:
+    """Rollout planner (see the module docstring).
+
+    Args:
+        horizon: H, control periods looked ahead (0: the base controller itself).
+        base: the base controller, one of `BASES` (settings as in `make_policy`, e.g.
+            "switching(leader_from=realised)").
+        candidates: "all" (every joint action, N <= 8), "deviations" (the base decision and
+            every one-robot deviation) or "auto" ("all" up to `MAX_EXHAUSTIVE` robots).
+        formation_weight: w_f [1/m], the weight of the formation error in J (default 0).
+        n_threads: threads of the copies' engine and decisions (default 1: evaluations run
+            episodes in parallel processes instead).
+    """
+
+    name = "rollout"
+
+    def __init__(self, horizon: int = 10, base: str = "switching", candidates: str = "auto",
+                 formation_weight: float = 0.0, n_threads: int = 1) -> None:
+        self.horizon = check_int("horizon", horizon, 0)
+        if not isinstance(base, str) or base.partition("(")[0] not in BASES:
+            raise ValueError(f"base must be one of {list(BASES)} (with settings in parentheses), got {base!r}")
+        self.base_name = base
+        self.candidates = check_choice("candidates", candidates, CANDIDATES)
+        self.formation_weight = check_real("formation_weight", formation_weight, ge=0)
+        self.n_threads = check_int("n_threads", n_threads, 1)
+        self.base = make_policy(base)
+        self.info: dict[str, Any] = {}
+        self._engine: BatchedEnv | None = None
+        self._batch: BatchPolicy | None = None
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        self.base.reset(seed)
+        self.steps = 0
+        self.messages = 0
+        self.info = {}
+
+    # --- the copies of the world ---------------------------------------------------------
+
+    def candidate_set(self, base_profile: tuple[int, ...], n: int) -> np.ndarray:
+        """The candidate joint actions (K, N), the base decision first."""
+        mode = self.candidates
+        if mode == "auto":
+            mode = "all" if n <= MAX_EXHAUSTIVE else "deviations"
+        if mode == "all":
+            if n > 8:
+                raise ValueError(f"candidates='all' tries 3^N joint actions, at most N = 8; got N = {n}: use "
+                                 f"'deviations' or 'auto'")
+            rest = [p for p in itertools.product(range(3), repeat=n) if p != tuple(base_profile)]
+            return np.array([base_profile, *rest], dtype=np.int64)
+        rows = [tuple(base_profile)]
+        for i in range(n):
+            for b in range(3):
+                if b != base_profile[i]:
+                    rows.append(tuple(base_profile[:i]) + (b,) + tuple(base_profile[i + 1:]))
+        return np.array(rows, dtype=np.int64)
+
+    def _copies(self, env: Any, k: int) -> tuple[BatchedEnv, BatchPolicy]:
+        """A batched engine of `k` worlds of the env's config, and the base controller over it
+        (built once, rebuilt when the config or the candidate count changes)."""
+        config = env.config
+        engine = self._engine
+        if engine is None or engine.n_worlds != k or engine.config != config:
+            if engine is not None:
+                engine.close()
+            engine = BatchedEnv(k, n_threads=self.n_threads, **config.kwargs())
+            engine.reset(seed=0)  # the worlds are overwritten by every decision's snapshot
+            self._engine = engine
+            self._batch = BatchPolicy(self.base_name, k, n_threads=self.n_threads)
+        assert self._batch is not None
+        return engine, self._batch
+
+    # --- the decision ----------------------------------------------------------------------
+
+    def evaluate(self, env: Any, candidates: np.ndarray) -> np.ndarray:
+        """J of each candidate (K,) from the env's current state: each played now, then the
+        base controller for H − 1 periods."""
+        base = env.unwrapped
+        engine, batch = self._copies(base, len(candidates))
+        engine.restore(base.snapshot(), np.arange(len(candidates)))
+        batch.reset()
+        offsets = engine.formation_offsets
+        totals = np.zeros(len(candidates))
+        turns = candidates
+        for t in range(self.horizon):
+            if t > 0:
+                turns = batch.act(engine.observations, engine)
+            engine.advance(turns)
+            totals += engine.costs.max(axis=1)
+            if self.formation_weight:
+                g = engine.game_arrays()
+                slots = model.realised_slots_of_worlds(g.target, g.route_heading, offsets)
+                totals += self.formation_weight * np.linalg.norm(g.positions - slots, axis=2).mean(axis=1)
+        return totals
+
+    def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
+        start = time.perf_counter()
+        base_env = env.unwrapped
+        agents = list(base_env.possible_agents)
+        joint = self.base.act(observations, env)
+        base_profile = tuple(int(joint[a]) for a in agents)
+        profile, predicted = base_profile, None
+        if self.horizon > 0:
+            candidates = self.candidate_set(base_profile, len(agents))
+            totals = self.evaluate(env, candidates)
+            best = int(np.argmin(totals))  # the first of the lowest: the base's own action on a tie
+            profile, predicted = tuple(int(x) for x in candidates[best]), float(totals[best])
+        state = base_env.game_state()
+        costs = model.profile_costs(state, profile)
+        deviations = model.deviation_costs(state, profile)
+        regret = float(np.max(costs - deviations.min(axis=1)))
+        n = len(agents)
+        messages = n + 1
+        self.steps += 1
+        self.messages += messages
+        base_info = self.base.info
+        self.info = game_info("rollout", None, messages, regret, costs.tolist(), time.perf_counter() - start,
+                              False, 0.0, base_info.get("i_max"), profile, f"rollout(H={self.horizon})", 0)
+        self.info.update({"base_profile": base_profile, "base_mode": base_info.get("mode"),
+                          "predicted_cost": predicted, "verified": False})
+        return dict(zip(agents, profile))
+
