@@ -19,6 +19,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from gt_tracking_env._batch_kernels import formation_slots, step_worlds
 from gt_tracking_env._kernels import joint_costs, predict_positions
 
 from gt_tracking_env._kernels import profile_costs
@@ -500,3 +501,47 @@ def search_worlds(
         status[w] = OK if finite else NOT_FINITE
         profiles[w], costs[w], regret[w], sweeps[w] = d, c, rho, used
         previous[w], has_previous[w] = d, True
+
+
+# --- rollouts: the base controller steering every world for H periods, in one call -----------
+
+
+@njit(cache=True, nogil=True)
+def rollout_worlds(horizon: int, rule: int, threshold: float, realised_leader: bool, leader_ties: bool,
+                   formation_weight: float, step_args: tuple, totals: np.ndarray) -> None:  # pragma: no cover
+    """`horizon` control periods of every world of a batched engine, in place: in the first
+    each world plays the joint action already in the engine's `turns` (a candidate), in the
+    next ones the exhaustive decision of `RULES[rule]` (as `decide_worlds`, world by world on
+    this thread); `totals` (B,) gains each period's max_i I_i plus `formation_weight` × the
+    robots' mean distance from their realised slots. `step_args` are the engine's
+    `step_worlds` arguments after lo and hi (`BatchedEnv.kernel_arguments`)."""
+    (f_step, f_velocity, f_position, spaces, robots, targets, turns, omegas, pos, prev_pos, head, prev_v, prev_w,
+     speed, tgt, prev_tgt, g_hat, target_s, leg, last_tv, has_last_tv, waypoints, cumulative, units, headings,
+     n_points, length, obstacles, offsets, iref3, weights, gaps, scalars, phase_steps, durations, ends,
+     k_obstacles, arena, clear_before, free, obs, terms, costs, distance, finished) = step_args
+    b, n = turns.shape
+    t0, dt = scalars[5], scalars[6]
+    route_heading = np.empty(b)
+    slots = np.empty((n, 2))
+    for t in range(horizon):
+        if t > 0:
+            for w in range(b):
+                route_heading[w] = headings[w, leg[w]]
+                q = world_game(w, pos, prev_pos, head, prev_v, prev_w, speed, tgt, g_hat, route_heading, offsets,
+                               omegas, t0, dt, slots)
+                c = joint_costs(q, obstacles[w], g_hat[w], slots, iref3, weights, gaps)
+                leader = realised_leader_of(costs, w) if realised_leader else -1
+                flat = decide_flat(c, rule, threshold, leader, leader_ties)[0]
+                _unravel(flat, n, omegas.shape[0], turns[w])
+        step_worlds(0, b, *step_args)
+        for w in range(b):
+            top = costs[w, 0]
+            for i in range(1, n):
+                top = max(top, costs[w, i])
+            totals[w] += top
+            if formation_weight != 0.0:
+                formation_slots(tgt[w, 0], tgt[w, 1], headings[w, leg[w]], offsets, slots)
+                error = 0.0
+                for i in range(n):
+                    error += math.hypot(pos[w, i, 0] - slots[i, 0], pos[w, i, 1] - slots[i, 1])
+                totals[w] += formation_weight * error / n

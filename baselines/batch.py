@@ -150,7 +150,8 @@ class BatchPolicy:
         if self.shared is not None:
             return self._act_shared(observations, batch, chosen.tolist(), actions)
         if self.rule is not None:
-            return self._act_compiled(batch, chosen, actions, self.template.method_for(batch.n_robots))
+            rows = slice(None) if worlds is None else chosen  # every world: slices, not gathers
+            return self._act_compiled(batch, chosen, rows, actions, self.template.method_for(batch.n_robots))
         agents = batch.possible_agents
         infos = self.infos if isinstance(self.infos, list) else [{} for _ in range(self.n_worlds)]
         for k in chosen.tolist():
@@ -179,7 +180,7 @@ class BatchPolicy:
             raise ValueError(f"worlds must be indices in 0..{b - 1}, got {int(bad)}")
         return np.unique(w.astype(np.int64))
 
-    def _act_compiled(self, batch: Any, chosen: np.ndarray, actions: np.ndarray, method: str) -> np.ndarray:
+    def _act_compiled(self, batch: Any, chosen: np.ndarray, rows: Any, actions: np.ndarray, method: str) -> np.ndarray:
         start = time.perf_counter()
         b, n = self.n_worlds, batch.n_robots
         if self.decisions is None or self.decisions.profiles.shape != (b, n):
@@ -206,24 +207,25 @@ class BatchPolicy:
         with using_threads(threads):
             if method == "exhaustive":
                 _batch_kernels.decide_worlds(chosen, self.rule, float(threshold), realised, leader_ties, *game, *d[:8])
-                d.sweeps[chosen] = 0
-                d.pure[chosen] = d.epsilon[chosen] == 0.0
+                d.sweeps[rows] = 0
+                d.pure[rows] = d.epsilon[rows] == 0.0
             else:
                 _batch_kernels.search_worlds(chosen, self.rule, float(threshold), realised, leader_ties,
                                              equilibria.MAX_SWEEPS, *game, self._previous, self._has_previous, *d)
-        bad = chosen[d.status[chosen] != _batch_kernels.OK]
-        if bad.size:
+        if not (d.status[rows] == _batch_kernels.OK).all():
+            bad = chosen[d.status[chosen] != _batch_kernels.OK]
             raise ValueError(f"world {int(bad[0])}: cost tensor contains non-finite values (NaN or inf); "
                              f"check the env's params (K1..K4, Iref3)")
         elapsed = (time.perf_counter() - start) / max(1, chosen.size)
-        self._methods[chosen] = method
-        self._decision_time[chosen] = elapsed
-        self._decided[chosen] = True
-        stackelberg = d.modes[chosen] == 1
-        self.steps[chosen] += 1
-        self.stackelberg_steps[chosen] += stackelberg
-        self.messages[chosen] += np.where(stackelberg, messages_for("stackelberg", n), messages_for("nash", n))
-        actions[chosen] = d.profiles[chosen]
+        self._methods[rows] = method
+        self._decision_time[rows] = elapsed
+        self._decided[rows] = True
+        stackelberg = d.modes[rows] == 1
+        self.steps[rows] += 1
+        self.stackelberg_steps[rows] += stackelberg
+        self.messages[rows] += stackelberg * (messages_for("stackelberg", n) - messages_for("nash", n)) + \
+            messages_for("nash", n)
+        actions[rows] = d.profiles[rows]
         return actions
 
     def _act_shared(self, observations: np.ndarray, batch: Any, chosen: list[int], actions: np.ndarray) -> np.ndarray:

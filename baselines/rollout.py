@@ -35,8 +35,9 @@ from gt_tracking_env import model
 from gt_tracking_env.batched import BatchedEnv
 from gt_tracking_env.validation import check_choice, check_int, check_real
 
+from . import _batch_kernels
 from .batch import BatchPolicy
-from .policies import game_info, make_policy
+from .policies import SwitchingPolicy, game_info, make_policy
 
 #: Largest team whose every joint action is a candidate (3^4 = 81 copies of the world).
 MAX_EXHAUSTIVE = 4
@@ -125,19 +126,38 @@ class RolloutPolicy:
         base = env.unwrapped
         engine, batch = self._copies(base, len(candidates))
         engine.restore(base.snapshot(), np.arange(len(candidates)))
-        batch.reset()
-        offsets = engine.formation_offsets
         totals = np.zeros(len(candidates))
+        engine.clear_contacts()
+        if batch.rule is not None and batch.template.method_for(engine.n_robots) == "exhaustive":
+            turns = np.array(candidates, dtype=np.int64)  # a copy: overwritten by the base's decisions
+            policy = batch.template
+            threshold = -np.inf
+            if isinstance(policy, SwitchingPolicy):
+                threshold = engine.params.Ith if policy.threshold is None else policy.threshold
+            realised = getattr(policy, "leader_from", "predicted") == "realised"
+            leader_ties = getattr(policy, "follower_ties", "leader") == "leader"
+            _batch_kernels.rollout_worlds(self.horizon, batch.rule, float(threshold), realised, leader_ties,
+                                          self.formation_weight, engine.kernel_arguments(turns), totals)
+            engine.kernel_steps_done(self.horizon)
+            if not np.isfinite(totals).all():
+                raise ValueError(f"the rollouts' costs are not finite ({totals.tolist()}); check the env's params")
+            self.rollout_contacts = engine.contacts.sum(axis=(1, 2))
+            return totals
+        batch.reset()  # the base decides by search (above N = 8): world by world, through BatchPolicy
+        offsets = engine.formation_offsets
         turns = candidates
+        contacts = np.zeros(len(candidates), dtype=np.int64)
         for t in range(self.horizon):
             if t > 0:
                 turns = batch.act(engine.observations, engine)
             engine.advance(turns)
+            contacts += engine.contacts.sum(axis=(1, 2))
             totals += engine.costs.max(axis=1)
             if self.formation_weight:
                 g = engine.game_arrays()
                 slots = model.realised_slots_of_worlds(g.target, g.route_heading, offsets)
                 totals += self.formation_weight * np.linalg.norm(g.positions - slots, axis=2).mean(axis=1)
+        self.rollout_contacts = contacts
         return totals
 
     def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:

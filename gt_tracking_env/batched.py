@@ -236,6 +236,10 @@ class BatchedEnv:
         self._state_arrays = tuple(getattr(self, name) for name in _WORLD_STATE)
         self._observe_work = (np.empty((n, 2)), np.empty((3, n)), np.zeros(m, dtype=np.bool_))
         self._packed_size = sum(a[0].size for a in self._state_arrays) + 2 * n  # + the bodies' bias velocities
+        # read-only views handed out (built once: the arrays are never reallocated)
+        self._views = {name: _read_only(getattr(self, name)) for name in (
+            "_pos", "_prev_pos", "_head", "_prev_v", "_prev_w", "_speed", "_tgt", "_prev_tgt", "_g_hat", "_obstacles",
+            "_costs", "_finished", "_obs", "_terms", "_distance", "_contacts")}
         self._routes(n_points)
 
     def _routes(self, n_points: int) -> None:
@@ -471,41 +475,63 @@ class BatchedEnv:
                              f"whose weighted terms stay finite)")
 
     def _step_range(self, kernel: Any, *head: Any) -> None:
-        turns = head[-1]
-        kernel(
-            *head[:-1], *_FUNCTIONS, self._spaces, self._robots, self._targets, turns, model.OMEGAS,
-            self._pos, self._prev_pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt,
-            self._prev_tgt, self._g_hat, self._target_s, self._leg, self._last_tv, self._has_last_tv,
-            self._waypoints, self._cumulative, self._units, self._headings, self._n_points, self._length,
-            self._obstacles, self._offsets, self._iref3, self._weights, self._gaps, self._scalars, self._phase_steps,
-            self._durations, self._ends, self.config.obs_obstacles, self._arena, self._clear_before,
-            self._free, self._obs, self._terms, self._costs, self._distance, self._finished,
-        )
+        kernel(*head[:-1], *self.kernel_arguments(head[-1]))
+
+    def kernel_arguments(self, turns: np.ndarray) -> tuple:
+        """The arguments of `_batch_kernels.step_worlds` after lo and hi, with `turns` (B, N)
+        int64 as the actions: for compiled code that steps the worlds itself, many periods in
+        one call (`baselines._batch_kernels.rollout_worlds`); it then calls `kernel_steps_done`."""
+        return (*_FUNCTIONS, self._spaces, self._robots, self._targets, turns, model.OMEGAS,
+                self._pos, self._prev_pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt,
+                self._prev_tgt, self._g_hat, self._target_s, self._leg, self._last_tv, self._has_last_tv,
+                self._waypoints, self._cumulative, self._units, self._headings, self._n_points, self._length,
+                self._obstacles, self._offsets, self._iref3, self._weights, self._gaps, self._scalars,
+                self._phase_steps, self._durations, self._ends, self.config.obs_obstacles, self._arena,
+                self._clear_before, self._free, self._obs, self._terms, self._costs, self._distance, self._finished)
+
+    def kernel_steps_done(self, periods: int) -> None:
+        """After compiled code stepped every world `periods` times through `kernel_arguments`
+        (without auto-reset): the episode steps counted, the reports checked (`contacts` holds
+        the contacts begun over those periods; zero it first with `clear_contacts`)."""
+        self._require_open("kernel_steps_done()")
+        self._steps += periods
+        self._states = None
+        self._check_costs(self._costs)
+
+    def clear_contacts(self) -> None:
+        """Zero `contacts` (as every `step` and `advance` does first)."""
+        self._contacts[:] = 0
+
+    @property
+    def contacts(self) -> np.ndarray:
+        """The contacts begun in the last `step` or `advance` (B, N, 4: robot, target, obstacle,
+        wall), a read-only view."""
+        return self._views["_contacts"]
 
     @property
     def finished(self) -> np.ndarray:
         """Whether each world's target has reached its route's end (B,), a read-only view."""
-        return _read_only(self._finished)
+        return self._views["_finished"]
 
     @property
     def observations(self) -> np.ndarray:
         """The current observations (B, N, D), a read-only view (`step` returns copies)."""
-        return _read_only(self._obs)
+        return self._views["_obs"]
 
     @property
     def costs(self) -> np.ndarray:
         """Each robot's realised cost I_i (B, N), a read-only view."""
-        return _read_only(self._costs)
+        return self._views["_costs"]
 
     @property
     def terms(self) -> np.ndarray:
         """The realised cost terms I1..I4 (B, N, 4), a read-only view."""
-        return _read_only(self._terms)
+        return self._views["_terms"]
 
     @property
     def distance(self) -> np.ndarray:
         """Each robot's distance to the target (B, N), a read-only view."""
-        return _read_only(self._distance)
+        return self._views["_distance"]
 
     @property
     def free_share(self) -> float:
@@ -594,12 +620,11 @@ class BatchedEnv:
         self._require_open("game_arrays()")
         if not self._rngs:
             raise RuntimeError("game_arrays() called before reset(); call env.reset() first")
-        r = _read_only
+        v = self._views
         heading = self._headings[np.arange(self.n_worlds), self._leg]
         heading.flags.writeable = False
-        return GameArrays(r(self._pos), r(self._prev_pos), r(self._head), r(self._prev_v), r(self._prev_w),
-                          r(self._speed), r(self._tgt), r(self._prev_tgt), r(self._g_hat), heading,
-                          r(self._obstacles), r(self._costs))
+        return GameArrays(v["_pos"], v["_prev_pos"], v["_head"], v["_prev_v"], v["_prev_w"], v["_speed"], v["_tgt"],
+                          v["_prev_tgt"], v["_g_hat"], heading, v["_obstacles"], v["_costs"])
 
     def game_state(self, w: int) -> GameState:
         """World w's `GameState` at t_n (a new snapshot; `game_states()` shares them)."""

@@ -53,7 +53,10 @@ def test_decision_is_the_brute_force_rollout(n_robots, horizon):
         candidates = planner.candidate_set(base, n_robots)
         assert len(candidates) == 3 ** n_robots and tuple(candidates[0]) == base
         expected = brute_force(env, "switching", horizon, candidates)
+        listed = candidates.copy()
         np.testing.assert_allclose(planner.evaluate(env, candidates), expected, rtol=0, atol=1e-9)
+        assert np.array_equal(candidates, listed)  # the rollouts write their turns elsewhere
+        np.testing.assert_array_equal(planner.evaluate(env, candidates), planner.evaluate(env, candidates))
         best = int(np.argmin(expected))
         assert tuple(joint.values()) == tuple(candidates[best])
         assert planner.info["predicted_cost"] == pytest.approx(expected[best], abs=1e-9)
