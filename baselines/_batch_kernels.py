@@ -518,7 +518,7 @@ def rollout_worlds(horizon: int, rule: int, threshold: float, realised_leader: b
     (f_step, f_velocity, f_position, spaces, robots, targets, turns, omegas, pos, prev_pos, head, prev_v, prev_w,
      speed, tgt, prev_tgt, g_hat, target_s, leg, last_tv, has_last_tv, waypoints, cumulative, units, headings,
      n_points, length, obstacles, offsets, iref3, weights, gaps, scalars, phase_steps, durations, ends,
-     k_obstacles, arena, clear_before, free, obs, terms, costs, distance, finished) = step_args
+     obs_fields, arena, clear_before, free, obs, terms, costs, distance, finished) = step_args
     b, n = turns.shape
     t0, dt = scalars[5], scalars[6]
     route_heading = np.empty(b)

@@ -35,7 +35,7 @@ from gt_tracking_env import model
 from gt_tracking_env.batched import BatchedEnv
 from gt_tracking_env.validation import check_choice, check_int, check_real
 
-from . import _batch_kernels
+from . import _batch_kernels, equilibria
 from .batch import BatchPolicy
 from .policies import SwitchingPolicy, game_info, make_policy
 
@@ -43,7 +43,17 @@ from .policies import SwitchingPolicy, game_info, make_policy
 MAX_EXHAUSTIVE = 4
 #: Base controllers the planner can roll out (decided for all copies by the compiled kernels).
 BASES = ("switching", "nash", "stackelberg", "team_optimum")
-CANDIDATES = ("auto", "all", "deviations")
+CANDIDATES = ("auto", "all", "deviations", "methods")
+
+
+def method_decisions(state: Any) -> list[tuple[int, ...]]:
+    """The joint actions of Nash (Eqs. 23-24), of Stackelberg under each robot as leader and of
+    the team optimum in `state`'s one-step game (exhaustive: N <= 8)."""
+    costs = model.cost_tensor(state)
+    out = [equilibria.nash_details(costs).profile]
+    out += [equilibria.stackelberg_details(costs, leader).profile for leader in range(state.n_robots)]
+    out.append(equilibria.team_optimum_details(costs).profile)
+    return [tuple(int(x) for x in p) for p in out]
 
 
 class RolloutPolicy:
@@ -54,8 +64,13 @@ class RolloutPolicy:
         base: the base controller, one of `BASES` (settings as in `make_policy`, e.g.
             "switching(leader_from=realised)").
         candidates: "all" (every joint action, N <= 8), "deviations" (the base decision and
-            every one-robot deviation) or "auto" ("all" up to `MAX_EXHAUSTIVE` robots).
+            every one-robot deviation), "methods" (the decisions of the game-theoretic rules:
+            Nash, Stackelberg under each leader, the team optimum — a lookahead choosing among
+            methods, as switching chooses by a threshold) or "auto" ("all" up to
+            `MAX_EXHAUSTIVE` robots, else "deviations").
         formation_weight: w_f [1/m], the weight of the formation error in J (default 0).
+        min_gain: the planner leaves the base's action only for a candidate whose J is lower by
+            more than this (default 0: any gain).
         n_threads: threads of the copies' engine and decisions (default 1: evaluations run
             episodes in parallel processes instead).
     """
@@ -63,13 +78,14 @@ class RolloutPolicy:
     name = "rollout"
 
     def __init__(self, horizon: int = 10, base: str = "switching", candidates: str = "auto",
-                 formation_weight: float = 0.0, n_threads: int = 1) -> None:
+                 formation_weight: float = 0.0, min_gain: float = 0.0, n_threads: int = 1) -> None:
         self.horizon = check_int("horizon", horizon, 0)
         if not isinstance(base, str) or base.partition("(")[0] not in BASES:
             raise ValueError(f"base must be one of {list(BASES)} (with settings in parentheses), got {base!r}")
         self.base_name = base
         self.candidates = check_choice("candidates", candidates, CANDIDATES)
         self.formation_weight = check_real("formation_weight", formation_weight, ge=0)
+        self.min_gain = check_real("min_gain", min_gain, ge=0)
         self.n_threads = check_int("n_threads", n_threads, 1)
         self.base = make_policy(base)
         self.info: dict[str, Any] = {}
@@ -85,11 +101,18 @@ class RolloutPolicy:
 
     # --- the copies of the world ---------------------------------------------------------
 
-    def candidate_set(self, base_profile: tuple[int, ...], n: int) -> np.ndarray:
-        """The candidate joint actions (K, N), the base decision first."""
+    def candidate_set(self, base_profile: tuple[int, ...], n: int, state: Any = None) -> np.ndarray:
+        """The candidate joint actions (K, N), the base decision first (`state`, the game
+        state, is needed for "methods")."""
         mode = self.candidates
         if mode == "auto":
             mode = "all" if n <= MAX_EXHAUSTIVE else "deviations"
+        if mode == "methods":
+            rows = [tuple(base_profile)]
+            for profile in method_decisions(state):
+                if profile not in rows:
+                    rows.append(profile)
+            return np.array(rows, dtype=np.int64)
         if mode == "all":
             if n > 8:
                 raise ValueError(f"candidates='all' tries 3^N joint actions, at most N = 8; got N = {n}: use "
@@ -168,9 +191,11 @@ class RolloutPolicy:
         base_profile = tuple(int(joint[a]) for a in agents)
         profile, predicted = base_profile, None
         if self.horizon > 0:
-            candidates = self.candidate_set(base_profile, len(agents))
+            candidates = self.candidate_set(base_profile, len(agents), base_env.game_state())
             totals = self.evaluate(env, candidates)
             best = int(np.argmin(totals))  # the first of the lowest: the base's own action on a tie
+            if totals[0] - totals[best] <= self.min_gain:
+                best = 0  # not worth leaving the base controller
             profile, predicted = tuple(int(x) for x in candidates[best]), float(totals[best])
         state = base_env.game_state()
         costs = model.profile_costs(state, profile)

@@ -740,3 +740,43 @@ def latency_figure(rows: list[dict[str, Any]], path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     return save_figure(fig, path)
+
+
+def snapshots(budget: Budget) -> list[dict[str, Any]]:
+    """Branching a world [µs, median over repeats]: the single env's `snapshot()` + `restore()`
+    at N = 3 early and late in a paper episode (their cost does not grow with the episode),
+    beside `copy.deepcopy(env)` (which replays the episode from its reset); and one snapshot
+    restored into the 27 worlds of a batched engine (the rollout planner's branching at N = 3)."""
+    import copy
+
+    rows = []
+    late = min(budget.episode_cycles, 3000)
+    for steps in sorted({10, late}):
+        env = gt_tracking_env.parallel_env(init_noise=0.05)
+        env.reset(seed=0)
+        for _ in range(steps):
+            env.step(dict.fromkeys(env.agents, 1))
+        snap = env.snapshot()
+        both, copies = [], []
+        for _ in range(max(3, budget.repeats)):
+            start = time.perf_counter()
+            for _ in range(100):
+                env.restore(env.snapshot())
+            both.append((time.perf_counter() - start) / 100)
+            start = time.perf_counter()
+            copy.deepcopy(env)
+            copies.append(time.perf_counter() - start)
+        batch = gt_tracking_env.batched_env(27, n_threads=1)
+        batch.reset(seed=0)
+        worlds = np.arange(27)
+        batch.restore(snap, worlds)  # builds the worlds' spaces for this scenario once
+        into = []
+        for _ in range(max(3, budget.repeats)):
+            start = time.perf_counter()
+            for _ in range(20):
+                batch.restore(snap, worlds)
+            into.append((time.perf_counter() - start) / 20)
+        rows.append({"episode_step": steps, "snapshot_restore_us": 1e6 * float(np.median(both)),
+                     "deepcopy_us": 1e6 * float(np.median(copies)),
+                     "restore_into_27_worlds_us": 1e6 * float(np.median(into))})
+    return rows

@@ -67,7 +67,17 @@ ENV_FLAGS = {
     "formation": "formation radius [m] (default: the N-gon of radius 0.78 m; rings above 27 robots)",
     "substeps": "physics substeps per control period",
     "obs_obstacles": "obstacles in each observation (K)",
+    "obs_robots": "the k nearest other robots in each observation, with a mask (default: every other robot)",
+    "obs_robot_state": "add the observed robots' headings and previous commands to each observation",
 }
+
+
+def _bool_flag(text: str) -> bool:
+    if text.lower() in ("true", "1", "yes"):
+        return True
+    if text.lower() in ("false", "0", "no"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
 
 
 def add_env_arguments(ap: argparse.ArgumentParser, defaults, skip: tuple[str, ...] = ()) -> None:
@@ -78,7 +88,7 @@ def add_env_arguments(ap: argparse.ArgumentParser, defaults, skip: tuple[str, ..
 
     kinds = {"scenario": str, "n_robots": positive_int, "n_obstacles": int, "max_cycles": positive_int,
              "init_noise": float, "params": params_overrides, "formation": float, "substeps": positive_int,
-             "obs_obstacles": int}
+             "obs_obstacles": int, "obs_robots": int, "obs_robot_state": _bool_flag}
     for key, help_ in ENV_FLAGS.items():
         if key in skip:
             continue

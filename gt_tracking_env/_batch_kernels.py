@@ -131,7 +131,7 @@ def step_worlds(
     n_points: np.ndarray, length: np.ndarray,
     obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
     scalars: np.ndarray, phase_steps: np.ndarray, durations: np.ndarray, ends: np.ndarray,
-    k_obstacles: int, arena: np.ndarray, clear_before: np.ndarray, free: np.ndarray,
+    obs_fields: np.ndarray, arena: np.ndarray, clear_before: np.ndarray, free: np.ndarray,
     obs: np.ndarray, terms: np.ndarray, costs: np.ndarray, distance: np.ndarray, finished: np.ndarray,
 ) -> None:  # pragma: no cover - compiled; tested against the single env
     """One control period of worlds lo..hi−1 (see the module docstring), in place.
@@ -154,7 +154,7 @@ def step_worlds(
     omega = np.empty(n)
     tv = np.empty((n_sub, 2))
     slots = np.empty((n, 2))
-    scratch, taken = np.empty((3, n)), np.zeros(obstacles.shape[1], dtype=np.bool_)
+    scratch, taken = np.empty((3, n)), np.zeros(max(obstacles.shape[1], n), dtype=np.bool_)
     tx, ty = np.empty(n_sub + 1), np.empty(n_sub + 1)
     for w in range(lo, hi):
         # --- command_velocities: each phase's chord velocity, the heading at the period's end
@@ -237,7 +237,7 @@ def step_worlds(
             prev_w[w, i] = omega[i]
         finished[w] = target_s[w] >= length[w] - 1e-12
         observe(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
-                iref3, weights, gaps, scalars, k_obstacles, slots, scratch, taken, obs, terms, costs, distance)
+                iref3, weights, gaps, scalars, obs_fields, slots, scratch, taken, obs, terms, costs, distance)
 
 
 @njit(cache=True, nogil=True, parallel=True)
@@ -255,14 +255,14 @@ def observe(
     w: int, pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray, speed: np.ndarray,
     tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray, leg: np.ndarray, headings: np.ndarray,
     obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
-    scalars: np.ndarray, k_obstacles: int, slots: np.ndarray, scratch: np.ndarray, taken: np.ndarray,
+    scalars: np.ndarray, obs_fields: np.ndarray, slots: np.ndarray, scratch: np.ndarray, taken: np.ndarray,
     obs: np.ndarray, terms: np.ndarray, costs: np.ndarray, distance: np.ndarray,
 ) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
     """World w's reports at its current state: `realised_costs` then `observations`; `slots`
     (N, 2), `scratch` (3, N) and `taken` (M,) are work arrays, allocated once per step."""
     realised_costs(w, pos, tgt, leg, headings, obstacles, offsets, iref3, weights, gaps, slots, terms, costs, distance)
     observations(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
-                 scalars, k_obstacles, slots, obs, scratch, taken)
+                 scalars, obs_fields, slots, obs, scratch, taken)
 
 
 @njit(cache=True)
@@ -285,7 +285,7 @@ def realised_costs(
 def observations(
     w: int, pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray, speed: np.ndarray,
     tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray, leg: np.ndarray, headings: np.ndarray,
-    obstacles: np.ndarray, offsets: np.ndarray, scalars: np.ndarray, k_obstacles: int, slots: np.ndarray,
+    obstacles: np.ndarray, offsets: np.ndarray, scalars: np.ndarray, obs_fields: np.ndarray, slots: np.ndarray,
     obs: np.ndarray, scratch: np.ndarray, taken: np.ndarray,
 ) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
     """The observations' part: Eq. 9's speeds and ĝ for the next step, then world w's
@@ -302,7 +302,7 @@ def observations(
     obs[w] = 0.0
     taken[:] = False
     fill_observations_using(obs[w], pos[w], head[w], v_norm, w_norm, s_norm, tgt[w], g_hat[w], slots, obstacles[w],
-                            k_obstacles, taken)
+                            obs_fields, taken)
 
 
 @njit(cache=True)
@@ -310,20 +310,20 @@ def time_reports(
     part: int, pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray, speed: np.ndarray,
     tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray, leg: np.ndarray, headings: np.ndarray,
     obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
-    scalars: np.ndarray, k_obstacles: int, obs: np.ndarray, terms: np.ndarray, costs: np.ndarray,
+    scalars: np.ndarray, obs_fields: np.ndarray, obs: np.ndarray, terms: np.ndarray, costs: np.ndarray,
     distance: np.ndarray,
 ) -> None:  # pragma: no cover - compiled; the benchmark's time breakdown
     """`realised_costs` (part 0) or `observations` (part 1) for every world, as a step computes
     them: for the benchmark's split of a step's time."""
     slots = np.empty((pos.shape[1], 2))
-    scratch, taken = np.empty((3, pos.shape[1])), np.zeros(obstacles.shape[1], dtype=np.bool_)
+    scratch, taken = np.empty((3, pos.shape[1])), np.zeros(max(obstacles.shape[1], pos.shape[1]), dtype=np.bool_)
     for w in range(pos.shape[0]):
         if part == 0:
             realised_costs(w, pos, tgt, leg, headings, obstacles, offsets, iref3, weights, gaps, slots, terms, costs,
                            distance)
         else:
             observations(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
-                         scalars, k_obstacles, slots, obs, scratch, taken)
+                         scalars, obs_fields, slots, obs, scratch, taken)
 
 
 # --- snapshots: one world's state packed into one float64 row and back ---------------------

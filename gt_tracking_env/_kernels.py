@@ -305,27 +305,34 @@ def profile_costs_using(predicted: np.ndarray, profile: np.ndarray, g_hat: np.nd
 def fill_observations(
     out: np.ndarray, positions: np.ndarray, headings: np.ndarray, prev_v: np.ndarray, prev_omega: np.ndarray,
     speed: np.ndarray, target: np.ndarray, g_hat: np.ndarray, slots: np.ndarray, obstacles: np.ndarray,
-    k_obstacles: int,
+    obs_fields: np.ndarray,
 ) -> None:  # pragma: no cover - compiled; tested against observations.observations_reference
     """Writes `ObservationLayout`'s fields row by row; speeds and turn rates come normalised.
+    `obs_fields` = (K obstacles, k robots or −1 for every other robot in index order, 1 to add
+    the observed robots' headings and commands), as `ObservationLayout.fields()` gives them.
 
     Compiled because with numpy this small gather-and-rotate costs ~30 array operations per
-    step; the K nearest obstacles are found by K passes of selection (K and M are small)."""
+    step; the K nearest obstacles (and k nearest robots) are found by passes of selection."""
     fill_observations_using(out, positions, headings, prev_v, prev_omega, speed, target, g_hat, slots, obstacles,
-                            k_obstacles, np.zeros(obstacles.shape[0], dtype=np.bool_))
+                            obs_fields, np.zeros(max(obstacles.shape[0], positions.shape[0]), dtype=np.bool_))
 
 
 @njit(cache=True, nogil=True)
 def fill_observations_using(
     out: np.ndarray, positions: np.ndarray, headings: np.ndarray, prev_v: np.ndarray, prev_omega: np.ndarray,
     speed: np.ndarray, target: np.ndarray, g_hat: np.ndarray, slots: np.ndarray, obstacles: np.ndarray,
-    k_obstacles: int, taken: np.ndarray,
+    obs_fields: np.ndarray, taken: np.ndarray,
 ) -> None:  # pragma: no cover - compiled; tested against observations.observations_reference
-    """`fill_observations` with its scratch array (M,) bool given: the batched engine calls it
-    for thousands of worlds per step, where an allocation per call would cost ~10 % of a step."""
+    """`fill_observations` with its scratch array (max(M, N),) bool given: the batched engine
+    calls it for thousands of worlds per step, where an allocation per call would cost ~10 %
+    of a step."""
     n = positions.shape[0]
     m = obstacles.shape[0]
+    k_obstacles, k_robots, robot_state = obs_fields[0], obs_fields[1], obs_fields[2] != 0
     k = min(k_obstacles, m)
+    nearest_robots = k_robots >= 0
+    r_slots = k_robots if nearest_robots else n - 1  # places for other robots
+    r_seen = min(r_slots, n - 1)
     cx, cy = centre(positions)
     for i in range(n):
         px, py = positions[i, 0], positions[i, 1]
@@ -343,9 +350,29 @@ def fill_observations_using(
         col = put(g_hat[0], g_hat[1], col)
         col = put(slots[i, 0], slots[i, 1], col)
         col = put(cx, cy, col)
-        for j in range(n):
-            if j != i:
-                col = put(positions[j, 0], positions[j, 1], col)
+        taken[:] = False
+        taken[i] = True
+        for t in range(r_seen):  # the other robots: in index order, or the k nearest first (ties: lower index)
+            best = -1
+            if nearest_robots:
+                best_d = math.inf
+                for j in range(n):
+                    d = (positions[j, 0] - px) ** 2 + (positions[j, 1] - py) ** 2
+                    if not taken[j] and d < best_d:
+                        best, best_d = j, d
+            else:
+                best = t if t < i else t + 1
+            taken[best] = True
+            put(positions[best, 0], positions[best, 1], col + 2 * t)
+            at = col + 2 * r_slots
+            if robot_state:  # robot_headings (egocentric: θ_j − θ_i), robot_commands
+                cj, sj = math.cos(headings[best]), math.sin(headings[best])
+                row[at + 2 * t], row[at + 2 * t + 1] = c * cj + s * sj, c * sj - s * cj
+                row[at + 2 * r_slots + 2 * t], row[at + 2 * r_slots + 2 * t + 1] = prev_v[best], prev_omega[best]
+                at += 4 * r_slots
+            if nearest_robots:
+                row[at + t] = 1.0  # robot_mask
+        col += 2 * r_slots + (4 * r_slots if robot_state else 0) + (r_slots if nearest_robots else 0)
         taken[:] = False
         for t in range(k):  # the k nearest obstacles, nearest first (ties: lower index)
             best, best_d = -1, math.inf

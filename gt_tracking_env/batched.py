@@ -108,7 +108,7 @@ _WORLD_STATE = ("_pos", "_prev_pos", "_head", "_prev_v", "_prev_w", "_tgt", "_pr
 class WorldSnapshot(NamedTuple):
     """One world's state at one step (`BatchedEnv.snapshot`), for `BatchedEnv.restore`."""
 
-    config: EnvConfig  #: the config of the engine it was taken from
+    config: EnvConfig  #: the config of the engine it was taken from (its `WORLD_KEYS` must match)
     scenario: Any  #: the world's scenario (route, obstacles, arena), shared, not copied
     row: np.ndarray  #: the world's state arrays and bodies' bias velocities (`_batch_kernels.pack_world`)
     rng: dict | None  #: the world's random generator's state (None in a single env's engine)
@@ -116,9 +116,17 @@ class WorldSnapshot(NamedTuple):
     time_step: float  #: the pymunk space's last step length (it scales the cached impulses)
 
 
+#: The config keys that shape a world's state, which a snapshot's engine and the engine it is
+#: restored into must share (`max_cycles`, `init_noise`, `info_format`... shape episodes and
+#: reports only, and may differ).
+WORLD_KEYS = ("scenario", "n_robots", "n_obstacles", "params", "formation", "substeps", "obs_obstacles", "obs_robots",
+              "obs_robot_state")
+
+
 def _config_difference(a: EnvConfig, b: EnvConfig) -> str:
-    keys = [k for k in a.kwargs() if not _same(getattr(a, k), getattr(b, k))]
-    return ", ".join(f"{k}={getattr(a, k)!r} against {getattr(b, k)!r}" for k in keys) or "equal keys"
+    """The world keys on which two configs differ, described; "" when none."""
+    keys = [k for k in WORLD_KEYS if not _same(getattr(a, k), getattr(b, k))]
+    return ", ".join(f"{k}={getattr(a, k)!r} against {getattr(b, k)!r}" for k in keys)
 
 
 def _same(x: Any, y: Any) -> bool:
@@ -175,7 +183,8 @@ class BatchedEnv:
         self.n_robots, self.params = c.n_robots, c.params
         self.possible_agents = [f"robot_{i}" for i in range(c.n_robots)]  # the single env's names
         self.family = scenario_family(c.scenario)
-        self.observation_layout = ObservationLayout(c.n_robots, c.obs_obstacles)
+        self.observation_layout = ObservationLayout(c.n_robots, c.obs_obstacles, c.obs_robots, c.obs_robot_state)
+        self._obs_fields = self.observation_layout.fields()
         self.state_layout = StateLayout(c.n_robots, c.n_obstacles)
         bound = coordinate_bound(c.formation_offsets, c.params)
         self.observation_space = self.observation_layout.space(2.0 * bound)
@@ -234,7 +243,7 @@ class BatchedEnv:
         self._clear_before, self._free = np.ones(b, dtype=np.bool_), np.zeros(b, dtype=np.bool_)
         self._contacts = np.zeros((b, n, len(CONTACT_KINDS)), dtype=np.int64)
         self._state_arrays = tuple(getattr(self, name) for name in _WORLD_STATE)
-        self._observe_work = (np.empty((n, 2)), np.empty((3, n)), np.zeros(m, dtype=np.bool_))
+        self._observe_work = (np.empty((n, 2)), np.empty((3, n)), np.zeros(max(m, n), dtype=np.bool_))
         self._packed_size = sum(a[0].size for a in self._state_arrays) + 2 * n  # + the bodies' bias velocities
         # read-only views handed out (built once: the arrays are never reallocated)
         self._views = {name: _read_only(getattr(self, name)) for name in (
@@ -292,7 +301,7 @@ class BatchedEnv:
         _batch_kernels.observe(
             w, self._pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt, self._prev_tgt,
             self._g_hat, self._leg, self._headings, self._obstacles, self._offsets, self._iref3, self._weights,
-            self._gaps, self._scalars, self.config.obs_obstacles, *self._observe_work, self._obs, self._terms,
+            self._gaps, self._scalars, self._obs_fields, *self._observe_work, self._obs, self._terms,
             self._costs, self._distance,
         )
 
@@ -348,9 +357,9 @@ class BatchedEnv:
         if not isinstance(snap, WorldSnapshot):
             raise TypeError(f"snapshot must be a WorldSnapshot (BatchedEnv.snapshot) or a single env's snapshot(), "
                             f"got {type(snapshot).__name__}")
-        if snap.config is not self.config and snap.config != self.config:
-            raise ValueError(f"the snapshot is of another config ({_config_difference(snap.config, self.config)}); "
-                             f"restore it into an engine built with the same keys")
+        if snap.config is not self.config and _config_difference(snap.config, self.config):
+            raise ValueError(f"the snapshot is of another world ({_config_difference(snap.config, self.config)}); "
+                             f"restore it into an engine built with the same {', '.join(WORLD_KEYS)}")
         targets = self._world_indices(worlds)
         n = self.n_robots
         # a target whose space may cache a contact of its own, or holds another scenario, is rebuilt
@@ -486,7 +495,7 @@ class BatchedEnv:
                 self._prev_tgt, self._g_hat, self._target_s, self._leg, self._last_tv, self._has_last_tv,
                 self._waypoints, self._cumulative, self._units, self._headings, self._n_points, self._length,
                 self._obstacles, self._offsets, self._iref3, self._weights, self._gaps, self._scalars,
-                self._phase_steps, self._durations, self._ends, self.config.obs_obstacles, self._arena,
+                self._phase_steps, self._durations, self._ends, self._obs_fields, self._arena,
                 self._clear_before, self._free, self._obs, self._terms, self._costs, self._distance, self._finished)
 
     def kernel_steps_done(self, periods: int) -> None:
@@ -542,7 +551,7 @@ class BatchedEnv:
         _batch_kernels.time_reports(
             part, self._pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt, self._prev_tgt,
             self._g_hat, self._leg, self._headings, self._obstacles, self._offsets, self._iref3, self._weights,
-            self._gaps, self._scalars, self.config.obs_obstacles, self._obs, self._terms, self._costs, self._distance,
+            self._gaps, self._scalars, self._obs_fields, self._obs, self._terms, self._costs, self._distance,
         )
 
     def timings(self, actions: Any, repeats: int = 20) -> dict[str, float]:

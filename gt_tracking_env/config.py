@@ -20,7 +20,7 @@ from . import model
 from .params import Params
 from .physics import check_substep_travel
 from .scenarios import ARENA_MARGIN, SCENARIOS, scenario_family
-from .validation import check_choice, check_int, check_real, is_real
+from .validation import check_bool, check_choice, check_int, check_real, is_real
 
 #: Largest team the env accepts (the equilibrium baselines reach it by best-response search).
 MAX_ROBOTS = 64
@@ -90,6 +90,11 @@ class EnvConfig:
             from the target.
         substeps: physics substeps per control period (>= 2 when T0 > 0).
         obs_obstacles: K, the nearest obstacles in each observation, 0 to `MAX_OBS_OBSTACLES`.
+        obs_robots: None (every other robot in each observation, in index order: the shipped
+            models' layout) or k, the k nearest other robots with a mask (0 to `MAX_ROBOTS`; the
+            observation's size then does not depend on N).
+        obs_robot_state: add each observed robot's heading and previous command (what the
+            controllers read: Eqs. 5-8 and the leader rule), egocentric (default False).
         info_format: "nested" (`cost_terms` and `collisions` as dicts) or "flat" (numbers only:
             `I1`..`I4`, `collisions_robot`, ...), which TorchRL and BenchMARL can carry.
         camera: the rendered view: "auto" (the whole arena when it is small, else follow the
@@ -106,6 +111,8 @@ class EnvConfig:
     formation: float | tuple[tuple[float, float], ...] | None = None
     substeps: int = 10
     obs_obstacles: int = 4
+    obs_robots: int | None = None
+    obs_robot_state: bool = False
     info_format: str = "nested"
     camera: str = "auto"
 
@@ -134,6 +141,8 @@ class EnvConfig:
             "formation": _as_formation(self.formation, n),
             "substeps": check_int("substeps", self.substeps, 2 if params.T0 > 0 else 1),
             "obs_obstacles": check_int("obs_obstacles", self.obs_obstacles, 0, MAX_OBS_OBSTACLES),
+            "obs_robots": None if self.obs_robots is None else check_int("obs_robots", self.obs_robots, 0, MAX_ROBOTS),
+            "obs_robot_state": check_bool("obs_robot_state", self.obs_robot_state),
         }
         for name, value in values.items():
             object.__setattr__(self, name, value)

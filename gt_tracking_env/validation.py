@@ -80,3 +80,10 @@ def check_choice(name: str, value: Any, choices: tuple | list) -> Any:
     if not any(value is c or (type(value) is type(c) and value == c) for c in choices):
         raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
     return value
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """`value` as a bool: True or False (numpy's bool too), nothing else (1 or "yes" are refused)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)

@@ -21,7 +21,7 @@ from pathlib import Path
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 SECTIONS = ("env", "decisions", "large_teams", "episodes", "ppo", "batched", "batched_decisions", "batched_scaling",
-            "render")
+            "snapshots", "render")
 
 
 def table(rows: list[dict], title: str) -> str:
@@ -81,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         "batched_decisions": ("Batched controllers: per-world decision time [µs], compiled vs per-world Python",
                               bm.batched_decisions),
         "batched_scaling": ("Our batched engine against B and N", bm.batched_scaling),
+        "snapshots": ("World snapshots: snapshot() + restore() against deepcopy, N = 3 [µs]", bm.snapshots),
         "render": ("Rendering, rgb_array frames/s", bm.render_throughput),
     }
     for key in sections:

@@ -44,6 +44,7 @@ ENGINE_TESTS = "tests/test_batched.py"
 ACTOR_TESTS = "tests/test_actor_training.py -m 'not slow'"
 SNAPSHOT_TESTS = "tests/test_snapshots.py"
 ROLLOUT_TESTS = "tests/test_rollout.py"
+OBSERVATION_TESTS = "tests/test_observations.py"
 MUTANTS = [
     Mutant("baselines/_batch_kernels.py", "if best_flat < 0 or min_cost < best_cost - tol:",
            "if best_flat < 0 or min_cost < best_cost + tol:", BATCH_TESTS,
@@ -184,6 +185,15 @@ MUTANTS = [
            ROLLOUT_TESTS, "the candidate is never played: the base acts from the first period"),
     Mutant("baselines/rollout.py", "            totals += engine.costs.max(axis=1)", "            totals += engine.costs.max(axis=1) * (t > 0)",
            ROLLOUT_TESTS, "J leaves out the first period's cost"),
+    # the observation options
+    Mutant("gt_tracking_env/_kernels.py", "                    if not taken[j] and d < best_d:",
+           "                    if not taken[j] and d <= best_d:", OBSERVATION_TESTS,
+           "the k nearest robots: a tie goes to the higher index"),
+    Mutant("gt_tracking_env/_kernels.py", "row[at + 2 * t], row[at + 2 * t + 1] = c * cj + s * sj, c * sj - s * cj",
+           "row[at + 2 * t], row[at + 2 * t + 1] = c * cj + s * sj, c * sj + s * cj", OBSERVATION_TESTS,
+           "a robot's heading seen in the world frame's sense of rotation"),
+    Mutant("gt_tracking_env/_kernels.py", "                best = t if t < i else t + 1", "                best = t + 1 if t < i else t",
+           OBSERVATION_TESTS, "the other robots in index order skip the wrong one"),
 ]
 
 
