@@ -304,7 +304,7 @@ def make_policy(name: str) -> Policy:
     kind, sep, path = name.partition(":")
     if sep and kind in LEARNED:
         return LEARNED[kind].load(path)
-    base, settings = _parse_settings(name)
+    base, settings = parse_settings(name)
     if base not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path>, rllib:<checkpoint> or actor:<path>")
     try:
@@ -316,7 +316,7 @@ def make_policy(name: str) -> Policy:
     return policy
 
 
-def _parse_settings(name: str) -> tuple[str, dict[str, Any]]:
+def parse_settings(name: str) -> tuple[str, dict[str, Any]]:
     """'switching(leader_from=realised,threshold=8.4)' → ('switching', {...}); integers become
     ints, other numbers floats; a key given twice is refused."""
     if not name.endswith(")") or "(" not in name:

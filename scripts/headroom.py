@@ -1,0 +1,109 @@
+#!/usr/bin/env python
+"""The headroom study (docs/headroom.md): the rollout planner over switching against H on the
+canonical paper episode, why a short lookahead loses, and the 11 evaluation episodes. All logic
+lives in `experiments.headroom`; this file parses arguments and writes the files.
+
+    python scripts/headroom.py sweep --out results/headroom --figure docs/headroom_curve.png \
+        --mechanism-figure docs/headroom_mechanism.png
+    python scripts/headroom.py evaluate --out results/headroom \
+        --policies "switching,rollout(horizon=20,candidates=deviations,formation_weight=50)"
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+STUDIES = ("sweep", "evaluate")
+
+
+def markdown(rows: list[dict], columns: list[str]) -> str:
+    def fmt(v: object) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    return "\n".join(lines + ["| " + " | ".join(fmt(r.get(c)) for c in columns) + " |" for r in rows]) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    import numpy as np
+
+    from experiments import headroom as hr
+    from experiments.cli import OneLineParser, positive_int, seed_list
+    from experiments.episodes import check_policy_name, split_policy_names
+    from experiments.files import atomic_write, check_writable_folder
+    from gt_tracking_env import EnvConfig
+
+    ap = OneLineParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("study", choices=STUDIES)
+    ap.add_argument("--out", type=Path, default=Path("results/headroom"), help="folder of the study's files "
+                                                                              "(default: results/headroom)")
+    ap.add_argument("--horizons", type=seed_list, default=(1, 2, 5, 10, 20, 50, 100),
+                    help="sweep: the planner's horizons H (default: 1,2,5,10,20,50,100)")
+    ap.add_argument("--weights", default="0,50", help="sweep: formation weights w_f, comma-separated (default: 0,50)")
+    ap.add_argument("--candidates", default="deviations", help="sweep: the planner's candidates (default: deviations)")
+    ap.add_argument("--max-cycles", type=positive_int, default=6000, help="steps per episode (default: 6000, the "
+                                                                          "whole route)")
+    ap.add_argument("--policies", default="switching,rollout(horizon=20,candidates=deviations,formation_weight=50)",
+                    help="evaluate: policy names, comma-separated (default: switching and the planner at H = 20, "
+                         "w_f = 50)")
+    ap.add_argument("--seeds", type=seed_list, default=tuple(range(10)), help="evaluate: jittered episodes' seeds "
+                                                                              "(default: 0..9)")
+    ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1),
+                    help="processes running episodes (default: 2 or the core count)")
+    ap.add_argument("--figure", type=Path, help="sweep: plot I_MAX against H here (PNG)")
+    ap.add_argument("--mechanism-figure", type=Path, help="sweep: plot the robots' distances to the target here (PNG)")
+    ap.add_argument("--overwrite", action="store_true", help="replace this study's files in --out")
+    args = ap.parse_args(argv)
+    try:
+        weights = [float(w) for w in args.weights.split(",") if w.strip()]
+    except ValueError:
+        ap.error(f"--weights must be comma-separated numbers, got {args.weights!r}")
+    policies = split_policy_names(args.policies)
+    try:
+        for name in policies if args.study == "evaluate" else [hr.planner(1, w, args.candidates) for w in weights]:
+            check_policy_name(name, EnvConfig())
+        check_writable_folder(args.out)
+    except ValueError as err:
+        ap.error(str(err))
+    target = args.out / f"{args.study}.json"
+    if target.exists() and not args.overwrite:
+        ap.error(f"{target} exists; pass --overwrite to replace it")
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.study == "sweep":
+        rows, traces = hr.sweep(args.horizons, weights, args.workers, args.max_cycles, args.candidates)
+        columns = ["policy", "horizon", "formation_weight", *hr.METRICS]
+        print(markdown(rows, columns))
+        base = rows[0]["i_max_mean"]
+        if args.figure:
+            print(f"wrote {hr.curve_figure(rows, base, args.figure)}")
+        if args.mechanism_figure:
+            from gt_tracking_env import Params
+
+            h = 20 if 20 in args.horizons else max(args.horizons)
+            names = ["switching"] + [hr.planner(h, w, args.candidates) for w in weights]
+            labels = ["switching"] + [f"rollout H={h}, w_f={w:g}" for w in weights]
+            radius = hr.best_radius(Params())
+            slot = float(np.linalg.norm(EnvConfig().formation_offsets, axis=1).mean())
+            print(f"wrote {hr.mechanism_figure(traces, names, labels, radius, slot, Params().dt, args.mechanism_figure)}")
+            for name in names:
+                d = hr.distances_to_target(traces[name])
+                rows_mean = d.mean(axis=0).round(3).tolist()
+                print(f"{name}: mean distance to the target per robot {rows_mean} m")
+    else:
+        rows, wall = hr.evaluate(policies, args.workers, args.seeds, max_cycles=args.max_cycles)
+        columns = ["policy", "episodes", *(c for m in hr.METRICS for c in (m, f"{m}_ci95"))]
+        print(markdown(rows, columns))
+        print(f"{len(policies)} policies x {len(args.seeds) + 1} episodes on {args.workers} workers: {wall:.0f} s")
+    atomic_write(target, json.dumps({"rows": rows}, indent=2) + "\n")
+    print(f"wrote {target}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
