@@ -507,13 +507,15 @@ def search_worlds(
 
 
 @njit(cache=True, nogil=True)
-def rollout_worlds(horizon: int, rule: int, threshold: float, realised_leader: bool, leader_ties: bool,
-                   formation_weight: float, step_args: tuple, totals: np.ndarray) -> None:  # pragma: no cover
-    """`horizon` control periods of every world of a batched engine, in place: in the first
-    each world plays the joint action already in the engine's `turns` (a candidate), in the
-    next ones the exhaustive decision of `RULES[rule]` (as `decide_worlds`, world by world on
-    this thread); `totals` (B,) gains each period's max_i I_i plus `formation_weight` × the
-    robots' mean distance from their realised slots. `step_args` are the engine's
+def rollout_worlds(horizon: int, rules: np.ndarray, first: int, threshold: float, realised_leader: bool,
+                   leader_ties: bool, formation_weight: float, terminal_weight: float, step_args: tuple,
+                   totals: np.ndarray) -> None:  # pragma: no cover
+    """`horizon` control periods of every world of a batched engine, in place: in periods
+    before `first` (0 or 1) each world plays the joint action already in the engine's `turns`
+    (a candidate), in the others the exhaustive decision of its rule `RULES[rules[w]]` (as
+    `decide_worlds`, world by world on this thread); `totals` (B,) gains each period's max_i I_i plus `formation_weight` × the
+    robots' mean distance from their realised slots, and after the last period
+    `terminal_weight` × that distance. `step_args` are the engine's
     `step_worlds` arguments after lo and hi (`BatchedEnv.kernel_arguments`)."""
     (f_step, f_velocity, f_position, spaces, robots, targets, turns, omegas, pos, prev_pos, head, prev_v, prev_w,
      speed, tgt, prev_tgt, g_hat, target_s, leg, last_tv, has_last_tv, waypoints, cumulative, units, headings,
@@ -524,14 +526,14 @@ def rollout_worlds(horizon: int, rule: int, threshold: float, realised_leader: b
     route_heading = np.empty(b)
     slots = np.empty((n, 2))
     for t in range(horizon):
-        if t > 0:
+        if t >= first:
             for w in range(b):
                 route_heading[w] = headings[w, leg[w]]
                 q = world_game(w, pos, prev_pos, head, prev_v, prev_w, speed, tgt, g_hat, route_heading, offsets,
                                omegas, t0, dt, slots)
                 c = joint_costs(q, obstacles[w], g_hat[w], slots, iref3, weights, gaps)
                 leader = realised_leader_of(costs, w) if realised_leader else -1
-                flat = decide_flat(c, rule, threshold, leader, leader_ties)[0]
+                flat = decide_flat(c, rules[w], threshold, leader, leader_ties)[0]
                 _unravel(flat, n, omegas.shape[0], turns[w])
         step_worlds(0, b, *step_args)
         for w in range(b):
@@ -539,9 +541,10 @@ def rollout_worlds(horizon: int, rule: int, threshold: float, realised_leader: b
             for i in range(1, n):
                 top = max(top, costs[w, i])
             totals[w] += top
-            if formation_weight != 0.0:
+            weight = formation_weight + (terminal_weight if t == horizon - 1 else 0.0)
+            if weight != 0.0:
                 formation_slots(tgt[w, 0], tgt[w, 1], headings[w, leg[w]], offsets, slots)
                 error = 0.0
                 for i in range(n):
                     error += math.hypot(pos[w, i, 0] - slots[i, 0], pos[w, i, 1] - slots[i, 1])
-                totals[w] += formation_weight * error / n
+                totals[w] += weight * error / n

@@ -6,11 +6,11 @@ candidate), plays a and then lets the base controller (switching by default, dec
 copy at once by the compiled batched controllers) act for the next H − 1 periods, and plays the
 candidate of lowest
 
-    J(a) = Σ_{t=1..H} I_MAX(t) + w_f · Σ_{t=1..H} E_f(t),
+    J(a) = Σ_{t=1..H} I_MAX(t) + w_f · Σ_{t=1..H} E_f(t) + w_T · E_f(H),
 
 I_MAX(t) = max_i I_i(t) being the team's largest realised cost (= −min reward) t periods
 ahead and E_f(t) the mean distance of the robots from their realised formation slots [m]
-(w_f = `formation_weight`, default 0). Ties go to the base controller's own action, then to the
+(w_f = `formation_weight`, w_T = `terminal_weight`, both 0 by default). Ties go to the base controller's own action, then to the
 candidate listed first. H = 0 plays the base controller's decision (the planner reduces to it);
 with H ≥ 1 the base's action is always a candidate, so the planner's predicted J is never
 worse than the base's own over the horizon — a standard property of rollout. Candidates: every
@@ -43,7 +43,7 @@ from .policies import SwitchingPolicy, game_info, make_policy
 MAX_EXHAUSTIVE = 4
 #: Base controllers the planner can roll out (decided for all copies by the compiled kernels).
 BASES = ("switching", "nash", "stackelberg", "team_optimum")
-CANDIDATES = ("auto", "all", "deviations", "methods")
+CANDIDATES = ("auto", "all", "deviations", "methods", "controllers")
 
 
 def method_decisions(state: Any) -> list[tuple[int, ...]]:
@@ -56,6 +56,15 @@ def method_decisions(state: Any) -> list[tuple[int, ...]]:
     return [tuple(int(x) for x in p) for p in out]
 
 
+def controller_decisions(state: Any, threshold: float) -> list[tuple[tuple[int, ...], int]]:
+    """Each exhaustive rule's joint action in `state` with its code in `_batch_kernels.RULES`:
+    Nash, Stackelberg (the switching rule's leader), switching at `threshold`, team optimum."""
+    costs = model.cost_tensor(state)
+    decisions = [equilibria.nash_details(costs), equilibria.always_stackelberg_details(costs),
+                 equilibria.switching_details(costs, threshold), equilibria.team_optimum_details(costs)]
+    return [(tuple(int(x) for x in d.profile), rule) for rule, d in enumerate(decisions)]
+
+
 class RolloutPolicy:
     """Rollout planner (see the module docstring).
 
@@ -66,9 +75,13 @@ class RolloutPolicy:
         candidates: "all" (every joint action, N <= 8), "deviations" (the base decision and
             every one-robot deviation), "methods" (the decisions of the game-theoretic rules:
             Nash, Stackelberg under each leader, the team optimum — a lookahead choosing among
-            methods, as switching chooses by a threshold) or "auto" ("all" up to
-            `MAX_EXHAUSTIVE` robots, else "deviations").
+            methods, as switching chooses by a threshold), "controllers" (each rule — Nash,
+            Stackelberg, switching, team optimum — rolled out as its own base: the planner picks
+            the controller whose next H periods cost least and plays its action; "parallel
+            rollout") or "auto" ("all" up to `MAX_EXHAUSTIVE` robots, else "deviations").
         formation_weight: w_f [1/m], the weight of the formation error in J (default 0).
+        terminal_weight: w_T [1/m], the weight of the formation error after the last period
+            (a cost-to-go of the state the horizon ends in; default 0).
         min_gain: the planner leaves the base's action only for a candidate whose J is lower by
             more than this (default 0: any gain).
         n_threads: threads of the copies' engine and decisions (default 1: evaluations run
@@ -78,7 +91,8 @@ class RolloutPolicy:
     name = "rollout"
 
     def __init__(self, horizon: int = 10, base: str = "switching", candidates: str = "auto",
-                 formation_weight: float = 0.0, min_gain: float = 0.0, n_threads: int = 1) -> None:
+                 formation_weight: float = 0.0, terminal_weight: float = 0.0, min_gain: float = 0.0,
+                 n_threads: int = 1) -> None:
         self.horizon = check_int("horizon", horizon, 0)
         if not isinstance(base, str) or base.partition("(")[0] not in BASES:
             raise ValueError(f"base must be one of {list(BASES)} (with settings in parentheses), got {base!r}")
@@ -86,6 +100,7 @@ class RolloutPolicy:
         self.candidates = check_choice("candidates", candidates, CANDIDATES)
         self.formation_weight = check_real("formation_weight", formation_weight, ge=0)
         self.min_gain = check_real("min_gain", min_gain, ge=0)
+        self.terminal_weight = check_real("terminal_weight", terminal_weight, ge=0)
         self.n_threads = check_int("n_threads", n_threads, 1)
         self.base = make_policy(base)
         self.info: dict[str, Any] = {}
@@ -143,9 +158,10 @@ class RolloutPolicy:
 
     # --- the decision ----------------------------------------------------------------------
 
-    def evaluate(self, env: Any, candidates: np.ndarray) -> np.ndarray:
+    def evaluate(self, env: Any, candidates: np.ndarray, rules: np.ndarray | None = None) -> np.ndarray:
         """J of each candidate (K,) from the env's current state: each played now, then the
-        base controller for H − 1 periods."""
+        base controller for H − 1 periods (or candidate k's own rule `RULES[rules[k]]`, for
+        "controllers")."""
         base = env.unwrapped
         engine, batch = self._copies(base, len(candidates))
         engine.restore(base.snapshot(), np.arange(len(candidates)))
@@ -159,13 +175,18 @@ class RolloutPolicy:
                 threshold = engine.params.Ith if policy.threshold is None else policy.threshold
             realised = getattr(policy, "leader_from", "predicted") == "realised"
             leader_ties = getattr(policy, "follower_ties", "leader") == "leader"
-            _batch_kernels.rollout_worlds(self.horizon, batch.rule, float(threshold), realised, leader_ties,
-                                          self.formation_weight, engine.kernel_arguments(turns), totals)
+            if rules is None:
+                rules = np.full(len(candidates), batch.rule, dtype=np.int64)
+            _batch_kernels.rollout_worlds(self.horizon, rules, 1, float(threshold), realised, leader_ties,
+                                          self.formation_weight, self.terminal_weight, engine.kernel_arguments(turns),
+                                          totals)
             engine.kernel_steps_done(self.horizon)
             if not np.isfinite(totals).all():
                 raise ValueError(f"the rollouts' costs are not finite ({totals.tolist()}); check the env's params")
             self.rollout_contacts = engine.contacts.sum(axis=(1, 2))
             return totals
+        if rules is not None:
+            raise ValueError("candidates='controllers' rolls out the exhaustive rules (N <= 8) only")
         batch.reset()  # the base decides by search (above N = 8): world by world, through BatchPolicy
         offsets = engine.formation_offsets
         turns = candidates
@@ -176,10 +197,11 @@ class RolloutPolicy:
             engine.advance(turns)
             contacts += engine.contacts.sum(axis=(1, 2))
             totals += engine.costs.max(axis=1)
-            if self.formation_weight:
+            weight = self.formation_weight + (self.terminal_weight if t == self.horizon - 1 else 0.0)
+            if weight:
                 g = engine.game_arrays()
                 slots = model.realised_slots_of_worlds(g.target, g.route_heading, offsets)
-                totals += self.formation_weight * np.linalg.norm(g.positions - slots, axis=2).mean(axis=1)
+                totals += weight * np.linalg.norm(g.positions - slots, axis=2).mean(axis=1)
         self.rollout_contacts = contacts
         return totals
 
@@ -191,8 +213,14 @@ class RolloutPolicy:
         base_profile = tuple(int(joint[a]) for a in agents)
         profile, predicted = base_profile, None
         if self.horizon > 0:
-            candidates = self.candidate_set(base_profile, len(agents), base_env.game_state())
-            totals = self.evaluate(env, candidates)
+            rules = None
+            if self.candidates == "controllers":  # each rule's own decision, then the same rule
+                decisions = controller_decisions(base_env.game_state(), base_env.params.Ith)
+                candidates = np.array([base_profile] + [p for p, _ in decisions], dtype=np.int64)
+                rules = np.array([_batch_kernels.RULES.index(self.base_name)] + [r for _, r in decisions])
+            else:
+                candidates = self.candidate_set(base_profile, len(agents), base_env.game_state())
+            totals = self.evaluate(env, candidates, rules)
             best = int(np.argmin(totals))  # the first of the lowest: the base's own action on a tie
             if totals[0] - totals[best] <= self.min_gain:
                 best = 0  # not worth leaving the base controller

@@ -26,6 +26,9 @@ from .episodes import CANONICAL, EpisodeSpec, run_many
 from .metrics import value
 from .reproduction import ci95
 
+#: Spans of the canonical episode (steps of dt = 0.1 s): the whole, before the first obstacle,
+#: between it and the route's second turn (110-380 s), after.
+SPANS = {"whole": slice(None), "0-110 s": slice(0, 1100), "110-380 s": slice(1100, 3800), "380 s-end": slice(3800, None)}
 #: The metrics of the study's tables, in order.
 METRICS = ("i_max_mean", "i_max_p95", "formation_error_mean", "collisions_total", "lost_steps", "decision_time_ms")
 
@@ -63,10 +66,11 @@ def _settings(name: str) -> dict[str, Any]:
 
 
 def evaluate(policies: Sequence[str], workers: int, seeds: Sequence[int] = tuple(range(10)),
-             init_noise: float = 0.05, max_cycles: int = 6000) -> tuple[list[dict[str, Any]], float]:
-    """Per-policy mean ± 95 % interval over the canonical episode and the seeded ones (the
-    evaluation script's episodes), and the wall time of all episodes [s]."""
-    env = EnvConfig(max_cycles=max_cycles)
+             init_noise: float = 0.05, env: EnvConfig | None = None) -> tuple[list[dict[str, Any]], float]:
+    """Per-policy mean ± 95 % interval over the canonical episode (seed 0, no jitter) and the
+    seeded ones (the evaluation script's episodes) of `env` (default: the paper scenario), and
+    the wall time of all episodes [s]."""
+    env = EnvConfig() if env is None else env
     specs = []
     for name in policies:
         specs.append(EpisodeSpec(name, CANONICAL, 0, 0.0, env))
@@ -145,3 +149,24 @@ def curve_figure(rows: Sequence[dict[str, Any]], base: float, path: Any) -> Any:
     ax.set_ylabel("mean I_MAX, canonical episode")
     ax.legend()
     return save_figure(fig, path)
+
+
+def max_robot_terms(trace: dict[str, np.ndarray], params: Any, window: slice = slice(None)) -> dict[str, float]:
+    """The weighted cost terms K1·I1 … K4·I4 (Eqs. 15-18, realised) of the robot with the
+    largest cost, averaged over the steps of `window`, and that robot's mean distance to the
+    target [m]: which term the team's maximum cost is made of."""
+    from gt_tracking_env import model
+
+    pos, tgt, slots = (trace[k].astype(float) for k in ("positions", "target", "slots"))
+    n = pos.shape[1]
+    weights, iref3, gaps = params.weights(n), params.iref3(n), model.i1_gaps(params)
+    sums, dist, count = np.zeros(4), 0.0, 0
+    for t in range(len(pos))[window]:
+        terms = model.cost_elements(pos[t], tgt[t], trace["obstacles"], slots[t], iref3, gaps) * weights
+        top = int(np.argmax(terms.sum(axis=1)))
+        sums += terms[top]
+        dist += float(np.linalg.norm(pos[t, top] - tgt[t]))
+        count += 1
+    out = {f"K{k + 1}I{k + 1}": float(sums[k] / count) for k in range(4)}
+    out["max_robot_distance"] = dist / count
+    return out

@@ -29,7 +29,9 @@ def test_script_sweep_and_evaluate(tmp_path):
     subprocess.run([*run, "sweep", "--out", str(out), "--horizons", "1,3", "--weights", "0,20", "--max-cycles", "40",
                     "--workers", "1", "--figure", str(tmp_path / "c.png"), "--mechanism-figure", str(tmp_path / "m.png")],
                    check=True, cwd=ROOT, capture_output=True, text=True)
-    rows = json.loads((out / "sweep.json").read_text())["rows"]
+    data = json.loads((out / "sweep.json").read_text())
+    rows = data["sweep"]
+    assert {r["span"] for r in data["max_robot_terms"]} == {"whole", "0-110 s"}  # 40 steps: the others are empty
     assert [r["horizon"] for r in rows] == [0, 1, 3, 1, 3] and rows[0]["policy"] == "switching"
     assert (tmp_path / "c.png").stat().st_size > 0 and (tmp_path / "m.png").stat().st_size > 0
     res = subprocess.run([*run, "evaluate", "--out", str(out), "--seeds", "0", "--max-cycles", "30", "--workers", "1",

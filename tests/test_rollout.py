@@ -25,9 +25,13 @@ def test_horizon_zero_is_the_base_controller(base):
         obs, *_ = env.step(joint)
 
 
-def brute_force(env, base: str, horizon: int, candidates: np.ndarray) -> np.ndarray:
+def brute_force(env, base: str, horizon: int, candidates: np.ndarray, formation_weight: float = 0.0,
+                terminal_weight: float = 0.0) -> np.ndarray:
     """J of each candidate by definition: a deep copy of the env plays it, then the per-world
-    base controller for H − 1 periods; J sums the team's largest cost (−min reward)."""
+    base controller for H − 1 periods; J sums the team's largest cost (−min reward), plus the
+    weights times the robots' mean distance from their realised slots (every period; the last)."""
+    from gt_tracking_env import model
+
     totals = []
     for profile in candidates:
         clone = copy.deepcopy(env)
@@ -37,22 +41,28 @@ def brute_force(env, base: str, horizon: int, candidates: np.ndarray) -> np.ndar
         for t in range(horizon):
             obs, rewards, *_ = clone.step(joint)
             total += -min(rewards.values())
+            state = clone.game_state()
+            error = np.linalg.norm(state.positions - model.realised_slots(state), axis=1).mean()
+            total += (formation_weight + (terminal_weight if t == horizon - 1 else 0.0)) * error
             joint = controller.act(obs, clone)
         totals.append(total)
     return np.array(totals)
 
 
-@pytest.mark.parametrize("n_robots,horizon", [(2, 4), (3, 2)])
-def test_decision_is_the_brute_force_rollout(n_robots, horizon):
+@pytest.mark.parametrize("n_robots,horizon,base,weights", [
+    (2, 4, "switching", (0.0, 0.0)), (3, 2, "switching", (0.0, 0.0)), (3, 3, "switching", (30.0, 200.0)),
+    (3, 3, "nash(method=best_response)", (30.0, 200.0)),  # a searched base: the rollouts stepped from Python
+])
+def test_decision_is_the_brute_force_rollout(n_robots, horizon, base, weights):
     env = parallel_env(n_robots=n_robots, init_noise=0.1, scenario="random")
     obs, _ = env.reset(seed=5)
-    planner = RolloutPolicy(horizon=horizon)
+    planner = RolloutPolicy(horizon=horizon, base=base, formation_weight=weights[0], terminal_weight=weights[1])
     for step in range(12):
         joint = planner.act(obs, env)
-        base = planner.info["base_profile"]
-        candidates = planner.candidate_set(base, n_robots)
-        assert len(candidates) == 3 ** n_robots and tuple(candidates[0]) == base
-        expected = brute_force(env, "switching", horizon, candidates)
+        base_profile = planner.info["base_profile"]
+        candidates = planner.candidate_set(base_profile, n_robots)
+        assert len(candidates) == 3 ** n_robots and tuple(candidates[0]) == base_profile
+        expected = brute_force(env, base, horizon, candidates, *weights)
         listed = candidates.copy()
         np.testing.assert_allclose(planner.evaluate(env, candidates), expected, rtol=0, atol=1e-9)
         assert np.array_equal(candidates, listed)  # the rollouts write their turns elsewhere
@@ -113,3 +123,27 @@ def test_rollout_in_a_batched_engine_world():
 def test_bad_settings_are_refused(settings, match):
     with pytest.raises(ValueError, match=match):
         RolloutPolicy(**settings)
+
+
+def test_controllers_candidates_roll_out_each_rule_as_its_own_base():
+    """candidates='controllers': candidate k is rule k's decision followed by rule k itself
+    (the brute force with that rule's per-world policy as the base)."""
+    from baselines import _batch_kernels
+
+    env = parallel_env(init_noise=0.1, scenario="random")
+    obs, _ = env.reset(seed=8)
+    planner = RolloutPolicy(horizon=3, candidates="controllers", formation_weight=20.0)
+    for _ in range(6):
+        joint = planner.act(obs, env)
+        obs, *_ = env.step(joint)
+    from baselines.rollout import controller_decisions
+
+    decisions = controller_decisions(env.game_state(), env.params.Ith)
+    candidates = np.array([p for p, _ in decisions])
+    rules = np.array([r for _, r in decisions])
+    got = planner.evaluate(env, candidates, rules)
+    for k, rule in enumerate(rules):
+        name = _batch_kernels.RULES[rule]
+        expected = brute_force(env, name, 3, candidates[k:k + 1], 20.0)
+        assert tuple(candidates[k]) == tuple(make_policy(name).act(obs, env).values())
+        assert got[k] == pytest.approx(expected[0], abs=1e-9)
