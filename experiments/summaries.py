@@ -95,3 +95,12 @@ def console_summary(result: dict[str, Any]) -> str:
     for claim, paper, ours, verdict in result["claims"]:
         lines.append(f"- {claim}: paper {paper}; ours {ours} ({verdict})")
     return "\n".join(lines)
+
+
+def markdown_table(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
+    """Rows as a Markdown table of `columns` (floats to 4 significant digits)."""
+    def fmt(v: object) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    return "\n".join(lines + ["| " + " | ".join(fmt(r.get(c)) for c in columns) + " |" for r in rows]) + "\n"

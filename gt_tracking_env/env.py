@@ -108,6 +108,12 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     only, `I1`.. and `collisions_<kind>` keys, for TorchRL and BenchMARL), `camera` ("auto":
     the whole arena when it is small, else follow the team; "arena"; "follow").
 
+    ## Snapshots
+    `snapshot()` / `restore(snapshot)` branch the episode at a cost that does not grow with its
+    length (for planners and tree search); `BatchedEnv.restore(snapshot, worlds)` copies one
+    into many worlds of a batched engine. What chipmunk carries between steps travels with it
+    (see `BatchedEnv.restore`), so the same actions give the same trajectory.
+
     ## Rendering
     `render_mode="rgb_array"` frames (1280 × 720) show the arena (walls, scale bar, route,
     obstacles, robots numbered in the evaluation figures' colours with trails and lines to

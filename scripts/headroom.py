@@ -22,18 +22,11 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 STUDIES = ("sweep", "evaluate")
 
 
-def markdown(rows: list[dict], columns: list[str]) -> str:
-    def fmt(v: object) -> str:
-        return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    return "\n".join(lines + ["| " + " | ".join(fmt(r.get(c)) for c in columns) + " |" for r in rows]) + "\n"
-
-
 def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from experiments import headroom as hr
+    from experiments.summaries import markdown_table as markdown
     from experiments.cli import OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list
     from experiments.episodes import check_policy_name, split_policy_names
     from experiments.files import atomic_write, check_writable_folder

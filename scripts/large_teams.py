@@ -21,16 +21,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 STUDIES = ("agreement", "episodes", "scaling")
 
 
-def markdown(rows: list[dict], columns: list[str]) -> str:
-    def fmt(v: object) -> str:
-        return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    return "\n".join(lines + ["| " + " | ".join(fmt(r.get(c)) for c in columns) + " |" for r in rows]) + "\n"
-
-
 def main(argv: list[str] | None = None) -> int:
     from experiments import large_teams as lt
+    from experiments.summaries import markdown_table as markdown
     from experiments.cli import OneLineParser, positive_int, seed_list
     from experiments.episodes import check_policy_name
     from experiments.files import atomic_write, check_writable_folder

@@ -44,3 +44,19 @@ def test_script_sweep_and_evaluate(tmp_path):
     bad = subprocess.run([*run, "evaluate", "--out", str(out), "--policies", "rollout(horizon=-1)", "--overwrite"],
                          cwd=ROOT, capture_output=True, text=True)
     assert bad.returncode == 2 and "horizon" in bad.stderr
+
+
+def test_max_robot_terms_add_up_to_the_recorded_i_max():
+    """The analysis recomputes the realised cost terms from a trace; their sum for the robot of
+    largest cost must be the I_MAX the episode recorded, step by step (here on average)."""
+    import numpy as np
+
+    from experiments.episodes import CANONICAL, EpisodeSpec, run_episode
+    from gt_tracking_env import EnvConfig
+
+    result = run_episode(EpisodeSpec("switching", CANONICAL, 0, 0.0, EnvConfig(max_cycles=60), record=True))
+    terms = headroom.max_robot_terms(result.traces, Params())
+    total = sum(terms[f"K{k}I{k}"] for k in range(1, 5))
+    assert total == pytest.approx(float(np.mean(result.traces["i_max"])), rel=1e-5)
+    d = headroom.distances_to_target(result.traces)
+    assert d.shape == (60, 3) and 0.5 < terms["max_robot_distance"] < 1.0
