@@ -235,7 +235,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         a copy replays. Costs the same late in an episode as early (about 20 µs at N = 3)."""
         self._require_reset("snapshot")
         return EnvSnapshot(self._engine.snapshot(0), self._state, self._step_count, bool(self.agents), self._episode,
-                           self.np_random.bit_generator.state, self._last_step)
+                           self._last_step)
 
     def restore(self, snapshot: EnvSnapshot) -> None:
         """Continue from `snapshot` (of `snapshot()`): the same actions give the same trajectory
@@ -249,8 +249,10 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self._state = snapshot.state  # frozen: shared, not copied
         self._step_count = snapshot.step_count
         self.agents = list(self.possible_agents) if snapshot.running else []
+        if snapshot.episode.get("rng_after_start") is not (self._episode or {}).get("rng_after_start"):
+            # another episode's: its generator as it was after that episode's start
+            self.np_random.bit_generator.state = snapshot.episode["rng_after_start"]
         self._episode = snapshot.episode
-        self.np_random.bit_generator.state = snapshot.rng
         self._last_step = snapshot.last_step
 
     # --- PettingZoo API -----------------------------------------------------------------
@@ -287,6 +289,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         # "turns": every action since, as a chain (turns, earlier chain), shared by snapshots
         self._episode = {"rng": copy.deepcopy(self.np_random), "init_noise": init_noise, "turns": None}
         self._start_episode(self.np_random, init_noise)
+        # the generator is not drawn from again until the next reset: its state belongs to the episode
+        self._episode["rng_after_start"] = self.np_random.bit_generator.state
         self._step_count = 0
         self.agents = list(self.possible_agents)
         if self._renderer is not None:
@@ -459,8 +463,8 @@ class EnvSnapshot(NamedTuple):
     state: GameState  #: `game_state()` then (frozen)
     step_count: int  #: steps since `reset`
     running: bool  #: whether the episode had not ended
-    episode: dict  #: what a copy replays: the generator at `reset`, the start jitter, the actions since
-    rng: dict  #: the env's random generator's state (the next `reset` without a seed draws from it)
+    episode: dict  #: what a copy replays (the generator at `reset`, the start jitter, the actions
+    #: since) and the generator's state after the start (the next `reset` without a seed draws from it)
     last_step: tuple  #: the last step's costs and contacts (the rendered panel's)
 
 

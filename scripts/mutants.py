@@ -194,6 +194,8 @@ MUTANTS = [
            "a robot's heading seen in the world frame's sense of rotation"),
     Mutant("gt_tracking_env/_kernels.py", "                best = t if t < i else t + 1", "                best = t + 1 if t < i else t",
            OBSERVATION_TESTS, "the other robots in index order skip the wrong one"),
+    Mutant("gt_tracking_env/env.py", "            self.np_random.bit_generator.state = snapshot.episode[\"rng_after_start\"]",
+           "            pass", SNAPSHOT_TESTS, "an env restored from another episode keeps its own generator"),
 ]
 
 

@@ -209,6 +209,23 @@ def test_single_env_restore_then_copy_and_end_of_episode():
     assert all(truncations.values())
 
 
+def test_a_fresh_env_continues_another_envs_snapshot_and_its_next_episode():
+    env = parallel_env(scenario="random", max_cycles=50)
+    env.reset(seed=11)
+    for _ in range(20):
+        env.step(dict.fromkeys(env.agents, 2))
+    snap = env.snapshot()
+    other = parallel_env(scenario="random", max_cycles=50)  # never reset
+    other.restore(snap)
+    for e in (env, other):
+        while e.agents:
+            e.step(dict.fromkeys(e.agents, 0))
+    assert np.array_equal(env.game_state().positions, other.game_state().positions)
+    first, _ = env.reset()  # unseeded: the generator continues from the episode's start
+    second, _ = other.reset()
+    assert all(np.array_equal(first[a], second[a]) for a in first)
+
+
 def test_long_episode_copies_without_recursion():
     env = parallel_env()
     env.reset(seed=0)
