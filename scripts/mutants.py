@@ -179,8 +179,13 @@ MUTANTS = [
     Mutant("gt_tracking_env/batched.py", "        if self._clear_before[w] and self.config.substeps >= 3:",
            "        if not self._free[w]:", SNAPSHOT_TESTS, "a world in contact range is taken as holding no contact"),
     # the rollout planner
+    Mutant("baselines/rollout.py", "if totals[0] - totals[best] <= self.min_gain:",
+           "if totals[0] - totals[best] <= 0.0:", ROLLOUT_TESTS, "min_gain is ignored"),
     Mutant("baselines/rollout.py", "best = int(np.argmin(totals))", "best = len(totals) - 1 - int(np.argmin(totals[::-1]))",
-           ROLLOUT_TESTS, "a tie goes to the candidate listed last, not the base's action"),
+           ROLLOUT_TESTS, "a tie goes to the candidate listed last, not the base's action",
+           equivalent="a tie with the base's action is sent back to it by the min_gain rule (a gain of 0 is not "
+                      "more than min_gain >= 0); ties among other candidates need two copies of the world to cost "
+                      "the same bits over H periods"),
     Mutant("baselines/rollout.py", "            if t > 0:\n                turns = batch.act", "            if t >= 0:\n                turns = batch.act",
            ROLLOUT_TESTS, "the candidate is never played: the base acts from the first period"),
     Mutant("baselines/rollout.py", "            totals += engine.costs.max(axis=1)", "            totals += engine.costs.max(axis=1) * (t > 0)",

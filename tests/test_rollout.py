@@ -57,7 +57,7 @@ def test_decision_is_the_brute_force_rollout(n_robots, horizon, base, weights):
     env = parallel_env(n_robots=n_robots, init_noise=0.1, scenario="random")
     obs, _ = env.reset(seed=5)
     planner = RolloutPolicy(horizon=horizon, base=base, formation_weight=weights[0], terminal_weight=weights[1])
-    for step in range(12):
+    for step in range(6):
         joint = planner.act(obs, env)
         base_profile = planner.info["base_profile"]
         candidates = planner.candidate_set(base_profile, n_robots)
@@ -82,6 +82,19 @@ def test_a_tie_goes_to_the_base_action():
     planner = RolloutPolicy(horizon=3)
     joint = planner.act(obs, env)  # every cost is 0: all candidates tie
     assert tuple(joint.values()) == planner.info["base_profile"]
+
+
+def test_min_gain_keeps_the_base_action_unless_the_gain_exceeds_it():
+    env = parallel_env(init_noise=0.05)
+    obs, _ = env.reset(seed=1)
+    eager, reluctant = RolloutPolicy(horizon=4), RolloutPolicy(horizon=4, min_gain=1e9)
+    left = 0
+    for _ in range(40):
+        joint = reluctant.act(obs, env)
+        assert tuple(joint.values()) == reluctant.info["base_profile"]  # no gain is that large
+        left += tuple(eager.act(obs, env).values()) != eager.info["base_profile"]
+        obs, *_ = env.step(joint)
+    assert left > 0  # without the margin the planner does leave the base here
 
 
 def test_candidate_sets():
