@@ -142,11 +142,11 @@ class RolloutPolicy:
         return np.array(rows, dtype=np.int64)
 
     def _copies(self, env: Any, k: int) -> tuple[BatchedEnv, BatchPolicy]:
-        """A batched engine of `k` worlds of the env's config, and the base controller over it
-        (built once, rebuilt when the config or the candidate count changes)."""
+        """A batched engine of at least `k` worlds of the env's config, and the base controller
+        over it (built once; rebuilt when the config changes or more candidates come)."""
         config = env.config
         engine = self._engine
-        if engine is None or engine.n_worlds != k or engine.config != config:
+        if engine is None or engine.n_worlds < k or engine.config != config:
             if engine is not None:
                 engine.close()
             engine = BatchedEnv(k, n_threads=self.n_threads, **config.kwargs())
@@ -163,9 +163,14 @@ class RolloutPolicy:
         base controller for H − 1 periods (or candidate k's own rule `RULES[rules[k]]`, for
         "controllers")."""
         base = env.unwrapped
-        engine, batch = self._copies(base, len(candidates))
-        engine.restore(base.snapshot(), np.arange(len(candidates)))
-        totals = np.zeros(len(candidates))
+        k = len(candidates)
+        engine, batch = self._copies(base, k)
+        if engine.n_worlds > k:  # fewer candidates than copies ("methods" varies): the spare copies repeat the first
+            spare = engine.n_worlds - k
+            candidates = np.concatenate([candidates, np.repeat(candidates[:1], spare, axis=0)])
+            rules = None if rules is None else np.concatenate([rules, np.repeat(rules[:1], spare)])
+        engine.restore(base.snapshot(), np.arange(engine.n_worlds))
+        totals = np.zeros(engine.n_worlds)
         engine.clear_contacts()
         if batch.rule is not None and batch.template.method_for(engine.n_robots) == "exhaustive":
             turns = np.array(candidates, dtype=np.int64)  # a copy: overwritten by the base's decisions
@@ -183,8 +188,8 @@ class RolloutPolicy:
             engine.kernel_steps_done(self.horizon)
             if not np.isfinite(totals).all():
                 raise ValueError(f"the rollouts' costs are not finite ({totals.tolist()}); check the env's params")
-            self.rollout_contacts = engine.contacts.sum(axis=(1, 2))
-            return totals
+            self.rollout_contacts = engine.contacts.sum(axis=(1, 2))[:k]
+            return totals[:k]
         if rules is not None:
             raise ValueError("candidates='controllers' rolls out the exhaustive rules (N <= 8) only")
         batch.reset()  # the base decides by search (above N = 8): world by world, through BatchPolicy
@@ -202,8 +207,8 @@ class RolloutPolicy:
                 g = engine.game_arrays()
                 slots = model.realised_slots_of_worlds(g.target, g.route_heading, offsets)
                 totals += weight * np.linalg.norm(g.positions - slots, axis=2).mean(axis=1)
-        self.rollout_contacts = contacts
-        return totals
+        self.rollout_contacts = contacts[:k]
+        return totals[:k]
 
     def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
         start = time.perf_counter()

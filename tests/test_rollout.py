@@ -160,3 +160,21 @@ def test_controllers_candidates_roll_out_each_rule_as_its_own_base():
         expected = brute_force(env, name, 3, candidates[k:k + 1], 20.0)
         assert tuple(candidates[k]) == tuple(make_policy(name).act(obs, env).values())
         assert got[k] == pytest.approx(expected[0], abs=1e-9)
+
+
+def test_fewer_candidates_than_copies_are_evaluated_alike():
+    """'methods' lists 2 to N + 3 candidates from step to step; the copies are kept (the spares
+    repeat the first candidate) and each candidate's J is what a planner of exactly that size
+    gives."""
+    env = parallel_env(init_noise=0.05)
+    obs, _ = env.reset(seed=4)
+    for _ in range(5):
+        obs, *_ = env.step(dict.fromkeys(env.agents, 1))
+    planner = RolloutPolicy(horizon=3)
+    big = planner.candidate_set((1, 1, 1), 3)
+    whole = planner.evaluate(env, big)  # 27 copies built
+    small = big[[0, 5, 9]]
+    got = planner.evaluate(env, small)
+    assert planner._engine.n_worlds == 27 and got.shape == (3,)
+    np.testing.assert_array_equal(got, RolloutPolicy(horizon=3).evaluate(env, small))
+    np.testing.assert_array_equal(got, whole[[0, 5, 9]])
