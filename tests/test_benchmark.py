@@ -16,7 +16,8 @@ def test_benchmark_quick_smoke(tmp_path):
     out = tmp_path / "bench.json"
     res = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--quick", "--sections",
-         "env,decisions,large_teams,episodes,batched_decisions", "--out", str(out), "--figure", str(tmp_path / "latency.png"),
+         "env,decisions,large_teams,episodes,batched_decisions,snapshots", "--out", str(out),
+         "--figure", str(tmp_path / "latency.png"),
          "--search-figure", str(tmp_path / "search.png")],
         capture_output=True, text=True, check=True, cwd=ROOT,
     )
@@ -28,6 +29,8 @@ def test_benchmark_quick_smoke(tmp_path):
     assert all(r["nash_br_median_us"] > 0 and r["switching_over_nash"] > 0 for r in data["large_teams"])
     assert (tmp_path / "search.png").stat().st_size > 0
     assert all(r["steps_per_s"] > 0 for r in data["env"])
+    assert [r["episode_step"] for r in data["snapshots"]] == [10, 100]
+    assert all(r["snapshot_restore_us"] > 0 and r["deepcopy_us"] > 0 for r in data["snapshots"])
     assert [r["n_robots"] for r in data["decisions"]] == [2, 3, 4, 5, 6, 7, 8]
     assert {r["policy"] for r in data["episodes"]} >= {"nash", "stackelberg", "switching"}
     assert (tmp_path / "latency.png").stat().st_size > 0
