@@ -395,8 +395,14 @@ def _pool_worker(parent_pid: int) -> None:
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """Cancel what has not started and end the workers now (shutdown alone would wait for the
-    running tasks)."""
-    processes = list(getattr(pool, "_processes", {}).values())  # the executor keeps no public list
+    running tasks).
+
+    A worker ended while it sends a result leaves the executor's manager thread waiting for
+    the rest of that message (this process holds the pipe's other end, so no end-of-file
+    comes), and the interpreter joins that thread at exit: it would never exit. Closing that
+    end once the workers are gone gives the thread its end-of-file."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # the executor keeps no public list
+    results = getattr(pool, "_result_queue", None)  # shutdown() forgets it
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         if process.is_alive():
@@ -405,3 +411,7 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
         process.join(timeout=5)
         if process.is_alive():
             process.kill()
+            process.join(timeout=5)
+    writer = getattr(results, "_writer", None)
+    if writer is not None:
+        writer.close()

@@ -395,6 +395,49 @@ def test_ctrl_c_ends_a_batched_evaluation_at_once_keeping_the_finished_rows(tmp_
                 os.kill(k, signal.SIGKILL)
 
 
+_BIG_RESULTS = """
+import sys
+from experiments.episodes import run_tasks
+
+def big(k):
+    return bytes(200 << 20)  # sending it takes a while: a worker is often ended mid-message
+
+if __name__ == "__main__":
+    try:
+        run_tasks(big, [((k,), k) for k in range(60)], lambda k, r: print("done", k, flush=True), 2,
+                  lambda k: ("big", [k]))
+    except KeyboardInterrupt:
+        print("interrupted", flush=True)
+        sys.exit(130)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.0, 0.5])
+def test_an_interrupted_pool_exits_even_when_a_worker_dies_mid_result(tmp_path, delay):
+    """Ctrl-C while the workers stream large results: the process exits at once. (Before, a
+    worker ended while sending left the executor's thread waiting for the rest of the message
+    and the interpreter waited for that thread at exit, for ever; every time of 3 here.)"""
+    import os
+    import signal
+    import time
+
+    script = tmp_path / "big_results.py"
+    script.write_text(_BIG_RESULTS)
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, start_new_session=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        assert proc.stdout.readline().startswith("done"), "no result came"
+        time.sleep(delay)
+        os.killpg(proc.pid, signal.SIGINT)
+        start = time.monotonic()
+        proc.wait(timeout=60)
+        assert proc.returncode == 130 and time.monotonic() - start < 15, (proc.returncode, time.monotonic() - start)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL) if proc.poll() is None else None
+
+
 def _square_unless_two(x):
     if x == 2:
         raise ValueError("two is refused\nsecond line")
