@@ -16,7 +16,9 @@ Policy name: "actor:<path>" (see `baselines.policies.make_policy`).
 from __future__ import annotations
 
 import io
+import math
 import pickle
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -27,6 +29,9 @@ from .learned import LearnedPolicy
 
 ACTOR_FORMAT = "gt-tracking-actor/1"
 N_ACTIONS = 3
+#: The most a torch file we read may unpack to: actor files and checkpoints are a few MB, and a
+#: file must not make us allocate what it only claims.
+MAX_UNPACKED_BYTES = 2**30
 
 
 def _torch():
@@ -79,24 +84,98 @@ def save_actor(path: str | Path, actor: Any, hidden: Sequence[int], meta: dict[s
     return Path(path)
 
 
+def read_torch_file(path: str | Path) -> Any:
+    """`torch.load(weights_only=True)` of a torch file (a zip archive) once the archive has
+    been checked whole: at most `MAX_UNPACKED_BYTES` unpacked and every member passing its
+    CRC check (torch's own reader checks none, so damaged bytes would load as weights). Raises
+    ValueError, OSError or pickle's errors; the callers name the file."""
+    torch = _torch()
+    try:
+        with zipfile.ZipFile(path) as archive:
+            unpacked = sum(info.file_size for info in archive.infolist())
+            if unpacked > MAX_UNPACKED_BYTES:
+                raise ValueError(f"it claims {unpacked:,} bytes unpacked, more than the {MAX_UNPACKED_BYTES:,} "
+                                 f"a torch file of ours can hold")
+            damaged = archive.testzip()
+    except zipfile.BadZipFile as err:
+        raise ValueError(f"it is not a torch file (zip archive): {err}") from None
+    if damaged is not None:
+        raise ValueError(f"it is damaged: its member {damaged!r} fails its CRC check")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:  # not a torch file, or one holding more than plain values
+        raise ValueError(str(err).splitlines()[0]) from None
+
+
+def check_finite(value: Any, where: str = "") -> None:
+    """ValueError naming the first tensor (or number) in `value` (nested dicts, lists, tuples)
+    that is not finite, or a tensor that is not of a floating or integer type."""
+    torch = _torch()
+    if isinstance(value, torch.Tensor):
+        if value.is_complex() or value.dtype == torch.bool:
+            raise ValueError(f"{where or 'a tensor'} is of type {value.dtype}, not a real number type")
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise ValueError(f"{where or 'a tensor'} holds non-finite values (NaN or inf)")
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"{where or 'a number'} is {value}")
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            check_finite(item, f"{where}.{key}" if where else str(key))
+    elif isinstance(value, (list, tuple)):
+        for k, item in enumerate(value):
+            check_finite(item, f"{where}[{k}]")
+
+
+def actor_shapes(observation_size: int, hidden: Sequence[int]) -> dict[str, tuple[int, ...]]:
+    """The state_dict of `make_actor(observation_size, hidden)` as names and shapes, without
+    building it (a file's header is checked against its tensors before anything is allocated)."""
+    sizes = [int(observation_size), *map(int, hidden), N_ACTIONS]
+    shapes: dict[str, tuple[int, ...]] = {}
+    for k, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        shapes[f"{2 * k}.weight"], shapes[f"{2 * k}.bias"] = (b, a), (b,)  # Tanh layers between
+    return shapes
+
+
+def _positive_int(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"its {name} is {value!r}, not a positive integer")
+    return value
+
+
 def load_actor(path: str | Path) -> tuple[Any, dict[str, Any]]:
     """(the actor in eval mode, the file's dict without the weights); ValueError (one line)
-    for a missing file or anything that is not an actor file of this format."""
+    for a missing file or anything that is not an intact actor file of this format: damaged
+    bytes, a header its tensors do not match (checked before the network is built), weights
+    that are not finite floats."""
     torch = _torch()
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"actor file {str(path)!r} does not exist")
     try:
-        try:
-            data = torch.load(path, map_location="cpu", weights_only=True)
-        except pickle.UnpicklingError as err:  # not a torch file, or one holding more than plain values
-            raise ValueError(str(err).splitlines()[0]) from None
+        data = read_torch_file(path)
         if not isinstance(data, dict) or data.get("format") != ACTOR_FORMAT:
             raise ValueError(f"its format is not {ACTOR_FORMAT!r}")
-        if int(data["n_actions"]) != N_ACTIONS:
+        if data["n_actions"] != N_ACTIONS:
             raise ValueError(f"it has {data['n_actions']} actions, not {N_ACTIONS}")
-        actor = make_actor(int(data["observation_size"]), [int(h) for h in data["hidden"]])
-        actor.load_state_dict(data["state_dict"])
+        size = _positive_int(data["observation_size"], "observation_size")
+        if not isinstance(data["hidden"], list) or not data["hidden"]:
+            raise ValueError(f"its hidden is {data['hidden']!r}, not a list of layer sizes")
+        hidden = [_positive_int(h, "hidden layer size") for h in data["hidden"]]
+        state = data["state_dict"]
+        expected = actor_shapes(size, hidden)
+        if not isinstance(state, dict) or set(state) != set(expected):
+            names = sorted(state) if isinstance(state, dict) else type(state).__name__
+            raise ValueError(f"its weights are {names}, not the {sorted(expected)} of its header")
+        for name, shape in expected.items():
+            tensor = state[name]
+            if not isinstance(tensor, torch.Tensor) or tuple(tensor.shape) != shape:
+                found = tuple(tensor.shape) if isinstance(tensor, torch.Tensor) else type(tensor).__name__
+                raise ValueError(f"its weight {name} has shape {found}, its header says {shape}")
+            if not tensor.is_floating_point():
+                raise ValueError(f"its weight {name} is of type {tensor.dtype}, not a floating-point type")
+        check_finite(state, "weight")
+        actor = make_actor(size, hidden)
+        actor.load_state_dict(state)
     except (ValueError, KeyError, TypeError, RuntimeError, EOFError, OSError) as err:
         message = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise ValueError(f"{str(path)!r} is not an actor file we can load: {message}") from None

@@ -205,40 +205,98 @@ class LearnedPolicy:
 
 # --- RLlib ----------------------------------------------------------------------------------
 
-#: The only globals an RLlib module-state file may name: an ordered dict of numpy arrays.
-_RLLIB_STATE_GLOBALS = {
-    ("collections", "OrderedDict"),
-    ("numpy._core.numeric", "_frombuffer"), ("numpy.core.numeric", "_frombuffer"),
-    ("numpy", "dtype"), ("numpy._core.multiarray", "_reconstruct"), ("numpy.core.multiarray", "_reconstruct"),
-    ("numpy", "ndarray"),
-}
 #: Where `scripts/train_rllib.py` keeps the shared policy's weights inside a checkpoint.
 RLLIB_MODULE_STATE = Path("learner_group", "learner", "rl_module", "shared", "module_state.pkl")
 
 
+class _ArrayFromPickle:
+    """What numpy's pickled-array constructors return while an RLlib module state is read: the
+    array is made only once its state has been checked (a real-number dtype, data that is
+    there, no more bytes in all than the file holds), so a file can claim no allocation it
+    does not carry. `array` is the result."""
+
+    budget = 0  # bytes the arrays may still take (`_array_readers` sets the file's size)
+
+    def __init__(self, *_: Any) -> None:
+        self.array: np.ndarray | None = None
+
+    @classmethod
+    def make(cls, shape: Any, dtype: Any, data: Any, fortran: bool = False) -> np.ndarray:
+        if not isinstance(dtype, np.dtype) or dtype.hasobject or dtype.kind not in "biuf":
+            raise ValueError(f"an array of type {dtype!r} (only real numbers are read)")
+        if not isinstance(shape, tuple) or not all(isinstance(d, int) and d >= 0 for d in shape):
+            raise ValueError(f"an array of shape {shape!r}")
+        if not isinstance(data, (bytes, bytearray)):
+            raise ValueError(f"an array whose data is a {type(data).__name__}, not bytes")
+        size = int(np.prod(shape, dtype=object)) * dtype.itemsize
+        if size != len(data):
+            raise ValueError(f"an array of shape {shape} {dtype} ({size:,} bytes) with {len(data):,} bytes of data")
+        if size > cls.budget:
+            raise ValueError(f"arrays of more bytes than the file holds ({size:,} more, {cls.budget:,} left)")
+        cls.budget -= size
+        return np.frombuffer(data, dtype).reshape(shape, order="F" if fortran else "C").copy()
+
+    def __setstate__(self, state: Any) -> None:  # ndarray's pickled state, checked before use
+        if not isinstance(state, tuple) or len(state) != 5:
+            raise ValueError("an array state of another form")
+        _version, shape, dtype, fortran, data = state
+        self.array = self.make(shape, dtype, data, bool(fortran))
+
+
+#: The only globals an RLlib module-state file may name: an ordered dict of numpy arrays.
+_RLLIB_STATE_GLOBALS = {
+    ("collections", "OrderedDict"), ("numpy", "dtype"), ("numpy", "ndarray"),
+    ("numpy._core.numeric", "_frombuffer"), ("numpy.core.numeric", "_frombuffer"),
+    ("numpy._core.multiarray", "_reconstruct"), ("numpy.core.multiarray", "_reconstruct"),
+}
+
+
+def _array_readers(budget: int) -> dict[str, Any]:
+    """What each admitted global stands for while one file is read: the array constructors
+    check before they allocate (`_ArrayFromPickle`), with `budget` bytes for all arrays."""
+    arrays = type("ArraysOfOneFile", (_ArrayFromPickle,), {"budget": budget})
+
+    def from_buffer(data: Any, dtype: Any, shape: Any, order: str = "C") -> np.ndarray:  # protocol 5
+        return arrays.make(shape, dtype, data, order == "F")
+
+    return {"OrderedDict": dict, "dtype": np.dtype, "ndarray": np.ndarray, "_frombuffer": from_buffer,
+            "_reconstruct": arrays}
+
+
 def read_rllib_weights(checkpoint: str | Path) -> dict[str, np.ndarray]:
     """The shared policy's weights in an RLlib checkpoint of `scripts/train_rllib.py`, read by
-    an unpickler that admits numpy arrays in an ordered dict and nothing else (an RLlib
-    checkpoint is otherwise pickles, which we never load for evaluation)."""
+    an unpickler that admits numpy arrays of real numbers in an ordered dict and nothing else
+    (an RLlib checkpoint is otherwise pickles, which we never load for evaluation). Each array
+    is checked before it is made (`_ArrayFromPickle`) and must be finite."""
     import pickle
 
     path = Path(checkpoint) / RLLIB_MODULE_STATE
     if not path.is_file():
         raise ValueError(f"{str(checkpoint)!r} is not an RLlib checkpoint of scripts/train_rllib.py (no {RLLIB_MODULE_STATE})")
 
+    readers = _array_readers(path.stat().st_size)  # a file's arrays cannot hold more bytes than it
+
     class WeightsOnly(pickle.Unpickler):
         def find_class(self, module: str, name: str) -> Any:
             if (module, name) not in _RLLIB_STATE_GLOBALS:
                 raise pickle.UnpicklingError(f"refused to load {module}.{name}")
-            return super().find_class(module, name)
+            return readers[name]
 
     try:
         with open(path, "rb") as f:
             state = WeightsOnly(f).load()
-        if not isinstance(state, dict) or not all(isinstance(v, np.ndarray) for v in state.values()):
+        if not isinstance(state, dict):
             raise ValueError("not a dict of arrays")
-    except (pickle.UnpicklingError, ValueError, EOFError, AttributeError, TypeError) as err:
-        raise ValueError(f"{str(path)!r} is not an RLlib module state we can load: {err}") from None
+        state = {k: v.array if isinstance(v, _ArrayFromPickle) else v for k, v in state.items()}
+        for key, array in state.items():
+            if not isinstance(key, str) or not isinstance(array, np.ndarray):
+                raise ValueError(f"its entry {key!r} is not a named array")
+            if array.dtype.kind == "f" and not np.isfinite(array).all():
+                raise ValueError(f"its weight {key!r} holds non-finite values (NaN or inf)")
+    except (pickle.UnpicklingError, ValueError, EOFError, AttributeError, TypeError, IndexError, KeyError,
+            MemoryError, OverflowError) as err:
+        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ValueError(f"{str(path)!r} is not an RLlib module state we can load: {message}") from None
     return state
 
 

@@ -9,6 +9,7 @@ the parts live beside it: `episodes` (running), `metrics` (the metric record), `
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -76,14 +77,38 @@ def open_result_set(cfg: EvaluationConfig) -> list[dict[str, Any]]:
     if not config_path.exists():
         raise ResultSetError(f"{str(metrics_path)!r} has no {RESULT_SET} beside it (an older version's, or "
                          f"not ours), so its config is unknown: pass --overwrite or choose another --out")
-    saved = json.loads(config_path.read_text())
+    try:
+        saved = json.loads(config_path.read_text())
+        if not isinstance(saved, dict):
+            raise ValueError(f"it holds a {type(saved).__name__}, not a result set's config")
+    except (ValueError, OSError) as err:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise ResultSetError(f"--resume: {str(config_path)!r} is not readable ({str(err).splitlines()[0]}), so "
+                             f"the rows' config is unknown: pass --overwrite or choose another --out") from None
     old, new = _flat(saved), _flat(json.loads(json.dumps(result_set_config(cfg))))  # both in JSON form
     changed = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
     if changed:
         detail = ", ".join(f"{k}={old.get(k)!r} (now {new.get(k)!r})" for k in changed)
         raise ResultSetError(f"--resume: {str(out)!r} was made with {detail}; resume with the same settings "
                          f"or choose another --out")
-    return read_metrics_csv(metrics_path) if has_rows else []
+    try:
+        rows = read_metrics_csv(metrics_path) if has_rows else []
+    except (ValueError, OSError) as err:
+        raise ResultSetError(f"--resume: {err}; mend the file, pass --overwrite or choose another --out") from None
+    return [r for r in rows if r["episode"] != CANONICAL or _traces_intact(out, r["policy"])]
+
+
+def _traces_intact(out: Path, policy: str) -> bool:
+    """Whether a finished canonical episode's traces (the figures' data) are there and
+    readable; if not, the episode runs again (it is noise-free: the same row), said in one line."""
+    path = trace_file(out, policy)
+    try:
+        load_traces(path)
+        return True
+    except (ValueError, FileNotFoundError) as err:
+        reason = "is missing" if not path.exists() else f"is damaged ({str(err).split(': ', 1)[-1]})"
+        print(f"--resume: {str(path)!r} {reason}: the canonical episode of {policy!r} runs again", file=sys.stderr)
+        path.unlink(missing_ok=True)
+        return False
 
 
 def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:

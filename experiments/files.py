@@ -7,6 +7,7 @@ import hashlib
 import io
 import os
 import tempfile
+import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -67,11 +68,17 @@ def read_metrics_csv(path: Path) -> list[dict[str, Any]]:
     """Rows of an existing metrics.csv, typed as `run_episode` makes them (for `--resume`)."""
     rows = []
     with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            missing = set(CSV_COLUMNS) - set(r)
-            if missing:
-                raise ValueError(f"{path} lacks columns {sorted(missing)}; not a metrics.csv of this version")
-            rows.append(parse_row(r))
+        reader = csv.DictReader(f)
+        missing = set(CSV_COLUMNS) - set(reader.fieldnames or ())
+        if missing:
+            raise ValueError(f"{path} lacks columns {sorted(missing)}; not a metrics.csv of this version")
+        for r in reader:
+            try:
+                if None in r:  # DictReader keeps the cells beyond the header under None
+                    raise ValueError(f"it has {len(r) - 1 + len(r[None])} cells for {len(reader.fieldnames)} columns")
+                rows.append(parse_row(r))
+            except ValueError as err:
+                raise ValueError(f"{path}, line {reader.line_num}: {err}") from None
     return rows
 
 
@@ -82,8 +89,14 @@ def save_traces(path: Path, traces: dict[str, np.ndarray]) -> None:
 
 
 def load_traces(path: Path) -> dict[str, np.ndarray]:
-    with np.load(path) as data:
-        return {k: data[k] for k in data.files}
+    """A trace file's arrays; ValueError (one line, naming the file) for one that is damaged
+    or holds pickles."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as err:
+        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ValueError(f"{str(path)!r} is not a readable trace file: {message}") from None
 
 
 def trace_file(out: Path, policy: str) -> Path:

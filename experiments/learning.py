@@ -12,9 +12,10 @@ is ever trained on or selected on.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -128,6 +129,63 @@ def release_run_folders() -> None:
         _HELD_LOCKS.pop().close()
 
 
+def run_trainer(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None, prog: str) -> int:
+    """`main(argv)` of an actor trainer, as a command: Ctrl-C and SIGTERM end it with one line
+    (exit 130) saying how to go on from what it kept — its last checkpoint, if it wrote one —
+    and the run folder's lock is released however it ends (also when called from a program)."""
+    import signal
+    import sys
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        return main(argv)
+    except KeyboardInterrupt:
+        folders = [Path(handle.name).parent for handle in _HELD_LOCKS]
+        if folders and (folders[-1] / "checkpoint.pt").is_file():
+            hint = f"rerun with --resume to continue {str(folders[-1])!r} from its last checkpoint"
+        elif folders:
+            hint = f"{str(folders[-1])!r} has no checkpoint yet: start the run again (without --resume)"
+        else:
+            hint = "nothing was written"
+        print(f"{prog}: interrupted; {hint}", file=sys.stderr)
+        return 130
+    finally:
+        release_run_folders()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt  # SIGTERM ends a run the way Ctrl-C does
+
+
+@contextlib.contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """Ctrl-C (or SIGTERM) inside the block takes effect at its end: the records of a step of
+    training (actor files, evaluations.csv, the learning curve, checkpoint.pt) are written
+    together, and an interrupt is never left to a library mid-drawing, which may turn it into
+    an error of its own. Outside the main thread, the block runs as it is."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    handlers = {sig: signal.signal(sig, lambda signum, frame: pending.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    if pending:
+        raise KeyboardInterrupt
+
+
 def start_run_folder(ap: OneLineParser, args: Any) -> Path:
     """The run folder `args.out` for a run that trains an actor, locked against a second
     writer: a new run is refused where one has a checkpoint.pt, a resumed one needs it
@@ -162,6 +220,35 @@ def start_run_folder(ap: OneLineParser, args: Any) -> Path:
             for p in stale:
                 p.rename(keep / p.name)
     return checkpoint
+
+
+def read_checkpoint(path: Path, keys: Sequence[str]) -> dict[str, Any]:
+    """A trainer's checkpoint.pt, checked whole before anything is restored from it: an
+    intact torch file (`baselines.actor.read_torch_file`: CRC, size) holding a dict with
+    `keys` whose tensors and numbers are all finite. ValueError (one line, naming the file)
+    otherwise: a damaged checkpoint is refused, never resumed into NaN weights."""
+    from baselines.actor import check_finite, read_torch_file
+
+    try:
+        state = read_torch_file(path)
+        if not isinstance(state, dict) or set(keys) - set(state):
+            found = sorted(state) if isinstance(state, dict) else type(state).__name__
+            raise ValueError(f"it holds {found}, not the {sorted(keys)} of this script's checkpoints")
+        check_finite(state)
+    except (ValueError, KeyError, TypeError, RuntimeError, EOFError, OSError) as err:
+        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ValueError(f"--resume: {str(path)!r} cannot be resumed from: {message}; start the run again "
+                         f"in another --out") from None
+    return state
+
+
+def restore_state(module: Any, state: Any, path: Path, name: str) -> None:
+    """`module.load_state_dict(state)` (a network or an optimizer), its mismatch one line."""
+    try:
+        module.load_state_dict(state)
+    except (RuntimeError, ValueError, KeyError, TypeError) as err:
+        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ValueError(f"--resume: the {name} in {str(path)!r} does not fit this run: {message}") from None
 
 
 def accept_run_args(out: Path, args: Any) -> None:

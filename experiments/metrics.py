@@ -101,8 +101,23 @@ def value(row: dict[str, Any], name: str) -> Any:
 
 def parse_row(raw: dict[str, str]) -> dict[str, Any]:
     """A metrics.csv row read as text, typed as `run_episode` makes it."""
-    kinds = {str: str, int: int, float: float, bool: lambda v: v == "True"}
-    return {k: kinds[BY_NAME[k].kind](v) for k, v in raw.items() if k in BY_NAME}
+    return {k: _typed(k, v) for k, v in raw.items() if k in BY_NAME}
+
+
+def _typed(name: str, text: Any) -> Any:
+    """One cell read as its metric's kind; ValueError naming the column and the cell."""
+    kind = BY_NAME[name].kind
+    if not isinstance(text, str):
+        raise ValueError(f"column {name!r} is empty (a truncated row?)")
+    if kind is bool:
+        if text not in ("True", "False"):
+            raise ValueError(f"column {name!r} holds {text!r}, not True or False")
+        return text == "True"
+    try:
+        return kind(text)
+    except ValueError:
+        raise ValueError(f"column {name!r} holds {text!r}, not a{'n' if kind is int else ''} "
+                         f"{kind.__name__}") from None
 
 
 # --- metrics on trajectories (pure functions, tested on hand-made data) -----------------------

@@ -42,7 +42,7 @@ def cached_contacts(space: pymunk.Space) -> int:
     return len(_cached_arbiters(space))
 
 
-_CONTACT_FIELDS = ("nMass", "tMass", "bounce", "jnAcc", "jtAcc", "jBias", "bias", "hash")
+CONTACT_FIELDS = ("nMass", "tMass", "bounce", "jnAcc", "jtAcc", "jBias", "bias", "hash")
 
 
 def time_step(space: pymunk.Space) -> float:
@@ -65,7 +65,7 @@ def contact_cache(space: pymunk.Space, shapes: list[pymunk.Shape]) -> tuple:
     records = []
     for arb in _cached_arbiters(space):
         contacts = tuple(
-            ((c.r1.x, c.r1.y), (c.r2.x, c.r2.y), *(getattr(c, f) for f in _CONTACT_FIELDS))
+            ((c.r1.x, c.r1.y), (c.r2.x, c.r2.y), *(getattr(c, f) for f in CONTACT_FIELDS))
             for c in (arb.contacts[i] for i in range(arb.count)))
         records.append((place[address(arb.a)], place[address(arb.b)], arb.e, arb.u,
                         (arb.surface_vr.x, arb.surface_vr.y), (arb.n.x, arb.n.y), contacts, arb.swapped,
@@ -85,7 +85,7 @@ def add_contact_cache(space: pymunk.Space, shapes: list[pymunk.Shape], records: 
         for i, (r1, r2, *values) in enumerate(contacts):
             c = arb.contacts[i]
             c.r1, c.r2 = r1, r2
-            for f, value in zip(_CONTACT_FIELDS, values):
+            for f, value in zip(CONTACT_FIELDS, values):
                 setattr(c, f, value)
         arb.swapped, arb.stamp, arb.state, arb.processCollision = swapped, now - ticks, state, process
         _lib.cpSpaceAddCachedArbiter(space._space, arb)

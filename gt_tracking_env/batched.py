@@ -41,7 +41,12 @@ observations above.
 
 from __future__ import annotations
 
+import io
+import json
+import math
 import time
+import zipfile
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -121,6 +126,114 @@ class WorldSnapshot(NamedTuple):
 #: reports only, and may differ).
 WORLD_KEYS = ("scenario", "n_robots", "n_obstacles", "params", "formation", "substeps", "obs_obstacles", "obs_robots",
               "obs_robot_state")
+
+
+#: chipmunk's arbiter states (cpArbiterState) and contacts per arbiter, for checking a file's.
+_ARBITER_STATES = range(5)
+_MAX_CONTACTS = 2
+
+
+def snapshots_to_bytes(snapshots: Sequence[WorldSnapshot]) -> bytes:
+    """Snapshots of one engine's worlds as one .npz (arrays and JSON text, no pickles): a
+    file form of `BatchedEnv.snapshot`, read back by `snapshots_from_bytes` (exactly: floats
+    travel as float64 arrays or as JSON's round-trip decimal)."""
+    if not snapshots or not all(isinstance(x, WorldSnapshot) for x in snapshots):
+        raise TypeError("snapshots must be a non-empty sequence of WorldSnapshot (BatchedEnv.snapshot)")
+    config = snapshots[0].config
+    arrays: dict[str, np.ndarray] = {}
+    worlds = []
+    for k, snap in enumerate(snapshots):
+        if _config_difference(snap.config, config):
+            raise ValueError(f"snapshot {k} is of another world than snapshot 0 ({_config_difference(snap.config, config)})")
+        arrays[f"row_{k}"], arrays[f"waypoints_{k}"] = snap.row, snap.scenario.waypoints
+        arrays[f"obstacles_{k}"] = snap.scenario.obstacles
+        worlds.append({"scenario": snap.scenario.name, "arena": list(snap.scenario.arena), "rng": snap.rng,
+                       "contacts": snap.contacts, "time_step": snap.time_step})
+    arrays["meta"] = np.array(json.dumps({"format": SNAPSHOTS_FORMAT, "config": config.to_dict(), "worlds": worlds}))
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+#: The format tag of `snapshots_to_bytes`.
+SNAPSHOTS_FORMAT = "gt-tracking-snapshots/1"
+
+
+def snapshots_from_bytes(data: bytes) -> list[WorldSnapshot]:
+    """`snapshots_to_bytes`'s snapshots back, each part checked (types, shapes, finite values,
+    contact records chipmunk can hold); ValueError (one line) for anything else. Restore them
+    with `BatchedEnv.restore` into an engine of the same world config."""
+    from .scenarios.base import Scenario
+
+    try:
+        with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+        meta = json.loads(str(arrays.pop("meta")))
+        if not isinstance(meta, dict) or meta.get("format") != SNAPSHOTS_FORMAT:
+            raise ValueError(f"its format is not {SNAPSHOTS_FORMAT!r}")
+        config = EnvConfig.from_dict(meta["config"])
+        n, out = config.n_robots, []
+        for k, world in enumerate(meta["worlds"]):
+            row, waypoints, obstacles = arrays[f"row_{k}"], arrays[f"waypoints_{k}"], arrays[f"obstacles_{k}"]
+            for name, a, dims in (("row", row, 1), ("waypoints", waypoints, 2), ("obstacles", obstacles, 2)):
+                if a.dtype != np.float64 or a.ndim != dims or (dims == 2 and a.shape[1] != 2):
+                    raise ValueError(f"world {k}'s {name} is {a.dtype} {a.shape}")
+            if not (np.isfinite(waypoints).all() and np.isfinite(obstacles).all()):
+                raise ValueError(f"world {k}'s scenario holds non-finite values")
+            contacts = _contact_records(world["contacts"], n + 1 + len(obstacles) + 4, k)  # robots, target, obstacles, walls
+            time_step = world["time_step"]
+            if not isinstance(time_step, (int, float)) or not math.isfinite(time_step) or time_step < 0:
+                raise ValueError(f"world {k}'s time step is {time_step!r}")
+            scenario = Scenario(str(world["scenario"]), waypoints, obstacles, tuple(world["arena"]))
+            out.append(WorldSnapshot(config, scenario, row, world["rng"], contacts, float(time_step)))
+        return out
+    except (ValueError, KeyError, TypeError, IndexError, EOFError, OSError, zipfile.BadZipFile) as err:
+        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ValueError(f"not snapshots we can restore: {message}") from None
+
+
+def _contact_records(records: Any, n_shapes: int, k: int) -> tuple:
+    """A file's contact records (JSON lists) as `_chipmunk.add_contact_cache` takes them, each
+    value checked: shape places in range, chipmunk's arbiter states, at most two contacts."""
+    def fail(what: str) -> ValueError:
+        return ValueError(f"world {k}'s cached contacts: {what}")
+
+    def number(x: Any) -> float:
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise fail(f"{x!r} is not a finite number")
+        return float(x)
+
+    def whole(x: Any) -> int:
+        if isinstance(x, bool) or not isinstance(x, int) or x < 0:
+            raise fail(f"{x!r} is not a contact's hash")
+        return x
+
+    def pair(x: Any) -> tuple[float, float]:
+        if not isinstance(x, list) or len(x) != 2:
+            raise fail(f"{x!r} is not a vector")
+        return number(x[0]), number(x[1])
+
+    out = []
+    for record in records if isinstance(records, list) else [None]:
+        if not isinstance(record, list) or len(record) != 11:
+            raise fail("a record of another form")
+        a, b, e, u, surface_vr, normal, contacts, swapped, ticks, state, process = record
+        for place in (a, b):
+            if not isinstance(place, int) or isinstance(place, bool) or not 0 <= place < n_shapes:
+                raise fail(f"shape {place!r} is not one of the world's {n_shapes}")
+        if not isinstance(contacts, list) or len(contacts) > _MAX_CONTACTS:
+            raise fail("more contacts than an arbiter holds")
+        points = []
+        for c in contacts:
+            if not isinstance(c, list) or len(c) != 2 + len(_chipmunk.CONTACT_FIELDS):
+                raise fail("a contact of another form")
+            values = [whole(x) if f == "hash" else number(x) for f, x in zip(_chipmunk.CONTACT_FIELDS, c[2:])]
+            points.append((pair(c[0]), pair(c[1]), *values))
+        if state not in _ARBITER_STATES or not isinstance(ticks, int) or ticks < 0:
+            raise fail(f"state {state!r}, age {ticks!r}")
+        out.append((a, b, number(e), number(u), pair(surface_vr), pair(normal), tuple(points), bool(swapped), ticks,
+                    state, bool(process)))
+    return tuple(out)
 
 
 def _config_difference(a: EnvConfig, b: EnvConfig) -> str:

@@ -115,6 +115,50 @@ def collect(batch, teacher, actor, round_: int, args: Args, rng: np.random.Gener
     return np.concatenate(observations), np.concatenate(labels)
 
 
+def round_file(data_dir: Path, round_: int) -> Path:
+    return data_dir / f"round_{round_:03d}.npz"
+
+
+def save_round(data_dir: Path, round_: int, observations: np.ndarray, labels: np.ndarray) -> None:
+    from experiments.files import atomic_write
+
+    buffer = io.BytesIO()
+    np.savez(buffer, observations=observations, labels=labels)
+    atomic_write(round_file(data_dir, round_), buffer.getvalue())
+
+
+def read_rounds(data_dir: Path, n_rounds: int, observation_size: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The data of the first `n_rounds` rounds for a resumed run, each file checked whole (it
+    exists, is an intact .npz of no pickles, holds finite float32 observations of this env's
+    size and one label in 0..2 for each); ValueError naming the file otherwise."""
+    import zipfile
+
+    rounds = []
+    for k in range(n_rounds):
+        path = round_file(data_dir, k)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if set(data.files) != {"observations", "labels"}:
+                    raise ValueError(f"it holds {sorted(data.files)}, not observations and labels")
+                obs, label = data["observations"], data["labels"]
+            if obs.dtype != np.float32 or obs.ndim != 2 or obs.shape[1] != observation_size:
+                raise ValueError(f"its observations are {obs.dtype} {obs.shape}, not float32 (n, {observation_size})")
+            if label.shape != (len(obs),) or label.dtype.kind not in "iu" or len(label) and not (
+                    label.min() >= 0 and label.max() <= 2):
+                raise ValueError(f"its labels ({label.dtype} {label.shape}) are not one turn rate 0..2 per observation")
+            if not np.isfinite(obs).all():
+                raise ValueError("its observations hold non-finite values")
+        except FileNotFoundError:
+            raise ValueError(f"--resume: {str(path)!r} is missing: the run's data of round {k} is gone; start the "
+                             f"run again in another --out") from None
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
+            message = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise ValueError(f"--resume: {str(path)!r} is damaged ({message}); start the run again in another "
+                             f"--out") from None
+        rounds.append((obs, label))
+    return rounds
+
+
 def fit(actor, optimizer, observations: np.ndarray, labels: np.ndarray, args: Args, generator) -> tuple[float, float]:
     """`args.epochs` passes of cross-entropy over the data: (last epoch's loss, accuracy)."""
     import torch
@@ -138,12 +182,9 @@ def fit(actor, optimizer, observations: np.ndarray, labels: np.ndarray, args: Ar
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.learning import release_run_folders
+    from experiments.learning import run_trainer
 
-    try:
-        return _main(argv)
-    finally:
-        release_run_folders()  # the run folder's lock, also when main() runs in another program
+    return run_trainer(_main, argv, "train_imitation.py")
 
 
 def _main(argv: list[str] | None = None) -> int:
@@ -158,7 +199,8 @@ def _main(argv: list[str] | None = None) -> int:
     from baselines.actor import make_actor, parse_hidden, save_actor
     from baselines.batch import BatchPolicy
     from experiments.files import atomic_write
-    from experiments.learning import RunRecords, accept_run_args, start_run_folder, validate, validation_env, write_json
+    from experiments.learning import (RunRecords, accept_run_args, interrupts_deferred, read_checkpoint, restore_state,
+                                     start_run_folder, validate, validation_env, write_json)
 
     out = Path(args.out)
     checkpoint = start_run_folder(ap, args)
@@ -171,14 +213,18 @@ def _main(argv: list[str] | None = None) -> int:
     hidden = parse_hidden(args.hidden)
     actor = make_actor(batch.observations.shape[-1], hidden)
     optimizer = torch.optim.Adam(actor.parameters(), lr=args.learning_rate)
-    start_round, wall_before = 0, 0.0
+    start_round, wall_before, finished = 0, 0.0, []
     if args.resume:
-        state = torch.load(checkpoint, map_location="cpu", weights_only=True)
-        actor.load_state_dict(state["actor"])
-        optimizer.load_state_dict(state["optimizer"])
-        start_round, wall_before = int(state["round"]) + 1, float(state["wall_time_s"])
-        if start_round >= args.rounds:
-            ap.error(f"the run already has {start_round} rounds >= --rounds {args.rounds}")
+        try:
+            state = read_checkpoint(checkpoint, ("actor", "optimizer", "round", "wall_time_s"))
+            restore_state(actor, state["actor"], checkpoint, "actor")
+            restore_state(optimizer, state["optimizer"], checkpoint, "optimizer")
+            start_round, wall_before = int(state["round"]) + 1, float(state["wall_time_s"])
+            if start_round >= args.rounds:
+                raise ValueError(f"the run already has {start_round} rounds >= --rounds {args.rounds}")
+            finished = read_rounds(data_dir, start_round, batch.observations.shape[-1])
+        except ValueError as err:
+            ap.error(str(err))
         print(f"resuming after round {start_round - 1}")
     accept_run_args(out, args)
     for g in optimizer.param_groups:
@@ -189,9 +235,8 @@ def _main(argv: list[str] | None = None) -> int:
     per_round = args.round_steps * args.n_worlds * args.env.n_robots
     records = RunRecords(out, f"imitation of {args.teacher} (validation: random scenario)", references,
                          args.resume, upto=start_round * per_round)
-    # all data so far: the finished rounds read once, each new round kept as it comes
-    finished = [np.load(data_dir / f"round_{k:03d}.npz") for k in range(start_round)]
-    observations, labels = [d["observations"] for d in finished], [d["labels"] for d in finished]
+    # all data so far: the finished rounds read once (checked on resume), each new round kept as it comes
+    observations, labels = [obs for obs, _ in finished], [label for _, label in finished]
     bar = tqdm(total=args.rounds * per_round, initial=start_round * per_round, unit="step", dynamic_ncols=True,
                disable=not args.progress)
     start = time.perf_counter()
@@ -200,7 +245,7 @@ def _main(argv: list[str] | None = None) -> int:
         generator = torch.Generator().manual_seed(args.seed * 1000 + round_)
         t0 = time.perf_counter()
         obs, label = collect(batch, teacher, actor, round_, args, rng, bar)
-        np.savez(data_dir / f"round_{round_:03d}.npz", observations=obs, labels=label)
+        save_round(data_dir, round_, obs, label)
         observations.append(obs)
         labels.append(label)
         all_obs, all_labels = np.concatenate(observations), np.concatenate(labels)
@@ -214,15 +259,16 @@ def _main(argv: list[str] | None = None) -> int:
         row = {"timesteps": float((round_ + 1) * per_round), "round": float(round_), "samples": float(len(all_obs)),
                "loss": loss, "accuracy": accuracy, **validate(f"actor:{out / 'actor_last.pt'}", val_env, args.val_episodes),
                "collect_seconds": t1 - t0, "fit_seconds": t2 - t1, "wall_time_s": wall}
-        records.add(row)
-        (out / "actors").mkdir(exist_ok=True)
-        atomic_write(out / "actors" / f"round_{round_:03d}.pt", (out / "actor_last.pt").read_bytes())
-        if records.best() is row:
-            atomic_write(out / "actor.pt", (out / "actor_last.pt").read_bytes())
-        saved = io.BytesIO()
-        torch.save({"actor": actor.state_dict(), "optimizer": optimizer.state_dict(), "round": round_,
-                    "wall_time_s": wall}, saved)
-        atomic_write(checkpoint, saved.getvalue())
+        with interrupts_deferred():  # the round's records and its checkpoint are written together
+            records.add(row)
+            (out / "actors").mkdir(exist_ok=True)
+            atomic_write(out / "actors" / f"round_{round_:03d}.pt", (out / "actor_last.pt").read_bytes())
+            if records.best() is row:
+                atomic_write(out / "actor.pt", (out / "actor_last.pt").read_bytes())
+            saved = io.BytesIO()
+            torch.save({"actor": actor.state_dict(), "optimizer": optimizer.state_dict(), "round": round_,
+                        "wall_time_s": wall}, saved)
+            atomic_write(checkpoint, saved.getvalue())
         tqdm.write(f"round {round_}: {len(all_obs):,} samples, accuracy {accuracy:.3f}; validation I_MAX "
                    f"{row['i_max_mean']:.2f} ({args.teacher} {references[args.teacher]['i_max_mean']:.2f}), "
                    f"contacts {row['collisions_total']:.2f}, lost steps {row['lost_steps']:.0f}")

@@ -49,7 +49,7 @@ TRAIN_ENV = EnvConfig(scenario="random", max_cycles=3000, init_noise=0.05)
 class Args:
     out: str = arg("runs/mappo", "run folder")
     seed: int = arg(0, "seeds the training worlds and torch")
-    resume: bool = arg(False, "continue from checkpoint.pt in --out (its worlds restart)")
+    resume: bool = arg(False, "continue from checkpoint.pt in --out where the run stood (networks, worlds, sampler)")
     env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --n-robots, --params, ...)")
     init: str = arg("", "an actor file to start from (from train_imitation.py); empty: from scratch")
     hidden: str = arg("256,256", "hidden layer sizes of a fresh actor and of the critic (--init fixes the actor's)")
@@ -108,6 +108,8 @@ class Args:
 
 
 FIXED_ON_RESUME = ("hidden", "critic", "init", "n_worlds", "n_steps")
+#: What a checkpoint.pt of this script holds.
+CHECKPOINT_KEYS = ("actor", "critic", "optimizer", "input_norm", "value_norm", "timesteps", "updates", "wall_time_s")
 
 
 class RunningNorm:
@@ -136,8 +138,15 @@ class RunningNorm:
         return {"mean": torch.from_numpy(self.mean.copy()), "var": torch.from_numpy(self.var.copy()),
                 "count": float(self.count)}
 
-    def load(self, s: dict) -> None:
-        self.mean, self.var, self.count = s["mean"].numpy(), s["var"].numpy(), float(s["count"])
+    def load_state_dict(self, s: dict) -> None:
+        """`state()`'s dict back; ValueError unless its shapes are this norm's, its variances
+        non-negative and its count positive."""
+        mean, var, count = s["mean"].numpy().astype(np.float64), s["var"].numpy().astype(np.float64), float(s["count"])
+        if mean.shape != self.mean.shape or var.shape != self.mean.shape:
+            raise ValueError(f"its shapes {mean.shape} and {var.shape} are not {self.mean.shape}")
+        if not (var >= 0).all() or not count > 0:
+            raise ValueError("its variances are negative or its count is not positive")
+        self.mean, self.var, self.count = mean, var, count
 
 
 def critic_inputs(obs: np.ndarray, state: np.ndarray | None) -> np.ndarray:
@@ -150,12 +159,9 @@ def critic_inputs(obs: np.ndarray, state: np.ndarray | None) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.learning import release_run_folders
+    from experiments.learning import run_trainer
 
-    try:
-        return _main(argv)
-    finally:
-        release_run_folders()  # the run folder's lock, also when main() runs in another program
+    return run_trainer(_main, argv, "train_mappo.py")
 
 
 def _main(argv: list[str] | None = None) -> int:
@@ -169,7 +175,9 @@ def _main(argv: list[str] | None = None) -> int:
     import gt_tracking_env
     from baselines.actor import load_actor, make_actor, mlp, parse_hidden, save_actor
     from experiments.files import atomic_write
-    from experiments.learning import RunRecords, accept_run_args, start_run_folder, train_seed, validate, validation_env, write_json
+    from experiments.learning import (RunRecords, accept_run_args, interrupts_deferred, read_checkpoint, restore_state,
+                                     start_run_folder, train_seed, validate, validation_env, write_json)
+    from gt_tracking_env.batched import snapshots_from_bytes, snapshots_to_bytes
     from gt_tracking_env.observations import build_state
 
     out = Path(args.out)
@@ -203,18 +211,33 @@ def _main(argv: list[str] | None = None) -> int:
     input_norm, value_norm = RunningNorm(n_in), RunningNorm(1)
     timesteps, updates, wall_before = 0, 0, 0.0
     if args.resume:
-        saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
-        actor.load_state_dict(saved["actor"])
-        critic.load_state_dict(saved["critic"])
-        optimizer.load_state_dict(saved["optimizer"])
-        input_norm.load(saved["input_norm"])
-        value_norm.load(saved["value_norm"])
-        timesteps, updates, wall_before = int(saved["timesteps"]), int(saved["updates"]), float(saved["wall_time_s"])
-        if timesteps >= args.total_timesteps:
-            ap.error(f"the run already has {timesteps} timesteps >= --total-timesteps {args.total_timesteps}")
-        torch.manual_seed(args.seed + updates)
-        obs, _ = batch.reset(seed=train_seed(args.seed, updates, args.n_worlds))
-        print(f"resuming at {timesteps:,} timesteps (the worlds restart)")
+        try:
+            saved = read_checkpoint(checkpoint, CHECKPOINT_KEYS)
+            for name, module in (("actor", actor), ("critic", critic), ("optimizer", optimizer)):
+                restore_state(module, saved[name], checkpoint, name)
+            for name, norm in (("input_norm", input_norm), ("value_norm", value_norm)):
+                restore_state(norm, saved[name], checkpoint, name)
+            timesteps, updates, wall_before = int(saved["timesteps"]), int(saved["updates"]), float(saved["wall_time_s"])
+            if timesteps >= args.total_timesteps:
+                raise ValueError(f"the run already has {timesteps} timesteps >= --total-timesteps {args.total_timesteps}")
+        except ValueError as err:
+            ap.error(str(err))
+        if "worlds" in saved:  # the worlds and the sampler as they were: the uninterrupted run, bit for bit
+            try:
+                snapshots = snapshots_from_bytes(saved["worlds"].numpy().tobytes())
+                if len(snapshots) != args.n_worlds:
+                    raise ValueError(f"it holds {len(snapshots)} worlds, not {args.n_worlds}")
+                for w, snapshot in enumerate(snapshots):
+                    batch.restore(snapshot, w)
+                torch.set_rng_state(saved["torch_rng"])
+            except (ValueError, TypeError, RuntimeError, KeyError) as err:
+                ap.error(f"--resume: the worlds in {str(checkpoint)!r} cannot be restored: {err}")
+            obs = batch.observations.copy()
+            print(f"resuming at {timesteps:,} timesteps")
+        else:  # a checkpoint of an earlier version holds no worlds
+            torch.manual_seed(args.seed + updates)
+            obs, _ = batch.reset(seed=train_seed(args.seed, updates, args.n_worlds))
+            print(f"resuming at {timesteps:,} timesteps (the worlds restart: the checkpoint holds none)")
     accept_run_args(out, args)
     for group, lr in zip(optimizer.param_groups, (args.actor_lr, args.critic_lr)):
         group["lr"] = lr
@@ -233,14 +256,18 @@ def _main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         row = {"timesteps": float(timesteps), **last_update, **validate(f"actor:{out / 'actor_last.pt'}", val_env, args.val_episodes),
                "val_seconds": time.perf_counter() - t0, "wall_time_s": wall}
-        records.add(row)
-        if records.best() is row:
-            atomic_write(out / "actor.pt", (out / "actor_last.pt").read_bytes())
-        buffer = io.BytesIO()
-        torch.save({"actor": actor.state_dict(), "critic": critic.state_dict(), "optimizer": optimizer.state_dict(),
-                    "input_norm": input_norm.state(), "value_norm": value_norm.state(), "timesteps": timesteps,
-                    "updates": updates, "wall_time_s": row["wall_time_s"]}, buffer)
-        atomic_write(checkpoint, buffer.getvalue())
+        with interrupts_deferred():  # the row, the best actor and the checkpoint are written together
+            records.add(row)
+            if records.best() is row:
+                atomic_write(out / "actor.pt", (out / "actor_last.pt").read_bytes())
+            buffer = io.BytesIO()
+            worlds = snapshots_to_bytes([batch.snapshot(w) for w in range(batch.n_worlds)])
+            torch.save({"actor": actor.state_dict(), "critic": critic.state_dict(), "optimizer": optimizer.state_dict(),
+                        "input_norm": input_norm.state(), "value_norm": value_norm.state(), "timesteps": timesteps,
+                        "updates": updates, "wall_time_s": row["wall_time_s"],
+                        "worlds": torch.frombuffer(bytearray(worlds), dtype=torch.uint8),
+                        "torch_rng": torch.get_rng_state()}, buffer)
+            atomic_write(checkpoint, buffer.getvalue())
         tqdm.write(f"{timesteps:,} steps: validation I_MAX {row['i_max_mean']:.2f} (switching "
                    f"{references['switching']['i_max_mean']:.2f}), formation err {row['formation_error_mean']:.3f} m, "
                    f"contacts {row['collisions_total']:.2f}, lost steps {row['lost_steps']:.1f}")

@@ -218,6 +218,72 @@ def test_mappo_run_is_reproducible_and_resumes(tmp_path, start_actor, critic):
     assert int(float(rows[-1]["timesteps"])) >= 1600 and len(rows) > len(steps)
 
 
+def _interrupt_at_call(monkeypatch, module, name, k):
+    """`module.name` raising KeyboardInterrupt (as Ctrl-C would) at its k-th call."""
+    original, calls = getattr(module, name), []
+
+    def wrapped(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == k:
+            raise KeyboardInterrupt
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, wrapped)
+
+
+def _evaluations(path):
+    rows = list(csv.DictReader(open(path)))
+    return [{k: v for k, v in r.items() if k not in ("wall_time_s", "val_seconds")} for r in rows]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("critic", ["central", "local"])
+def test_an_interrupted_mappo_run_resumed_is_the_uninterrupted_run(tmp_path, start_actor, critic, monkeypatch, capsys):
+    """Ctrl-C, then --resume: the same weights and validations, bit for bit, as a run never
+    interrupted (the checkpoint holds the worlds and the action sampler's state)."""
+    import experiments.learning
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    common = ["--init", str(start_actor), "--critic", critic, "--kl-coef", "0.5", "--total-timesteps", "1600", *TINY_MAPPO]
+    assert mappo.main(["--out", str(a), *common]) == 0
+    # validations: 2 references, then after 0, 384, 768 steps; the 6th (after 1,152) is interrupted
+    _interrupt_at_call(monkeypatch, experiments.learning, "validate", 6)
+    assert mappo.main(["--out", str(b), *common]) == 130
+    assert "interrupted; rerun with --resume" in capsys.readouterr().err
+    monkeypatch.undo()
+    assert mappo.main(["--out", str(b), "--resume", "--no-progress"]) == 0
+    wa, wb = weights(a / "actor_last.pt"), weights(b / "actor_last.pt")
+    assert all(np.array_equal(wa[k], wb[k]) for k in wa)
+    assert _evaluations(a / "evaluations.csv") == _evaluations(b / "evaluations.csv")
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_the_records_are_written_finishes_them_first(tmp_path, monkeypatch, capsys):
+    """SIGINT arriving while the learning curve is drawn: the round's records and checkpoint are
+    written whole, then the run ends in one line (exit 130), resumable."""
+    import os
+    import signal
+
+    from experiments import figures
+
+    original = figures.learning_curve
+
+    def interrupted_while_drawing(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(figures, "learning_curve", interrupted_while_drawing)
+    out = tmp_path / "r"
+    assert imitation.main(["--out", str(out), "--rounds", "2", *TINY_IMITATION]) == 130
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("interrupted; rerun with --resume to continue " + repr(str(out)) + " from its last checkpoint")
+    assert (out / "learning_curve.png").stat().st_size > 1000 and (out / "checkpoint.pt").is_file()
+    assert len(list(csv.DictReader(open(out / "evaluations.csv")))) == 1
+    monkeypatch.undo()
+    assert imitation.main(["--out", str(out), "--resume", "--no-progress"]) == 0
+    assert len(list(csv.DictReader(open(out / "evaluations.csv")))) == 2
+
+
 @pytest.mark.slow
 def test_mappo_warmup_leaves_the_actor_alone(tmp_path, start_actor):
     out = tmp_path / "w"
@@ -562,3 +628,14 @@ def test_trainers_refuse_an_out_that_is_a_file(tmp_path):
     for script, extra in (("train_imitation.py", []), ("train_mappo.py", ["--kl-coef", "0"])):
         assert_one_line_error(script, ["--out", str(path), *extra], "is a file, not a folder")
     assert path.read_text() == "mine"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", ["train_imitation.py", "train_mappo.py", "train_ppo.py", "evaluate_baselines.py"])
+def test_an_out_that_cannot_be_written_is_one_line(script):
+    """/sys refuses new folders even to root (a read-only folder would not stop root here)."""
+    out = Path("/sys/kernel/gt-tracking-run")
+    if not Path("/sys/kernel").is_dir():
+        pytest.skip("no /sys/kernel here")
+    extra = {"train_mappo.py": ["--kl-coef", "0"], "evaluate_baselines.py": ["--policies", "straight", "--seeds", "0"]}
+    assert_one_line_error(script, ["--out", str(out), *extra.get(script, [])], str(out))

@@ -258,3 +258,84 @@ def test_bad_snapshots_are_refused():
     batch.close()
     with pytest.raises(RuntimeError, match="closed"):
         batch.snapshot(0)
+
+
+# --- the file form (snapshots_to_bytes / snapshots_from_bytes) ---------------------------------
+
+
+def _crowded_snapshots():
+    from gt_tracking_env.batched import snapshots_to_bytes
+
+    env = batched_env(4, max_cycles=300, **CROWDED)
+    env.reset(seed=11)
+    rng = np.random.default_rng(5)
+    for _ in range(250):
+        env.step(rng.integers(0, 3, (4, 6)))
+        snaps = [env.snapshot(w) for w in range(4)]
+        if sum(len(s.contacts) for s in snaps) >= 2:  # contacts cached at the snapshot
+            break
+    assert sum(len(s.contacts) for s in snaps) >= 2
+    return env, rng, snaps, snapshots_to_bytes(snaps)
+
+
+def test_snapshots_through_bytes_lose_nothing():
+    """Written to bytes (the trainers' checkpoints hold them) and read back into another engine:
+    the world continues exactly as from the snapshots in memory (bit for bit, cached contacts
+    and auto-resets included), and as the original within restore's 1e-9 m through contacts."""
+    from gt_tracking_env.batched import snapshots_from_bytes
+
+    env, rng, snaps, data = _crowded_snapshots()
+    from_memory, from_bytes = (batched_env(4, max_cycles=300, **CROWDED) for _ in range(2))
+    for engine, source in ((from_memory, snaps), (from_bytes, snapshots_from_bytes(data))):
+        engine.reset(seed=99)
+        for w, snap in enumerate(source):
+            engine.restore(snap, w)
+    assert np.array_equal(from_bytes.observations, env.observations)
+    for _ in range(400):  # past every world's end of episode
+        turns = rng.integers(0, 3, (4, 6))
+        a, b, c = env.step(turns), from_memory.step(turns), from_bytes.step(turns)
+        assert np.array_equal(b[0], c[0]) and np.array_equal(b[1], c[1])
+        assert np.array_equal(_contacts(b[4]), _contacts(c[4])) and np.array_equal(_contacts(a[4]), _contacts(c[4]))
+        assert np.abs(env.game_arrays().positions - from_bytes.game_arrays().positions).max() < 1e-9
+
+
+def _edit(data, change):
+    """`data` (snapshots_to_bytes) with `change(arrays, meta)` applied."""
+    import io
+    import json
+
+    with np.load(io.BytesIO(data)) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    meta = json.loads(str(arrays["meta"]))
+    change(arrays, meta)
+    arrays["meta"] = np.array(json.dumps(meta))
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def _first_contact(meta):
+    return next(w for w in meta["worlds"] if w["contacts"])["contacts"][0]
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda a, m: m.update(format="other/1"), "its format is not"),
+    (lambda a, m: a.update(row_0=a["row_0"].astype(np.float32)), "world 0's row is float32"),
+    (lambda a, m: a.update(obstacles_1=np.full((2, 2), np.nan)), "world 1's scenario holds non-finite values"),
+    (lambda a, m: a.pop("waypoints_2"), "waypoints_2"),
+    (lambda a, m: _first_contact(m).__setitem__(0, 10**6), "is not one of the world's"),
+    (lambda a, m: _first_contact(m).__setitem__(1, -1), "is not one of the world's"),
+    (lambda a, m: _first_contact(m).__setitem__(9, 9), "state 9"),
+    (lambda a, m: _first_contact(m).__setitem__(6, _first_contact(m)[6] * 3), "more contacts than an arbiter holds"),
+    (lambda a, m: _first_contact(m)[6][0].__setitem__(2, "x"), "'x' is not a finite number"),
+    (lambda a, m: m["worlds"][0].update(time_step=-1), "time step is -1"),
+])
+def test_a_damaged_snapshot_file_is_one_clear_error(change, message):
+    from gt_tracking_env.batched import snapshots_from_bytes
+
+    *_, data = _crowded_snapshots()
+    with pytest.raises(ValueError, match="not snapshots we can restore") as err:
+        snapshots_from_bytes(_edit(data, change))
+    assert message in str(err.value)
+    with pytest.raises(ValueError, match="not snapshots we can restore"):
+        snapshots_from_bytes(data[:len(data) // 2])
