@@ -45,6 +45,7 @@ ACTOR_TESTS = "tests/test_actor_training.py -m 'not slow'"
 SNAPSHOT_TESTS = "tests/test_snapshots.py"
 ROLLOUT_TESTS = "tests/test_rollout.py"
 OBSERVATION_TESTS = "tests/test_observations.py"
+DAMAGED_FILE_TESTS = "tests/test_damaged_files.py -m 'not slow'"
 MUTANTS = [
     Mutant("baselines/_batch_kernels.py", "if best_flat < 0 or min_cost < best_cost - tol:",
            "if best_flat < 0 or min_cost < best_cost + tol:", BATCH_TESTS,
@@ -201,6 +202,38 @@ MUTANTS = [
            OBSERVATION_TESTS, "the other robots in index order skip the wrong one"),
     Mutant("gt_tracking_env/env.py", "            self.np_random.bit_generator.state = snapshot.episode[\"rng_after_start\"]",
            "            pass", SNAPSHOT_TESTS, "an env restored from another episode keeps its own generator"),
+    # reliability round 2: damaged files, interruptions, exact resume
+    Mutant("baselines/actor.py", "            damaged = archive.testzip()", "            damaged = None",
+           DAMAGED_FILE_TESTS, "a torch file's CRC is not checked (torch's reader checks none)"),
+    Mutant("baselines/actor.py", '        check_finite(state, "weight")', "        pass", DAMAGED_FILE_TESTS,
+           "an actor's weights are not checked finite"),
+    Mutant("baselines/learned.py", "        if size > cls.budget:", "        if False:", DAMAGED_FILE_TESTS,
+           "an RLlib file's arrays may take more bytes than the file holds"),
+    Mutant("baselines/learned.py", "        if size != len(data):", "        if size < len(data):", DAMAGED_FILE_TESTS,
+           "an RLlib array may claim more data than it carries"),
+    Mutant("baselines/learned.py", 'dtype.kind not in "biuf"', 'dtype.kind not in "biufc"', DAMAGED_FILE_TESTS,
+           "complex arrays are read as weights"),
+    Mutant("experiments/evaluation.py",
+           '    return [r for r in rows if r["episode"] != CANONICAL or _traces_intact(out, r["policy"])]',
+           "    return rows", DAMAGED_FILE_TESTS, "a damaged trace is kept, its canonical episode not run again"),
+    Mutant("experiments/metrics.py", "    if not isinstance(text, str):", "    if False:", DAMAGED_FILE_TESTS,
+           "a truncated row's missing cell is read"),
+    Mutant("scripts/train_imitation.py",
+           '            state = read_checkpoint(checkpoint, ("actor", "optimizer", "round", "wall_time_s"))',
+           "            state = torch.load(checkpoint, weights_only=True)", "tests/test_damaged_files.py -k imitation_run",
+           "an imitation checkpoint is resumed from unchecked"),
+    Mutant("scripts/train_imitation.py", "        with interrupts_deferred():  # the round's records",
+           '        with __import__("contextlib").nullcontext():  # the round\'s records',
+           "tests/test_actor_training.py -k ctrl_c_while", "Ctrl-C is left to matplotlib mid-drawing"),
+    Mutant("scripts/train_mappo.py", '        if "worlds" in saved:', "        if False:",
+           "tests/test_actor_training.py -k 'interrupted_mappo and local'", "a resumed MAPPO run restarts its worlds"),
+    Mutant("scripts/train_mappo.py", '                torch.set_rng_state(saved["torch_rng"])', "                pass",
+           "tests/test_actor_training.py -k 'interrupted_mappo and local'", "a resumed MAPPO run samples afresh"),
+    Mutant("experiments/episodes.py", "        writer.close()", "        pass", "tests/test_evaluation.py -k mid_result",
+           "Ctrl-C while a worker sends a result: the exit waits for ever"),
+    Mutant("gt_tracking_env/batched.py", '"contacts": snap.contacts, "time_step": snap.time_step})',
+           '"contacts": (), "time_step": snap.time_step})', "tests/test_snapshots.py -k lose_nothing",
+           "snapshots written to bytes lose their cached contacts"),
 ]
 
 
