@@ -169,6 +169,19 @@ def check(a: Args) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    def terminated(signum, frame):
+        raise KeyboardInterrupt  # SIGTERM ends a run the way Ctrl-C does
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        return _main(argv)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: list[str] | None = None) -> int:
     args, changes = parse(argv)
     import torch
     from stable_baselines3 import PPO
@@ -235,8 +248,16 @@ def main(argv: list[str] | None = None) -> int:
     callbacks = CallbackList([training.ProgressBar(args.progress), training.CheckpointEvery(out, args.checkpoint_every),
                               evaluation])
     start = time.perf_counter()
-    model.learn(args.total_timesteps - model.num_timesteps, callback=callbacks,
-                reset_num_timesteps=checkpoint is None, tb_log_name="ppo")
+    try:
+        model.learn(args.total_timesteps - model.num_timesteps, callback=callbacks,
+                    reset_num_timesteps=checkpoint is None, tb_log_name="ppo")
+    except KeyboardInterrupt:  # Ctrl-C (or SIGTERM, below): the checkpoints written so far are kept
+        venv.close()
+        kept = training.latest_checkpoint(out)
+        hint = (f"rerun with --resume to continue {str(out)!r} from {kept.name}" if kept else
+                f"{str(out)!r} has no checkpoint yet: start the run again (without --resume)")
+        print(f"train_ppo.py: interrupted; {hint}", file=sys.stderr)
+        return 130
     wall = time.perf_counter() - start
     venv.close()
     training.save_model(model, out / "model.zip")

@@ -245,3 +245,26 @@ def test_out_that_is_a_file_or_unwritable_is_a_one_line_error(tmp_path, kind):
     assert len(res.stderr.strip().splitlines()) == 1
     if kind == "file":
         assert out.read_text() == "keep me"
+
+
+def test_ctrl_c_ends_training_in_one_line_and_it_resumes(tmp_path, monkeypatch, capsys):
+    """KeyboardInterrupt (Ctrl-C) at the second paper-scenario evaluation: exit 130, one line
+    naming the checkpoint to resume from, and --resume goes on from it."""
+    original, calls = training.evaluate_model, []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(training, "evaluate_model", interrupted)
+    out = tmp_path / "run"
+    assert train_ppo.main(["--out", str(out), *TINY, "--total-timesteps", "3000"]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    kept = training.latest_checkpoint(out)
+    assert kept is not None and err[-1] == (f"train_ppo.py: interrupted; rerun with --resume to continue "
+                                            f"{str(out)!r} from {kept.name}")
+    monkeypatch.undo()
+    assert train_ppo.main(["--out", str(out), "--resume"]) == 0
+    assert json.loads((out / "run.json").read_text())["resumed_from"] == int(kept.stem.split("_")[1])
