@@ -75,6 +75,9 @@ def read_ppo_zip(path: str | Path) -> SavedModel:
                                        weights_only=True)
         if not isinstance(data, dict) or not isinstance(weights, dict):
             raise ValueError("its data or weights are not of SB3's form")
+        from .actor import check_finite
+
+        check_finite(weights, "weight")
         kwargs = data.get("policy_kwargs", {})
         if not isinstance(kwargs, dict) or ":serialized:" in kwargs:
             raise ValueError("its policy_kwargs can only be read by unpickling them, which is refused")

@@ -322,3 +322,24 @@ def test_a_damaged_mappo_checkpoint_is_refused_on_resume_in_one_line(mappo_run, 
         mappo.main(["--out", str(out), "--resume", "--total-timesteps", "768", "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert exit_.value.code == 2 and message in err and len(err.splitlines()) == 1, err
+
+
+def test_a_ppo_zip_with_nan_weights_is_refused(tmp_path):
+    """The shipped SB3 model with one weight set to NaN (the zip rewritten whole, its CRCs
+    right): refused in one line, not evaluated as a policy that always turns one way."""
+    pytest.importorskip("stable_baselines3")
+    from baselines.learned import LearnedPolicy
+
+    source, path = ROOT / "models" / "ppo_n3.zip", tmp_path / "nan.zip"
+    with zipfile.ZipFile(source) as old, zipfile.ZipFile(path, "w") as new:
+        for info in old.infolist():
+            raw = old.read(info)
+            if info.filename == "policy.pth":
+                weights = torch.load(io.BytesIO(raw), weights_only=True)
+                next(iter(weights.values())).view(-1)[0] = float("nan")
+                buffer = io.BytesIO()
+                torch.save(weights, buffer)
+                raw = buffer.getvalue()
+            new.writestr(info, raw)
+    with pytest.raises(ValueError, match="is not a Stable-Baselines3 PPO zip we can load: weight.* non-finite"):
+        LearnedPolicy.load(path)
