@@ -29,9 +29,10 @@ class _Array:
         self.shape, self.dtype, self.data, self.via = shape, np.dtype(dtype), data, via
 
     def __reduce__(self):
+        # numpy's own constructors, whatever module this numpy keeps them in (numpy.core or numpy._core)
         if self.via == "frombuffer":  # pickle protocol 5's form
-            return (np._core.numeric._frombuffer, (self.data, self.dtype, self.shape, "C"))
-        return (np._core.multiarray._reconstruct, (np.ndarray, (0,), b"b"),
+            return (np.arange(2.0).__reduce_ex__(5)[0], (self.data, self.dtype, self.shape, "C"))
+        return (np.arange(2.0).__reduce__()[0], (np.ndarray, (0,), b"b"),
                 (1, self.shape, self.dtype, False, self.data))
 
 
