@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from gt_tracking_env.validation import first_line
+
 from .learned import LearnedPolicy
 
 ACTOR_FORMAT = "gt-tracking-actor/1"
@@ -104,7 +106,7 @@ def read_torch_file(path: str | Path) -> Any:
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:  # not a torch file, or one holding more than plain values
-        raise ValueError(str(err).splitlines()[0]) from None
+        raise ValueError(first_line(err)) from None
 
 
 def check_finite(value: Any, where: str = "") -> None:
@@ -177,7 +179,7 @@ def load_actor(path: str | Path) -> tuple[Any, dict[str, Any]]:
         actor = make_actor(size, hidden)
         actor.load_state_dict(state)
     except (ValueError, KeyError, TypeError, RuntimeError, EOFError, OSError) as err:
-        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        message = first_line(err)
         raise ValueError(f"{str(path)!r} is not an actor file we can load: {message}") from None
     actor.eval()
     return actor, {k: v for k, v in data.items() if k != "state_dict"}

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from gt_tracking_env.validation import first_line
+
 #: policy_kwargs a saved model may carry (plain JSON values only).
 READABLE_POLICY_KWARGS = ("net_arch",)
 
@@ -88,7 +90,7 @@ def read_ppo_zip(path: str | Path) -> SavedModel:
         model.observation_shape, model.n_actions  # noqa: B018 - the readable fields must be there
     except (ValueError, KeyError, TypeError, RuntimeError, EOFError, zipfile.BadZipFile, UnicodeDecodeError,
             json.JSONDecodeError, OSError) as err:
-        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        message = first_line(err)
         raise ValueError(f"{str(path)!r} is not a Stable-Baselines3 PPO zip we can load: {message}") from None
     return model
 
@@ -108,7 +110,7 @@ def load_policy_network(path: str | Path) -> Any:
         )
         policy.load_state_dict(saved.weights)
     except (RuntimeError, TypeError, ValueError) as err:
-        message = str(err).splitlines()[0]
+        message = first_line(err)
         raise ValueError(f"{str(path)!r} is not a Stable-Baselines3 PPO zip we can load: {message}") from None
     policy.set_training_mode(False)
     policy.to(torch.device("cpu"))
@@ -298,7 +300,7 @@ def read_rllib_weights(checkpoint: str | Path) -> dict[str, np.ndarray]:
                 raise ValueError(f"its weight {key!r} holds non-finite values (NaN or inf)")
     except (pickle.UnpicklingError, ValueError, EOFError, AttributeError, TypeError, IndexError, KeyError,
             MemoryError, OverflowError) as err:
-        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        message = first_line(err)
         raise ValueError(f"{str(path)!r} is not an RLlib module state we can load: {message}") from None
     return state
 
@@ -353,7 +355,7 @@ class RLlibPolicy(LearnedPolicy):
             module.set_state({k: v for k, v in weights.items()})
         except (RuntimeError, KeyError, ValueError) as err:
             raise ValueError(f"{str(path)!r}: the weights do not fit the network of its args.json: "
-                             f"{str(err).splitlines()[0]}") from None
+                             f"{first_line(err)}") from None
         module.eval()
         return cls(module, deterministic, label=f"rllib:{path}")
 

@@ -1,8 +1,11 @@
-"""Argument parsing shared by the scripts: one-line errors (exit status 2) and checked types."""
+"""Argument parsing and command behaviour shared by the scripts: one-line errors (exit status
+2), checked types, SIGTERM taken as Ctrl-C."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -10,6 +13,28 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+@contextlib.contextmanager
+def sigterm_as_ctrl_c() -> Iterator[None]:
+    """Inside the block SIGTERM raises KeyboardInterrupt, so a command ends the way Ctrl-C ends
+    it (workers stopped, finished work kept, one line); the previous handler is put back after.
+    Outside the main thread (where no handler can be set) the block runs as it is."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def positive_int(text: str) -> int:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from gt_tracking_env import EnvConfig
+from gt_tracking_env.validation import first_line
 
 from .episodes import CANONICAL, EpisodeResult, EpisodeSpec, episode_specs, run_batched, run_episode, run_many
 from .files import atomic_write, load_traces, read_metrics_csv, save_traces, trace_file, write_metrics_csv
@@ -82,7 +83,7 @@ def open_result_set(cfg: EvaluationConfig) -> list[dict[str, Any]]:
         if not isinstance(saved, dict):
             raise ValueError(f"it holds a {type(saved).__name__}, not a result set's config")
     except (ValueError, OSError) as err:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
-        raise ResultSetError(f"--resume: {str(config_path)!r} is not readable ({str(err).splitlines()[0]}), so "
+        raise ResultSetError(f"--resume: {str(config_path)!r} is not readable ({first_line(err)}), so "
                              f"the rows' config is unknown: pass --overwrite or choose another --out") from None
     old, new = _flat(saved), _flat(json.loads(json.dumps(result_set_config(cfg))))  # both in JSON form
     changed = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from gt_tracking_env.validation import first_line
+
 from .metrics import CSV_COLUMNS, parse_row
 
 
@@ -95,7 +97,7 @@ def load_traces(path: Path) -> dict[str, np.ndarray]:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
     except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as err:
-        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        message = first_line(err)
         raise ValueError(f"{str(path)!r} is not a readable trace file: {message}") from None
 
 

@@ -20,9 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from gt_tracking_env import EnvConfig
+from gt_tracking_env.validation import first_line
 
 from . import figures
-from .cli import OneLineParser, add_env_arguments, env_config, env_overrides
+from .cli import OneLineParser, add_env_arguments, env_config, env_overrides, sigterm_as_ctrl_c
 from .episodes import EpisodeSpec, run_batched
 from .files import atomic_write
 from .run_records import CURVE, EVALUATIONS, mean_metrics, read_evaluations, write_evaluations
@@ -133,15 +134,11 @@ def run_trainer(main: Callable[[Sequence[str] | None], int], argv: Sequence[str]
     """`main(argv)` of an actor trainer, as a command: Ctrl-C and SIGTERM end it with one line
     (exit 130) saying how to go on from what it kept — its last checkpoint, if it wrote one —
     and the run folder's lock is released however it ends (also when called from a program)."""
-    import signal
     import sys
-    import threading
 
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        return main(argv)
+        with sigterm_as_ctrl_c():
+            return main(argv)
     except KeyboardInterrupt:
         folders = [Path(handle.name).parent for handle in _HELD_LOCKS]
         if folders and (folders[-1] / "checkpoint.pt").is_file():
@@ -154,12 +151,6 @@ def run_trainer(main: Callable[[Sequence[str] | None], int], argv: Sequence[str]
         return 130
     finally:
         release_run_folders()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-
-
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt  # SIGTERM ends a run the way Ctrl-C does
 
 
 @contextlib.contextmanager
@@ -236,7 +227,7 @@ def read_checkpoint(path: Path, keys: Sequence[str]) -> dict[str, Any]:
             raise ValueError(f"it holds {found}, not the {sorted(keys)} of this script's checkpoints")
         check_finite(state)
     except (ValueError, KeyError, TypeError, RuntimeError, EOFError, OSError) as err:
-        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        message = first_line(err)
         raise ValueError(f"--resume: {str(path)!r} cannot be resumed from: {message}; start the run again "
                          f"in another --out") from None
     return state
@@ -247,7 +238,7 @@ def restore_state(module: Any, state: Any, path: Path, name: str) -> None:
     try:
         module.load_state_dict(state)
     except (RuntimeError, ValueError, KeyError, TypeError) as err:
-        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        message = first_line(err)
         raise ValueError(f"--resume: the {name} in {str(path)!r} does not fit this run: {message}") from None
 
 

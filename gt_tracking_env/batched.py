@@ -61,7 +61,7 @@ from .physics import CONTACT_KINDS, WALL_RADIUS, World, substep_phases, substep_
 from .scenarios import initial_poses, scenario_family
 from .compile_notice import notice_compiling
 from .threads import check_threads, using_threads
-from .validation import check_int
+from .validation import check_int, first_line
 
 #: Largest batch accepted (memory: about 5 kB per world at N = 3 plus its pymunk space).
 MAX_WORLDS = 65_536
@@ -128,6 +128,8 @@ WORLD_KEYS = ("scenario", "n_robots", "n_obstacles", "params", "formation", "sub
               "obs_robot_state")
 
 
+#: The format tag of `snapshots_to_bytes`.
+SNAPSHOTS_FORMAT = "gt-tracking-snapshots/1"
 #: chipmunk's arbiter states (cpArbiterState) and contacts per arbiter, for checking a file's.
 _ARBITER_STATES = range(5)
 _MAX_CONTACTS = 2
@@ -153,10 +155,6 @@ def snapshots_to_bytes(snapshots: Sequence[WorldSnapshot]) -> bytes:
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
-
-
-#: The format tag of `snapshots_to_bytes`.
-SNAPSHOTS_FORMAT = "gt-tracking-snapshots/1"
 
 
 def snapshots_from_bytes(data: bytes) -> list[WorldSnapshot]:
@@ -188,7 +186,7 @@ def snapshots_from_bytes(data: bytes) -> list[WorldSnapshot]:
             out.append(WorldSnapshot(config, scenario, row, world["rng"], contacts, float(time_step)))
         return out
     except (ValueError, KeyError, TypeError, IndexError, EOFError, OSError, zipfile.BadZipFile) as err:
-        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        message = first_line(err)
         raise ValueError(f"not snapshots we can restore: {message}") from None
 
 

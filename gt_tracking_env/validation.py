@@ -87,3 +87,10 @@ def check_bool(name: str, value: Any) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name} must be True or False, got {value!r}")
     return bool(value)
+
+
+def first_line(err: BaseException) -> str:
+    """An exception's message for a one-line error: its first line, or its type's name when it
+    has none (a bare KeyError, EOFError...)."""
+    text = str(err)
+    return text.splitlines()[0] if text else type(err).__name__

@@ -12,7 +12,6 @@ the figures (trajectories, I_MAX over time, switching mode, communication). All 
 from __future__ import annotations
 
 import os
-import signal
 import sys
 from pathlib import Path
 
@@ -22,7 +21,8 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 def main(argv: list[str] | None = None) -> int:
     from baselines.policies import POLICIES
-    from experiments.cli import OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list
+    from experiments.cli import (OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list,
+                                 sigterm_as_ctrl_c)
     from experiments.episodes import EpisodesFailed, check_policy_name, split_policy_names
     from experiments.files import check_writable_folder, read_metrics_csv
     from experiments.evaluation import EvaluationConfig, ResultSetError, run_evaluation
@@ -93,9 +93,9 @@ def main(argv: list[str] | None = None) -> int:
         canonical=not args.no_canonical, workers=args.workers, batched=args.batched, figures=not args.no_figures,
         gif=args.gif, mp4=args.mp4, resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
     )
-    signal.signal(signal.SIGTERM, _terminated)  # as Ctrl-C: stop the workers, keep the finished rows
     try:
-        result = run_evaluation(cfg)
+        with sigterm_as_ctrl_c():  # SIGTERM as Ctrl-C: stop the workers, keep the finished rows
+            result = run_evaluation(cfg)
     except ResultSetError as err:  # the result set in --out does not fit: nothing was run
         ap.error(str(err))
     except EpisodesFailed as err:
@@ -109,10 +109,6 @@ def main(argv: list[str] | None = None) -> int:
     print(console_summary(result))
     print(f"wrote {args.out}/metrics.csv, summary.md, summary.json" + ("" if args.no_figures else " and figures"))
     return 0
-
-
-def _terminated(signum, frame):
-    raise KeyboardInterrupt  # SIGTERM ends the run the way Ctrl-C does
 
 
 if __name__ == "__main__":

@@ -133,6 +133,8 @@ def read_rounds(data_dir: Path, n_rounds: int, observation_size: int) -> list[tu
     size and one label in 0..2 for each); ValueError naming the file otherwise."""
     import zipfile
 
+    from gt_tracking_env.validation import first_line
+
     rounds = []
     for k in range(n_rounds):
         path = round_file(data_dir, k)
@@ -152,7 +154,7 @@ def read_rounds(data_dir: Path, n_rounds: int, observation_size: int) -> list[tu
             raise ValueError(f"--resume: {str(path)!r} is missing: the run's data of round {k} is gone; start the "
                              f"run again in another --out") from None
         except (ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
-            message = str(err).splitlines()[0] if str(err) else type(err).__name__
+            message = first_line(err)
             raise ValueError(f"--resume: {str(path)!r} is damaged ({message}); start the run again in another "
                              f"--out") from None
         rounds.append((obs, label))

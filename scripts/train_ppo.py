@@ -169,16 +169,10 @@ def check(a: Args) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import signal
+    from experiments.cli import sigterm_as_ctrl_c
 
-    def terminated(signum, frame):
-        raise KeyboardInterrupt  # SIGTERM ends a run the way Ctrl-C does
-
-    previous = signal.signal(signal.SIGTERM, terminated)
-    try:
+    with sigterm_as_ctrl_c():
         return _main(argv)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def _main(argv: list[str] | None = None) -> int:
@@ -251,7 +245,7 @@ def _main(argv: list[str] | None = None) -> int:
     try:
         model.learn(args.total_timesteps - model.num_timesteps, callback=callbacks,
                     reset_num_timesteps=checkpoint is None, tb_log_name="ppo")
-    except KeyboardInterrupt:  # Ctrl-C (or SIGTERM, below): the checkpoints written so far are kept
+    except KeyboardInterrupt:  # Ctrl-C (or SIGTERM, see main): the checkpoints written so far are kept
         venv.close()
         kept = training.latest_checkpoint(out)
         hint = (f"rerun with --resume to continue {str(out)!r} from {kept.name}" if kept else

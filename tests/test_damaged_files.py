@@ -282,6 +282,20 @@ def _another_shape(path):
     torch.save(state, path)
 
 
+def _assert_resume_refused(main, run, argv, damage, message, tmp_path, capsys):
+    """A copy of `run` damaged by `damage`, then `main(--resume ...)`: exit 2, one line holding
+    `message`, args.json untouched."""
+    out = tmp_path / "run"
+    shutil.copytree(run, out)
+    damage(out)
+    before = (out / "args.json").read_bytes()
+    with pytest.raises(SystemExit) as exit_:
+        main(["--out", str(out), "--resume", *argv, "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert exit_.value.code == 2 and message in err and len(err.splitlines()) == 1, err
+    assert (out / "args.json").read_bytes() == before
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("damage, message", [
     (lambda out: _random_bytes_inside(out / "checkpoint.pt"), "fails its CRC check"),
@@ -297,15 +311,7 @@ def _another_shape(path):
                           labels=np.array([0])), "non-finite"),
 ])
 def test_a_damaged_imitation_run_is_refused_on_resume_in_one_line(imitation_run, tmp_path, capsys, damage, message):
-    out = tmp_path / "run"
-    shutil.copytree(imitation_run, out)
-    damage(out)
-    before = (out / "args.json").read_bytes()
-    with pytest.raises(SystemExit) as exit_:
-        imitation.main(["--out", str(out), "--resume", "--rounds", "2", "--no-progress"])
-    err = capsys.readouterr().err.strip()
-    assert exit_.value.code == 2 and message in err and len(err.splitlines()) == 1, err
-    assert (out / "args.json").read_bytes() == before
+    _assert_resume_refused(imitation.main, imitation_run, ["--rounds", "2"], damage, message, tmp_path, capsys)
 
 
 @pytest.mark.slow
@@ -316,13 +322,7 @@ def test_a_damaged_imitation_run_is_refused_on_resume_in_one_line(imitation_run,
     (lambda out: _another_shape(out / "checkpoint.pt"), "the actor in"),
 ])
 def test_a_damaged_mappo_checkpoint_is_refused_on_resume_in_one_line(mappo_run, tmp_path, capsys, damage, message):
-    out = tmp_path / "run"
-    shutil.copytree(mappo_run, out)
-    damage(out)
-    with pytest.raises(SystemExit) as exit_:
-        mappo.main(["--out", str(out), "--resume", "--total-timesteps", "768", "--no-progress"])
-    err = capsys.readouterr().err.strip()
-    assert exit_.value.code == 2 and message in err and len(err.splitlines()) == 1, err
+    _assert_resume_refused(mappo.main, mappo_run, ["--total-timesteps", "768"], damage, message, tmp_path, capsys)
 
 
 def test_a_ppo_zip_with_nan_weights_is_refused(tmp_path):
