@@ -10,7 +10,7 @@ export SDL_VIDEODRIVER ?= dummy
 export SDL_AUDIODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test test-floor test-rllib bench mutants train train-actor clean
+.PHONY: demo test test-floor test-rllib docs bench mutants train train-actor clean
 
 # the oldest versions pyproject.toml declares, for `make test-floor`
 FLOOR       := .venv-floor
@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch first, pinned: 2.13.0 is a CPU build; anything else may pull a multi-GB CUDA build
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e ".[dev,train,torchrl]"
+	$(BIN)/python -m pip install -q -e ".[dev,train,torchrl,docs]"
 	touch $@
 
 test: $(STAMP)
@@ -55,7 +55,7 @@ test-rllib: $(RLLIB_STAMP)
 
 # the shipped PPO model and the shipped actor get their own rows beside the baselines (same seeds)
 demo: $(STAMP)
-	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo models/ppo_n3.zip --actor models/actor_n3.pt --out results/paper --overwrite --batched
+	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo baselines/models/ppo_n3.zip --actor baselines/models/actor_n3.pt --out results/paper --overwrite --batched
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -e ".[bench]"
@@ -65,15 +65,19 @@ bench: $(STAMP)
 mutants: $(STAMP)
 	$(BIN)/python scripts/mutants.py --report docs/mutants.md
 
-# the shipped model's training run (about 22 min on 2 cores; see README)
+# the documentation site from docs/ into site/ (links and anchors checked: --strict)
+docs: $(STAMP)
+	$(BIN)/python -m mkdocs build --strict  # not --quiet: it hides the warnings strict counts
+
+# the shipped model's training run (15.3 min measured on 2 cores; docs/learned_policies.md)
 train: $(STAMP)
 	$(BIN)/python scripts/train_ppo.py --out runs/ppo-n3
 
-# the shipped actor's recipe (see README, "Learned policies"): DAgger on the switching controller's
+# the shipped actor's recipe (docs/learned_policies.md): DAgger on the switching controller's
 # decisions, then PPO fine-tuning (local critic); seed 2, the best validated of the three seeds (~8 min)
 train-actor: $(STAMP)
 	$(BIN)/python scripts/train_imitation.py --seed 2 --out runs/actor-n3/imitation
 	$(BIN)/python scripts/train_mappo.py --critic local --seed 2 --init runs/actor-n3/imitation/actor.pt --out runs/actor-n3/ppo
 
 clean:
-	rm -rf $(VENV) $(FLOOR) $(RLLIB) results .pytest_cache
+	rm -rf $(VENV) $(FLOOR) $(RLLIB) results site .pytest_cache

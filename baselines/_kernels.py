@@ -110,7 +110,7 @@ def nash(c: np.ndarray, shape: np.ndarray, tol: float):  # pragma: no cover
 # (`gt_tracking_env._kernels.single_cost`), O(N) each. `equilibria.best_response_reference`
 # states the same dynamics on a cost tensor; the tests check that both walk the same path.
 
-#: Relative tolerance of ties and zero regret (SPEC: tol = 1e-12·max(1, |C|max)).
+#: Relative tolerance of ties and zero regret (docs/model.md: tol = 1e-12·max(1, |C|max)).
 RELATIVE_TOL = 1e-12
 
 

@@ -89,7 +89,7 @@ class BatchPolicy:
 
     Args:
         policy: a policy name for `make_policy` (e.g. "switching", "nash(method=best_response)",
-            "ppo:models/ppo_n3.zip") or a constructor returning a fresh policy.
+            "ppo:baselines/models/ppo_n3.zip") or a constructor returning a fresh policy.
         n_worlds: the batch's B.
         n_threads: threads of the compiled decisions (default: all of numba's, i.e. every
             core); the decisions do not depend on it.

@@ -3,7 +3,7 @@
 A game is a cost tensor `C` of shape (N, A, …, A) (A = 3 actions in the env, any A >= 1
 works here): `C[i, d_1, …, d_N]` is robot i's cost for the joint action d. Lower is better.
 Rules, including the resolved gaps (fallback, tie-breaks, strong Stackelberg), follow
-SPEC.md, "Equilibria".
+docs/model.md, "Equilibria".
 
 The first part states each rule by brute force over the profiles (`regret_reference`,
 `nash_reference`, `stackelberg_reference`, ...): the definitions to read. The second part is
@@ -69,7 +69,7 @@ class Decision:
 
 
 def tolerance(costs: np.ndarray) -> float:
-    """SPEC's tolerance for ties and zero regret: 1e-12 · max(1, max |C|)."""
+    """the model's tolerance for ties and zero regret: 1e-12 · max(1, max |C|)."""
     return _tolerance(float(np.max(np.abs(costs))))
 
 
@@ -379,13 +379,13 @@ def nash_decision(costs: np.ndarray) -> Profile:
     return nash_details(costs).profile
 
 
-#: How the followers choose among their equilibria for a leader action ([resolved] in SPEC:
+#: How the followers choose among their equilibria for a leader action ([resolved] in docs/model.md:
 #: "leader", the strong Stackelberg reading; "eq23", the other reading of the paper).
 FOLLOWER_TIES = ("leader", "eq23")
 
 
 def stackelberg_details(costs: np.ndarray, leader: int, ties: str = "leader") -> Decision:
-    """Strong Stackelberg decision with `leader` L (Eqs. 21-22, [resolved] in SPEC).
+    """Strong Stackelberg decision with `leader` L (Eqs. 21-22, [resolved] in docs/model.md).
 
     For each leader action d_L the followers' game (d_L fixed) gives its pure equilibria
     (minimal-regret fallback); among them those minimising I_L are kept and Eq. 23 over the
@@ -576,7 +576,7 @@ def nash_search_details(state: GameState | PredictedGame, previous: object = Non
 def stackelberg_search_details(state: GameState | PredictedGame, leader: int, ties: str = "leader",
                                nash: Decision | None = None, previous: object = None,
                                max_sweeps: int = MAX_SWEEPS) -> Decision:
-    """The strong Stackelberg decision for any N (SPEC's rule, `stackelberg_details`), with the
+    """The strong Stackelberg decision for any N (the rule of docs/model.md, `stackelberg_details`), with the
     followers' equilibria under each leader action found by best-response search (starts: the
     Nash decision `nash` and the previous decision with the leader's action put in, all
     straight, individually best) and checked exactly over the followers."""

@@ -12,6 +12,7 @@ optimum). Game-theoretic policies read the game only through the public API:
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol, runtime_checkable
 
@@ -39,7 +40,7 @@ class Policy(Protocol):
 
 
 def messages_for(mode: str, n_robots: int) -> int:
-    """SPEC's communication count: a Stackelberg step costs N cost broadcasts plus one leader
+    """The communication count of docs/model.md: a Stackelberg step costs N cost broadcasts plus one leader
     decision broadcast; a Nash step exchanges nothing."""
     return n_robots + 1 if mode == "stackelberg" else 0
 
@@ -138,13 +139,13 @@ class NashPolicy(GamePolicy):
         return equilibria.nash_search_details(state, previous)
 
 
-#: Readings of the leader rule: "predicted" (SPEC: argmax_i I_i(S_N), the costs the game
+#: Readings of the leader rule: "predicted" (docs/model.md: argmax_i I_i(S_N), the costs the game
 #: predicts at the Nash decision) or "realised" (the robot with the largest cost now).
 LEADER_FROM = ("predicted", "realised")
 
 
 class _StackelbergReadings:
-    """The paper's gaps in the Stackelberg step as settings (SPEC's readings are the defaults):
+    """The paper's gaps in the Stackelberg step as settings (the default readings are the defaults):
     `leader_from` ("predicted" | "realised") and `follower_ties` ("leader" | "eq23", see
     `equilibria.stackelberg_details`)."""
 
@@ -294,19 +295,106 @@ POLICIES: dict[str, Callable[[], Any]] = {
 #: "actor:<pt>" (an actor of scripts/train_imitation.py or scripts/train_mappo.py).
 LEARNED = {"ppo": LearnedPolicy, "rllib": RLlibPolicy, "actor": ActorPolicy}
 
+#: The models shipped inside the package (baselines/models), by the name that follows the prefix:
+#: "ppo:shipped-n3" and "actor:shipped-n3" work from any folder, clone or wheel.
+SHIPPED_MODELS = {("ppo", "shipped-n3"): "ppo_n3.zip", ("actor", "shipped-n3"): "actor_n3.pt"}
+
+
+def learned_model_path(kind: str, path: str) -> str:
+    """The file a learned policy's name points to: a shipped model's name ("shipped-n3") resolved
+    inside the package, any other text taken as a path."""
+    if (kind, path) in SHIPPED_MODELS:
+        return str(Path(__file__).resolve().parent / "models" / SHIPPED_MODELS[kind, path])
+    if path.startswith("shipped-"):
+        shipped = sorted(name for k, name in SHIPPED_MODELS if k == kind)
+        raise ValueError(f"no shipped {kind} model named {path!r}; shipped: {shipped}")
+    return path
+
+
+class FunctionPolicy:
+    """A user's function `act(observations, env) -> {agent: action}` behind the policy
+    protocol: `reset` does nothing and `info` is empty (no mode, no messages)."""
+
+    def __init__(self, act: Callable[[Mapping[str, np.ndarray], Any], dict[str, int]], name: str | None = None) -> None:
+        if not callable(act):
+            raise TypeError(f"a policy function must be callable, got {type(act).__name__}")
+        self._act = act
+        self.name = name or getattr(act, "__name__", "function")
+        self.info: dict[str, Any] = {}
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
+        start = time.perf_counter()
+        actions = self._act(observations, env)
+        self.info = {"decision_time": time.perf_counter() - start}
+        return actions
+
+
+def as_policy(obj: Any, name: str | None = None) -> Any:
+    """A policy object from what a user hands over: an object with `act` and `reset` as it is
+    (named `name` when given), a class instantiated without arguments, any other callable as
+    `act(observations, env)` (`FunctionPolicy`)."""
+    if isinstance(obj, type):
+        obj = obj()
+    if callable(getattr(obj, "act", None)) and callable(getattr(obj, "reset", None)):
+        if not isinstance(getattr(obj, "info", None), dict):
+            obj.info = {}
+        if name is not None or not isinstance(getattr(obj, "name", None), str):
+            obj.name = name or type(obj).__name__
+        return obj
+    if callable(obj):
+        return FunctionPolicy(obj, name)
+    raise TypeError(f"expected a policy (an object with act and reset), a class of one or a function "
+                    f"act(observations, env), got {type(obj).__name__}")
+
+
+def import_policy(name: str) -> Any:
+    """The policy a "module:attribute" name points to (`as_policy` of that attribute), named
+    `name`; the module is imported as Python imports it (the working folder included)."""
+    import importlib
+    import os
+    import sys
+
+    module_name, _, attribute = name.partition(":")
+    if not module_name or not attribute:
+        raise ValueError(f"policy {name!r}: expected module:attribute, e.g. my_policies:greedy")
+    if os.getcwd() not in sys.path and "" not in sys.path:
+        sys.path.insert(0, os.getcwd())  # as `python -m` does: a module beside the user is found
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ValueError(f"policy {name!r}: cannot import module {module_name!r} ({err})") from None
+    target: Any = module
+    for part in attribute.split("."):
+        if not hasattr(target, part):
+            raise ValueError(f"policy {name!r}: module {module_name!r} has no attribute {attribute!r}")
+        target = getattr(target, part)
+    try:
+        return as_policy(target, name)
+    except TypeError as err:
+        raise ValueError(f"policy {name!r}: {err}") from None
+
 
 def make_policy(name: str) -> Policy:
     """A baseline policy by name (one of `POLICIES`, with settings as "name(key=value,...)",
     e.g. "switching(leader_from=realised,threshold=8.4)"), "ppo:<path>" for a saved
     Stable-Baselines3 PPO model (`LearnedPolicy`, needs the `train` extra) or
     "rllib:<checkpoint>" for a checkpoint of scripts/train_rllib.py (`RLlibPolicy`, needs ray) or
-    "actor:<path>" for an actor file of the imitation / MAPPO scripts (`ActorPolicy`, needs torch)."""
+    "actor:<path>" for an actor file of the imitation / MAPPO scripts (`ActorPolicy`, needs torch);
+    "ppo:shipped-n3" and "actor:shipped-n3" name the models shipped in the package; any other
+    "module:attribute" is a user's policy (`import_policy`)."""
     kind, sep, path = name.partition(":")
     if sep and kind in LEARNED:
-        return LEARNED[kind].load(path)
+        policy = LEARNED[kind].load(learned_model_path(kind, path))
+        policy.name = name  # rows name the model as the user did ("actor:shipped-n3")
+        return policy
+    if sep:
+        return import_policy(name)
     base, settings = parse_settings(name)
     if base not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path>, rllib:<checkpoint> or actor:<path>")
+        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path>, rllib:<checkpoint>, actor:<path> or module:attribute")
     try:
         policy = POLICIES[base](**settings)
     except (TypeError, ValueError) as err:

@@ -76,7 +76,7 @@ class EnvConfig:
 
     Attributes:
         scenario: a registered scenario family (`gt_tracking_env.scenarios.SCENARIOS`):
-            "paper" (SPEC's reconstruction) or "random" (a new seeded route at every reset).
+            "paper" (the reconstruction of docs/model.md) or "random" (a new seeded route at every reset).
         n_robots: N, 1 to `MAX_ROBOTS`.
         n_obstacles: obstacles per scenario; None means the family's default (the paper
             scenario's is fixed at 2). Stored resolved.

@@ -55,8 +55,9 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     other, the target and static disc obstacles (radius 0.10 m). Physics is pymunk: contacts
     are real and counted. Each control period dt = 0.1 s, a command computed at t_n acts only
     from t_n + T0 (T0 = 0.05 s); before that the previous command still acts. The model and
-    every resolved gap of the paper are specified in SPEC.md; the equations live in
-    `gt_tracking_env.model`.
+    every resolved gap of the paper are specified in docs/model.md; the equations live in
+    `gt_tracking_env.model`. docs/environment.md is this card with PettingZoo's summary table
+    and the version history (registered as `gt_tracking/TargetTracking-v0`).
 
     ## Action space
     `Discrete(3)` per robot: d ∈ {0, 1, 2} selects the turn rate ω ∈ (−π/6, 0, +π/6) rad/s
@@ -88,6 +89,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     formation slots facing the same way, jittered by uniform noise of ±`init_noise` m per
     coordinate (seeded by `reset`). Previous positions equal current ones and the previous
     command is (0, 0). `scenario="random"` draws a new route and obstacles at every reset.
+    `reset(seed=s)` also seeds each agent's action and observation space (as PettingZoo's
+    envs do), so `action_space(agent).sample()` repeats with the seed.
 
     ## Episode end
     Termination when the target reaches the end of its route (paper scenario: 5,502 steps);
@@ -277,6 +280,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
             # numpy integers as Gymnasium's envs take them; gymnasium's seeding wants a Python int
             seed = check_int("seed", seed, 0)
             self.np_random, self.np_random_seed = seeding.np_random(seed)
+            self._seed_spaces(seed)
         init_noise = self.init_noise
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"options must be a dict (or None), got {options!r}")
@@ -305,6 +309,15 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         if self.render_mode == "human":
             self.render()
         return observations, infos
+
+    def _seed_spaces(self, seed: int) -> None:
+        """Each agent's action and observation space gets its own stream derived from the
+        reset's seed (as PettingZoo's envs seed theirs), so `action_space(a).sample()` after
+        `reset(seed=s)` is reproducible; independent of the episode's own generator."""
+        streams = np.random.SeedSequence([seed, 0x5ACE5]).generate_state(2 * self.n_robots, dtype=np.uint32)
+        for i, agent in enumerate(self.possible_agents):
+            self.action_spaces[agent].seed(int(streams[2 * i]))
+            self.observation_spaces[agent].seed(int(streams[2 * i + 1]))
 
     def step(self, actions: Mapping[str, Any]):
         if self._state is None:
@@ -388,7 +401,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         return build_state(self.game_state())
 
     def game_state(self) -> GameState:
-        """A frozen snapshot of what the robots know at t_n (SPEC's camera model)."""
+        """A frozen snapshot of what the robots know at t_n (the camera model of docs/model.md)."""
         self._require_reset("game_state")
         assert self._state is not None
         return self._state

@@ -2,7 +2,7 @@
 
 This module is the single source of truth for the maths: the environment's reward and the
 game-theoretic baselines both use it. Each function states one equation of Inujima et al.
-(2014), cited by number, with the gaps the paper leaves resolved as in SPEC.md ([resolved]).
+(2014), cited by number, with the gaps the paper leaves resolved as in docs/model.md ([resolved]).
 Units: metres, seconds, radians.
 
 Read it top to bottom: what a robot knows (`GameState`), what it estimates (Eqs. 5-10),
@@ -45,7 +45,7 @@ def _norm(v: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class GameState:
-    """What every robot knows at t_n (the camera model of SPEC.md), as read-only arrays.
+    """What every robot knows at t_n (the camera model of docs/model.md), as read-only arrays.
 
     Attributes:
         positions: p_i(t_n), shape (N, 2) [m].
@@ -146,7 +146,7 @@ def commanded_speed(
     """Eqs. 9-10: translational speed v_i(t_n), shape (N,) [m/s].
 
     `v = kf·|v_g| + (l_i − Dr)/(km·Dr)·kp·vmax` with `l_i = |ĝ − p_i(t_n)|`, limited to
-    `[0, vmax]` ([resolved] the lower bound is SPEC's).
+    `[0, vmax]` ([resolved] the lower bound is the model's).
     """
     distance = _norm(np.asarray(predicted_target) - np.asarray(positions))
     p = params
@@ -173,7 +173,7 @@ def formation_slots(anchor: np.ndarray, heading: float, offsets: np.ndarray) -> 
     return np.asarray(anchor) + turned
 
 
-#: Radius of the default formation's N-gon (SPEC: 0.78 m), and of its first ring for large teams.
+#: Radius of the default formation's N-gon (docs/model.md: 0.78 m), and of its first ring for large teams.
 FORMATION_RADIUS = 0.78
 #: Spacing of the rings of a large team's default formation beyond the minimal slot gap [m]:
 #: room for the evaluation's start jitter (`init_noise` 0.05 m) between neighbours.
@@ -181,7 +181,7 @@ RING_MARGIN = 0.1
 
 
 def default_formation(n_robots: int, min_gap: float, radius: float = FORMATION_RADIUS) -> np.ndarray:
-    """[resolved] The default offsets for any N, (N, 2): SPEC's N-gon of `radius` while its
+    """[resolved] The default offsets for any N, (N, 2): the default N-gon of `radius` while its
     neighbouring slots are at least `min_gap` apart (N <= 27 with Table 1's Dr = 0.09 and
     min_gap = 2·Dr + 1 mm); above, concentric rings of radius r, r + s, r + 2s, … with
     s = min_gap + `RING_MARGIN`, each filled in turn with as many robots as fit s apart, the
@@ -274,7 +274,7 @@ def cost_elements(
         slots: desired formation slots p'_i, shape (N, 2).
         iref3: Iref3_i, shape (N,).
         gaps: subtracted from the robot-robot, robot-target and robot-obstacle distances in
-            I1 (`i1_gaps`: zeros for SPEC's centre distances, the radii for surface gaps).
+            I1 (`i1_gaps`: zeros for the default centre distances, the radii for surface gaps).
 
     Returns (I1, I2, I3, I4) per robot, with c the team centre (Eq. 12):
     I1 = 1 / max(ε, min distance to another robot, an obstacle or the target) (Eq. 15),
@@ -298,7 +298,7 @@ def cost_elements(
 
 def i1_gaps(params: Params) -> np.ndarray:
     """What I1 (Eq. 15) subtracts from the robot-robot, robot-target and robot-obstacle
-    distances: zeros for SPEC's centre distances ([resolved]), the sums of the radii (2·Dr,
+    distances: zeros for the default centre distances ([resolved]), the sums of the radii (2·Dr,
     2·Dr, Dr + obstacle radius) for the other reading, surface gaps (`Params.I1_distance`)."""
     if params.I1_distance == "surface":
         return np.array([2 * params.Dr, 2 * params.Dr, params.Dr + params.obstacle_radius])

@@ -17,9 +17,9 @@ from .validation import check_real, is_real
 
 Weight = Union[float, tuple[float, ...]]
 
-#: Default `Iref3` spacing for robots other than robot 0 ([resolved] in SPEC for N != 3).
+#: Default `Iref3` spacing for robots other than robot 0 ([resolved] in docs/model.md for N != 3).
 IREF3_OTHERS = 0.04
-#: Readings of Eq. 15's distances: SPEC's centre distances, or the gaps between surfaces.
+#: Readings of Eq. 15's distances: the default centre distances, or the gaps between surfaces.
 I1_DISTANCES = ("centre", "surface")
 
 
@@ -68,7 +68,7 @@ class Params:
         Iref3: Desired team-centre-to-target distance per robot [m] (Eq. 17); `None` means
             the paper's (0, 0.04, 0.04) generalised to `[0] + [0.04] * (N - 1)`.
         obstacle_radius: Radius of the static obstacles [m] (> 0); [resolved] 0.10 m.
-        I1_distance: what Eq. 15's distances measure: "centre" ([resolved], SPEC: centre to
+        I1_distance: what Eq. 15's distances measure: "centre" ([resolved], docs/model.md: centre to
             centre) or "surface" (the other reading: the gap between the discs' surfaces).
     """
 

@@ -82,7 +82,7 @@ def check_substep_travel(params: Params, substeps: int) -> None:
 
 
 class Kinematics(NamedTuple):
-    """The world's kinematic state at t_n, as read-only arrays (SPEC's camera model)."""
+    """The world's kinematic state at t_n, as read-only arrays (the camera model of docs/model.md)."""
 
     positions: np.ndarray  #: p_i(t_n), (N, 2) [m]
     prev_positions: np.ndarray  #: p_i(t_{n−1}), (N, 2) [m]

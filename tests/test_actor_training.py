@@ -20,11 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def load_script(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+    return importlib.import_module(f"gt_tracking_harness.commands.{name}")
 
 
 imitation = load_script("train_imitation")
@@ -148,7 +144,7 @@ def test_imitation_labels_are_the_teachers_decisions(tmp_path):
     data = np.load(out / "data/round_000.npz")
     batch = gt_tracking_env.batched_env(4, **imitation.TRAIN_ENV.kwargs())
     from baselines.batch import BatchPolicy
-    from experiments.learning import train_seed
+    from gt_tracking_harness.learning import train_seed
 
     obs, _ = batch.reset(seed=train_seed(0, 0, 4))
     teacher = BatchPolicy(imitation.Args().teacher, 4)
@@ -161,7 +157,7 @@ def test_imitation_labels_are_the_teachers_decisions(tmp_path):
 
 @pytest.mark.parametrize("argv, message", [
     (["--perturb", "1.5"], "--perturb must be in [0, 1]"),
-    (["--teacher", "ppo:models/ppo_n3.zip"], "--teacher must be a controller"),
+    (["--teacher", "ppo:baselines/models/ppo_n3.zip"], "--teacher must be a controller"),
     (["--teacher", "fancy"], "unknown policy 'fancy'"),
     (["--hidden", "8,x"], "hidden layer sizes"),
     (["--rounds", "0"], "--rounds must be >= 1"),
@@ -241,13 +237,13 @@ def _evaluations(path):
 def test_an_interrupted_mappo_run_resumed_is_the_uninterrupted_run(tmp_path, start_actor, critic, monkeypatch, capsys):
     """Ctrl-C, then --resume: the same weights and validations, bit for bit, as a run never
     interrupted (the checkpoint holds the worlds and the action sampler's state)."""
-    import experiments.learning
+    import gt_tracking_harness.learning
 
     a, b = tmp_path / "a", tmp_path / "b"
     common = ["--init", str(start_actor), "--critic", critic, "--kl-coef", "0.5", "--total-timesteps", "1600", *TINY_MAPPO]
     assert mappo.main(["--out", str(a), *common]) == 0
     # validations: 2 references, then after 0, 384, 768 steps; the 6th (after 1,152) is interrupted
-    _interrupt_at_call(monkeypatch, experiments.learning, "validate", 6)
+    _interrupt_at_call(monkeypatch, gt_tracking_harness.learning, "validate", 6)
     assert mappo.main(["--out", str(b), *common]) == 130
     assert "interrupted; rerun with --resume" in capsys.readouterr().err
     monkeypatch.undo()
@@ -264,7 +260,7 @@ def test_ctrl_c_while_the_records_are_written_finishes_them_first(tmp_path, monk
     import os
     import signal
 
-    from experiments import figures
+    from gt_tracking_harness import figures
 
     original = figures.learning_curve
 
@@ -316,11 +312,11 @@ def test_mappo_init_for_another_n_is_refused(tmp_path):
 
 
 def test_parse_method_reads_actors_zips_and_controllers():
-    from experiments.ablation import parse_method
+    from gt_tracking_harness.ablation import parse_method
 
     m = parse_method("DAgger=a/actor.pt, b/actor.pt")
     assert m.label == "DAgger" and m.policies == ("actor:a/actor.pt", "actor:b/actor.pt")
-    assert parse_method("ref=models/ppo_n3.zip,nash").policies == ("ppo:models/ppo_n3.zip", "nash")
+    assert parse_method("ref=baselines/models/ppo_n3.zip,nash").policies == ("ppo:baselines/models/ppo_n3.zip", "nash")
     for bad in ("noequals", "=x.pt", "label="):
         with pytest.raises(ValueError, match="expected LABEL=PATH"):
             parse_method(bad)
@@ -328,8 +324,8 @@ def test_parse_method_reads_actors_zips_and_controllers():
 
 @pytest.mark.slow
 def test_ablation_rows_are_the_evaluation_rows_averaged_over_seeds(tmp_path):
-    from experiments.ablation import Method, evaluate_methods, table_markdown
-    from experiments.episodes import EpisodeSpec, run_episode
+    from gt_tracking_harness.ablation import Method, evaluate_methods, table_markdown
+    from gt_tracking_harness.episodes import EpisodeSpec, run_episode
     from gt_tracking_env import EnvConfig
 
     env = gt_tracking_env.parallel_env()
@@ -356,7 +352,7 @@ def test_ablation_rows_are_the_evaluation_rows_averaged_over_seeds(tmp_path):
 
 
 def test_an_actors_training_cost_is_its_whole_run_plus_its_start(tmp_path):
-    from experiments.ablation import training_cost
+    from gt_tracking_harness.ablation import training_cost
 
     start, tuned = tmp_path / "imitation", tmp_path / "tuned"
     for folder, steps, wall, init in ((start, 100, 10.0, ""), (tuned, 200, 20.0, str(start / "actor.pt"))):
@@ -371,8 +367,8 @@ def test_an_actors_training_cost_is_its_whole_run_plus_its_start(tmp_path):
     assert training_cost(f"actor:{start / 'actors' / 'round_000.pt'}") == (7, 2.0)
     assert training_cost("nash") is None
     # the recipe's validation curve: the start's rows, then the fine-tuning's after the start's whole run
-    from experiments.ablation import validation_curve
-    from experiments.run_records import write_evaluations
+    from gt_tracking_harness.ablation import validation_curve
+    from gt_tracking_harness.run_records import write_evaluations
 
     write_evaluations(start / "evaluations.csv", [{"timesteps": 50.0, "i_max_mean": 12.0}, {"timesteps": 100.0, "i_max_mean": 11.0}])
     write_evaluations(tuned / "evaluations.csv", [{"timesteps": 0.0, "i_max_mean": 11.0}, {"timesteps": 200.0, "i_max_mean": 10.0}])
@@ -381,11 +377,11 @@ def test_an_actors_training_cost_is_its_whole_run_plus_its_start(tmp_path):
 
 
 def test_shipped_actor_fits_the_paper_env_and_records_its_training():
-    path = ROOT / "models" / "actor_n3.pt"
+    path = ROOT / "baselines" / "models" / "actor_n3.pt"
     _, data = load_actor(path)
     meta = data["meta"]
     assert meta["n_robots"] == 3 and meta["critic"] == "local" and meta["timesteps"] > 1_000_000
-    run = json.loads((ROOT / "models" / "actor_n3.run.json").read_text())
+    run = json.loads((ROOT / "baselines" / "models" / "actor_n3.run.json").read_text())
     assert run["timesteps"] == run["imitation"]["timesteps"] + run["fine_tuning"]["timesteps"]
     env = gt_tracking_env.parallel_env(scenario="paper", max_cycles=50)
     obs, _ = env.reset(seed=0)
@@ -395,7 +391,7 @@ def test_shipped_actor_fits_the_paper_env_and_records_its_training():
 
 
 def test_training_validation_and_evaluation_seeds_never_meet():
-    from experiments.learning import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, train_seed
+    from gt_tracking_harness.learning import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, train_seed
     from gt_tracking_env.batched import MAX_WORLDS
 
     evaluation = set(range(10))  # the evaluation script's seeds (and 0 for the canonical episode)
@@ -414,7 +410,7 @@ def test_batch_policy_decides_a_learned_policy_on_chosen_worlds_only():
 
     batch = gt_tracking_env.batched_env(5, scenario="paper", init_noise=0.05)
     obs, _ = batch.reset(seed=3)
-    shipped = str(Path(__file__).resolve().parents[1] / "models" / "actor_n3.pt")
+    shipped = str(Path(__file__).resolve().parents[1] / "baselines" / "models" / "actor_n3.pt")
     full = BatchPolicy(f"actor:{shipped}", 5).act(obs, batch)
     policy = BatchPolicy(f"actor:{shipped}", 5)
     for chosen in ([3, 1], np.array([False, False, True, False, True])):
@@ -428,10 +424,10 @@ def test_batch_policy_decides_a_learned_policy_on_chosen_worlds_only():
 
 
 def test_shipped_actor_gives_its_recorded_logits():
-    """A fixed input through models/actor_n3.pt gives the logits recorded when it was shipped
+    """A fixed input through baselines/models/actor_n3.pt gives the logits recorded when it was shipped
     (a changed layer, activation or weight shows here; argmax tests alone would not see a tanh
     squashing the output)."""
-    actor, data = load_actor(Path(__file__).resolve().parents[1] / "models" / "actor_n3.pt")
+    actor, data = load_actor(Path(__file__).resolve().parents[1] / "baselines" / "models" / "actor_n3.pt")
     x = np.linspace(-1, 1, data["observation_size"], dtype=np.float32)
     with torch.no_grad():
         logits = actor(torch.from_numpy(np.stack([x, np.zeros_like(x), np.cos(3 * x)]))).numpy()
@@ -499,7 +495,7 @@ def test_imitation_labels_stay_the_teachers_under_perturbation_and_rounds_use_ne
     returned at that state (not the perturbed action), the executed actions differ from the
     labels, and each round resets onto worlds no other round (or run seed) uses."""
     from baselines.batch import BatchPolicy
-    from experiments.learning import train_seed
+    from gt_tracking_harness.learning import train_seed
 
     class Bar:
         def update(self, n):
@@ -528,7 +524,7 @@ def test_imitation_labels_stay_the_teachers_under_perturbation_and_rounds_use_ne
 
 def test_validation_runs_on_its_own_seeds(monkeypatch):
     """`validate` asks for episodes seeded from VALIDATION_SEED_BASE, none an evaluation seed."""
-    from experiments import learning
+    from gt_tracking_harness import learning
 
     asked = []
 
@@ -543,7 +539,7 @@ def test_validation_runs_on_its_own_seeds(monkeypatch):
     assert not {s.seed for s in asked} & set(range(100))  # the evaluation script's seeds are small
 
 
-@pytest.mark.parametrize("name", ["actor:models/actor_n3.pt", "ppo:models/ppo_n3.zip"])
+@pytest.mark.parametrize("name", ["actor:baselines/models/actor_n3.pt", "ppo:baselines/models/ppo_n3.zip"])
 def test_a_learned_policy_for_another_team_size_is_refused_even_when_the_sizes_match(name):
     """N = 6 with 2 obstacles observed gives observations as long as N = 3 with 4 (29): the
     shipped models' files say N = 3, so the env at N = 6 is refused; at N = 3 they act."""
@@ -564,7 +560,7 @@ def test_a_learned_policy_for_another_team_size_is_refused_even_when_the_sizes_m
 @pytest.mark.slow
 def test_a_run_folder_is_locked_against_a_second_writer(tmp_path):
     """While one process holds a run folder, a trainer pointed at it refuses in one line."""
-    from experiments.learning import lock_run_folder
+    from gt_tracking_harness.learning import lock_run_folder
 
     out = tmp_path / "r"
     # the holder takes the lock as lock_run_folder does, without importing the package (fast)
@@ -590,11 +586,11 @@ def test_a_run_killed_before_its_first_checkpoint_can_start_again(tmp_path):
     out = tmp_path / "r"
     out.mkdir()
     (out / "actor.pt").write_bytes(b"half a run")
-    (out / "args.json").write_text(__import__("experiments.learning", fromlist=["args_json"]).args_json(
+    (out / "args.json").write_text(__import__("gt_tracking_harness.learning", fromlist=["args_json"]).args_json(
         imitation.Args(out=str(out))))
     assert_one_line_error("train_imitation.py", ["--out", str(out), "--resume"],
                           "killed before its first checkpoint: start it again without --resume")
-    from experiments.learning import start_run_folder
+    from gt_tracking_harness.learning import start_run_folder
 
     class Parser:
         def error(self, message):

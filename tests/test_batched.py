@@ -264,7 +264,7 @@ def test_batch_policy_equals_per_world_policies(name, cfg):
 def test_batched_evaluation_rows_equal_the_sequential_ones():
     from dataclasses import replace
 
-    from experiments.episodes import EpisodeSpec, run_batched, run_episode
+    from gt_tracking_harness.episodes import EpisodeSpec, run_batched, run_episode
     from gt_tracking_env import EnvConfig
 
     env = EnvConfig(scenario="random", n_robots=3, n_obstacles=6, max_cycles=250)

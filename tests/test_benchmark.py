@@ -49,7 +49,7 @@ def test_benchmark_rejects_unknown_section():
 
 def test_mpe2_is_found_under_its_current_or_previous_name():
     pytest.importorskip("mpe2")
-    from experiments import benchmark as bm
+    from gt_tracking_harness import benchmark as bm
 
     assert bm.simple_spread().__name__ in ("mpe2.simple_spread_v4", "mpe2.simple_spread_v3")
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import gt_tracking_env
-from experiments.cli import env_config, params_overrides
+from gt_tracking_harness.cli import env_config, params_overrides
 from gt_tracking_env import EnvConfig, Params
 
 

@@ -163,7 +163,7 @@ def test_a_file_that_is_no_zip_is_one_line(tmp_path):
 
 # --- a result set on --resume --------------------------------------------------------------------
 
-from experiments.evaluation import EvaluationConfig, ResultSetError, run_evaluation  # noqa: E402
+from gt_tracking_harness.evaluation import EvaluationConfig, ResultSetError, run_evaluation  # noqa: E402
 from gt_tracking_env import EnvConfig  # noqa: E402
 
 
@@ -218,7 +218,7 @@ def test_a_damaged_result_set_is_refused_on_resume_before_anything_runs(result_s
 def test_a_damaged_trace_makes_its_canonical_episode_run_again(result_set, tmp_path, capsys, damage):
     """The traces are the figures' data (noise-free canonical episodes): a damaged or missing
     one is said in one line and its episode runs again, to the same row."""
-    from experiments.files import load_traces, read_metrics_csv, trace_file
+    from gt_tracking_harness.files import load_traces, read_metrics_csv, trace_file
 
     cfg = _copy(result_set, tmp_path)
     path = trace_file(cfg.out, "nash")
@@ -331,7 +331,7 @@ def test_a_ppo_zip_with_nan_weights_is_refused(tmp_path):
     pytest.importorskip("stable_baselines3")
     from baselines.learned import LearnedPolicy
 
-    source, path = ROOT / "models" / "ppo_n3.zip", tmp_path / "nan.zip"
+    source, path = ROOT / "baselines" / "models" / "ppo_n3.zip", tmp_path / "nan.zip"
     with zipfile.ZipFile(source) as old, zipfile.ZipFile(path, "w") as new:
         for info in old.infolist():
             raw = old.read(info)

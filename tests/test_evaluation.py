@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments import metrics as ev
+from gt_tracking_harness import metrics as ev
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "evaluate_baselines.py"
@@ -113,7 +113,7 @@ def test_resume_skips_finished_episodes(tmp_path):
         (["--workers", "x"], "positive integer"),
         (["--ppo", "/nonexistent/model.zip"], "does not exist"),
         (["--actor", "/nonexistent/actor.pt"], "does not exist"),
-        (["--actor", "models/actor_n3.pt", "--n-robots", "4"], "does not match the env's"),
+        (["--actor", "baselines/models/actor_n3.pt", "--n-robots", "4"], "does not match the env's"),
         (["--out", "/proc/forbidden"], "error"),
     ],
 )
@@ -130,7 +130,7 @@ def test_evaluation_script_with_ppo_model(tmp_path):
     from stable_baselines3 import PPO
 
     import gt_tracking_env
-    from experiments.vector import ParallelEnvVec
+    from gt_tracking_harness.vector import ParallelEnvVec
 
     root = ROOT
     venv = ParallelEnvVec([lambda: gt_tracking_env.parallel_env(scenario="random", max_cycles=40)])
@@ -147,7 +147,7 @@ def test_evaluation_script_with_ppo_model(tmp_path):
 
 
 def test_metric_record_matches_what_an_episode_measures():
-    from experiments.episodes import EpisodeSpec, run_episode
+    from gt_tracking_harness.episodes import EpisodeSpec, run_episode
     from gt_tracking_env import EnvConfig
 
     row = run_episode(EpisodeSpec("straight", "seed-0", 0, 0.05, EnvConfig(max_cycles=20))).metrics
@@ -199,7 +199,7 @@ def test_resume_never_drops_or_mixes_results(tmp_path):
 def test_repeated_policies_refused_and_trace_names_unique(tmp_path):
     res = run_script("--policies", "nash,nash", "--out", str(tmp_path), "--quiet", check=False)
     assert res.returncode == 2 and "more than once" in res.stderr
-    from experiments.files import trace_file
+    from gt_tracking_harness.files import trace_file
 
     a, b = trace_file(tmp_path, "ppo:runs/a_b.zip"), trace_file(tmp_path, "ppo:runs/a/b.zip")
     assert a != b and trace_file(tmp_path, "nash").name == "nash.npz"
@@ -224,7 +224,7 @@ def test_out_problems_and_damaged_models_are_one_line_errors(tmp_path):
 def test_outputs_never_write_through_links_and_respect_the_umask(tmp_path):
     import os
 
-    from experiments.files import atomic_write, check_writable_folder
+    from gt_tracking_harness.files import atomic_write, check_writable_folder
 
     target = tmp_path / "precious"
     target.write_text("keep me")
@@ -308,7 +308,7 @@ def test_angular_order_reversal_by_hand():
 
 @pytest.mark.slow
 def test_reproduction_studies_run_and_measure(tmp_path):
-    from experiments import reproduction as rp
+    from gt_tracking_harness import reproduction as rp
     from gt_tracking_env import EnvConfig
 
     env = EnvConfig(max_cycles=120)
@@ -322,11 +322,11 @@ def test_reproduction_studies_run_and_measure(tmp_path):
     t = rp.separability(0, 0.0, env)
     assert len(t["dominant"]) == 120 and t["dominant"].max() <= 3 and (t["trajectory_gap"] >= 0).all()
     table = rp.readings_table(rp.readings((0,), 0.05, env, workers=1))
-    assert [e["reading"] for e in table] == ["spec", "leader_realised", "ties_eq23", "i1_surface"]
+    assert [e["reading"] for e in table] == ["default", "leader_realised", "ties_eq23", "i1_surface"]
 
 
 def test_dominant_actions_by_hand():
-    from experiments.reproduction import dominant_robots
+    from gt_tracking_harness.reproduction import dominant_robots
 
     # player 0: action 0 always best (dominant); player 1: best reply depends on player 0
     c = np.stack([np.array([[0.0, 0.0], [1.0, 1.0]]), np.array([[0.0, 1.0], [1.0, 0.0]])])
@@ -348,7 +348,7 @@ def test_batched_evaluation_script_gives_the_same_rows(short_run, tmp_path):
 def test_seed_lists_refuse_repeated_seeds():
     import argparse
 
-    from experiments.cli import seed_list
+    from gt_tracking_harness.cli import seed_list
 
     assert seed_list("0,2,1") == (0, 2, 1)
     with pytest.raises(argparse.ArgumentTypeError, match=r"expected distinct seeds, got '0,0,1' \(repeated: \[0\]\)"):
@@ -397,7 +397,7 @@ def test_ctrl_c_ends_a_batched_evaluation_at_once_keeping_the_finished_rows(tmp_
 
 _BIG_RESULTS = """
 import sys
-from experiments.episodes import run_tasks
+from gt_tracking_harness.episodes import run_tasks
 
 def big(k):
     return bytes(200 << 20)  # sending it takes a while: a worker is often ended mid-message
@@ -448,7 +448,7 @@ def _square_unless_two(x):
 def test_a_failing_run_loses_only_its_own_results(workers):
     """`run_tasks` (the evaluation's pool): the task that raises is reported with its policy and
     seeds, in one line each; every other task finishes and is reported first."""
-    from experiments.episodes import EpisodesFailed, run_tasks
+    from gt_tracking_harness.episodes import EpisodesFailed, run_tasks
 
     done = {}
     tasks = [((x,), x) for x in range(5)]
@@ -469,7 +469,7 @@ def test_overflowing_weights_fail_in_one_line_naming_the_policies(tmp_path):
 
 
 def test_an_output_that_is_a_folder_is_refused_before_anything_runs(tmp_path):
-    from experiments.evaluation import EvaluationConfig, ResultSetError, output_files, run_evaluation
+    from gt_tracking_harness.evaluation import EvaluationConfig, ResultSetError, output_files, run_evaluation
 
     cfg = EvaluationConfig(out=tmp_path, policies=("straight",), seeds=(0,), gif=True, progress=False)
     gif = [p for p in output_files(cfg) if p.suffix == ".gif"][0]

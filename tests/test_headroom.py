@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments import headroom
+from gt_tracking_harness import headroom
 from gt_tracking_env import Params
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -51,7 +51,7 @@ def test_max_robot_terms_add_up_to_the_recorded_i_max():
     largest cost must be the I_MAX the episode recorded, step by step (here on average)."""
     import numpy as np
 
-    from experiments.episodes import CANONICAL, EpisodeSpec, run_episode
+    from gt_tracking_harness.episodes import CANONICAL, EpisodeSpec, run_episode
     from gt_tracking_env import EnvConfig
 
     result = run_episode(EpisodeSpec("switching", CANONICAL, 0, 0.0, EnvConfig(max_cycles=60), record=True))

@@ -17,7 +17,7 @@ from baselines import _kernels
 from baselines import equilibria as eq
 from baselines.policies import AUTO_EXHAUSTIVE_MAX, NashPolicy, SwitchingPolicy, TeamOptimumPolicy, make_policy
 from gt_tracking_env import EnvConfig, model
-from experiments import metrics
+from gt_tracking_harness import metrics
 from gt_tracking_env.config import MAX_ROBOTS, SLOT_CLEARANCE
 from test_model import make_state
 
@@ -224,7 +224,7 @@ def test_default_formation_is_valid_for_every_team_size():
     gap = 2 * 0.09 + SLOT_CLEARANCE
     for n in range(1, MAX_ROBOTS + 1):
         f = EnvConfig(n_robots=n).formation_offsets  # the config's own slot check passes
-        if n <= 27:  # SPEC's N-gon where it is valid (Table 1's Dr)
+        if n <= 27:  # the default N-gon where it is valid (Table 1's Dr)
             np.testing.assert_array_equal(f, model.polygon_formation(n))
         pair = np.linalg.norm(f[:, None] - f[None], axis=-1) + np.eye(n) * 9
         assert pair.min() >= gap and np.linalg.norm(f, axis=1).min() >= gap
@@ -264,10 +264,10 @@ def test_large_team_study_script(tmp_path):
         (3, "paper", 30), (3, "random", 30), (4, "paper", 30), (4, "random", 30)]
     assert all(r["search_verified_where_pure_share"] == 1.0 for r in rows)
     run("large_teams.py", "scaling", "--sizes", "3,12", "--episodes", "2", "--max-cycles", "20", "--policies",
-        "nash,switching", "--ppo", "models/ppo_n3.zip", "--out", str(tmp_path), "--figure", str(tmp_path / "s.png"))
+        "nash,switching", "--ppo", "baselines/models/ppo_n3.zip", "--out", str(tmp_path), "--figure", str(tmp_path / "s.png"))
     rows = json.loads((tmp_path / "scaling.json").read_text())["rows"]
     assert [(r["n_robots"], r["policy"]) for r in rows] == [
-        (3, "nash"), (3, "switching"), (3, "ppo:models/ppo_n3.zip"), (12, "nash"), (12, "switching")]
+        (3, "nash"), (3, "switching"), (3, "ppo:baselines/models/ppo_n3.zip"), (12, "nash"), (12, "switching")]
     assert (tmp_path / "s.png").stat().st_size > 10_000
     again = run("large_teams.py", "scaling", "--out", str(tmp_path), check=False)
     assert again.returncode == 2 and "already holds a scaling study" in again.stderr

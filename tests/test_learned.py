@@ -5,7 +5,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import gt_tracking_env  # noqa: E402
-from experiments.vector import ParallelEnvVec  # noqa: E402
+from gt_tracking_harness.vector import ParallelEnvVec  # noqa: E402
 
 
 def make(max_cycles=5):

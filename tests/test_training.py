@@ -1,4 +1,4 @@
-"""scripts/train_ppo.py and experiments.training, at tiny budgets (skipped without the train extra)."""
+"""scripts/train_ppo.py and gt_tracking_harness.training, at tiny budgets (skipped without the train extra)."""
 
 import csv
 import importlib.util
@@ -15,14 +15,11 @@ pytestmark = pytest.mark.slow  # training runs and script subprocesses
 
 import gt_tracking_env  # noqa: E402
 from baselines.learned import LearnedPolicy  # noqa: E402
-from experiments import training  # noqa: E402
+from gt_tracking_harness import training  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "train_ppo.py"
-spec = importlib.util.spec_from_file_location("train_ppo", SCRIPT)
-train_ppo = importlib.util.module_from_spec(spec)
-sys.modules["train_ppo"] = train_ppo  # dataclasses look their module up there
-spec.loader.exec_module(train_ppo)
+train_ppo = importlib.import_module("gt_tracking_harness.commands.train_ppo")
 
 TINY = ["--n-envs", "2", "--n-steps", "64", "--batch-size", "128", "--n-epochs", "2", "--max-cycles", "200",
         "--eval-every", "1000", "--eval-max-cycles", "40", "--checkpoint-every", "500", "--no-progress",
@@ -150,13 +147,13 @@ def test_refuses_to_overwrite_a_run(tmp_path):
 
 
 def test_shipped_model_fits_the_env_and_acts():
-    policy = LearnedPolicy.load(ROOT / "models" / "ppo_n3.zip")
+    policy = LearnedPolicy.load(ROOT / "baselines" / "models" / "ppo_n3.zip")
     env = gt_tracking_env.parallel_env(max_cycles=20)
     obs, _ = env.reset(seed=0)
     while env.agents:
         actions = policy.act(obs, env)  # raises if the observation layout no longer matches
         obs, *_ = env.step(actions)
-    args = json.loads((ROOT / "models" / "ppo_n3.args.json").read_text())
+    args = json.loads((ROOT / "baselines" / "models" / "ppo_n3.args.json").read_text())
     assert {k: args[k] for k in ("n_robots", "scenario", "seed")} == {"n_robots": 3, "scenario": "random", "seed": 0}
 
 

@@ -6,7 +6,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import gt_tracking_env  # noqa: E402
-from experiments.vector import ParallelEnvVec, SubprocParallelEnvVec  # noqa: E402
+from gt_tracking_harness.vector import ParallelEnvVec, SubprocParallelEnvVec  # noqa: E402
 
 
 def make(max_cycles=5):
@@ -73,7 +73,7 @@ def test_stopped_killed_and_failing_workers_are_named_and_close_ends_all():
     import os
     import signal
 
-    from experiments.vector import WorkerError
+    from gt_tracking_harness.vector import WorkerError
 
     venv = _sub()
     venv.seed(0)
@@ -126,7 +126,7 @@ def test_fractional_actions_are_refused():
 
 
 def test_batched_vec_env_slots_seeds_and_truncation():
-    from experiments.vector import BatchedVecEnv
+    from gt_tracking_harness.vector import BatchedVecEnv
 
     venv = BatchedVecEnv(gt_tracking_env.batched_env(3, scenario="random", max_cycles=4, init_noise=0.02))
     assert venv.num_envs == 9
@@ -156,7 +156,7 @@ def test_ppo_trains_on_the_batched_vec_env_reproducibly():
     import torch
     from stable_baselines3 import PPO
 
-    from experiments.training import make_vec_env
+    from gt_tracking_harness.training import make_vec_env
     from gt_tracking_env import EnvConfig
 
     torch.set_num_threads(1)

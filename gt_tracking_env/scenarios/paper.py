@@ -1,4 +1,4 @@
-"""The paper's scenario, as SPEC reconstructs it (the paper's figures are not available)."""
+"""The paper's scenario, as docs/model.md reconstructs it (the paper's figures are not available)."""
 
 from __future__ import annotations
 

@@ -417,7 +417,7 @@ def batched_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> 
     rows: list[dict[str, Any]] = []
     for phase in ([cores[:1], cores] if len(cores) > 1 else [cores]):
         code = ("import json, os, sys; os.sched_setaffinity(0, set(json.loads(sys.argv[1])));"
-                "from experiments import benchmark as bm; print(json.dumps(bm._batched_phase(*json.loads(sys.argv[2]))))")
+                "from gt_tracking_harness import benchmark as bm; print(json.dumps(bm._batched_phase(*json.loads(sys.argv[2]))))")
         out = subprocess.run([sys.executable, "-c", code, json.dumps(phase),
                               json.dumps([len(phase), list(sizes), budget.__dict__])],
                              capture_output=True, text=True, check=True, cwd=Path(__file__).resolve().parents[1])

@@ -6,10 +6,28 @@ from __future__ import annotations
 import argparse
 import contextlib
 from collections.abc import Iterator
+from typing import Any
+
+
+class DefaultOnceFormatter(argparse.HelpFormatter):
+    """Each option's help ends with its default, once: added where the help does not state it
+    already (flags, options without a default and positionals are left as written)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if ("default" in text or not action.option_strings or action.default in (None, argparse.SUPPRESS, [])
+                or action.nargs == 0):
+            return text
+        return text + " (default: %(default)s)"
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line on stderr, exit status 2, no usage dump."""
+    """An ArgumentParser whose errors are one line on stderr, exit status 2, no usage dump;
+    every option's default in its help (`DefaultOnceFormatter`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", DefaultOnceFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -85,14 +103,14 @@ def params_overrides(text: str) -> dict[str, float | tuple[float, ...]]:
 ENV_FLAGS = {
     "scenario": "scenario family",
     "n_robots": "robots N",
-    "n_obstacles": "obstacles per scenario (random scenario; default: the family's)",
+    "n_obstacles": "obstacles per scenario (random scenario only)",
     "max_cycles": "steps before truncation",
     "init_noise": "start jitter [m]",
     "params": "Table 1 overrides, e.g. Ith=8.4,K4=2 (per robot: K1=1:2:3)",
-    "formation": "formation radius [m] (default: the N-gon of radius 0.78 m; rings above 27 robots)",
+    "formation": "formation radius [m]",
     "substeps": "physics substeps per control period",
     "obs_obstacles": "obstacles in each observation (K)",
-    "obs_robots": "the k nearest other robots in each observation, with a mask (default: every other robot)",
+    "obs_robots": "the k nearest other robots in each observation, with a mask",
     "obs_robot_state": "add the observed robots' headings and previous commands to each observation",
 }
 
@@ -118,7 +136,9 @@ def add_env_arguments(ap: argparse.ArgumentParser, defaults, skip: tuple[str, ..
         if key in skip:
             continue
         default = getattr(defaults, key)
-        shown = "Table 1" if key == "params" else default
+        shown = {"params": "Table 1", "formation": "the N-gon of radius 0.78 m; rings above 27 robots",
+                 "n_obstacles": "the scenario family's" if default is None else default,
+                 "obs_robots": "every other robot" if default is None else default}.get(key, default)
         ap.add_argument("--" + key.replace("_", "-"), dest=f"env_{key}", type=kinds[key], default=argparse.SUPPRESS,
                         choices=list(SCENARIOS) if key == "scenario" else None, help=f"{help_} (default: {shown})")
 

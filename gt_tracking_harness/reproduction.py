@@ -43,7 +43,7 @@ def ci95(values: Sequence[float]) -> tuple[float, float]:
 def strict_comm_ratio(row: dict[str, Any], n_robots: int) -> float:
     """The stricter reading of communication: every step the robots exchange their costs (N
     broadcasts, to know I_MAX), plus the leader's decision on Stackelberg steps; relative to
-    always-Stackelberg's N + 1 per step. SPEC's reading (`comm_ratio`) counts only Stackelberg
+    always-Stackelberg's N + 1 per step. the default reading (`comm_ratio`) counts only Stackelberg
     steps (N + 1 each)."""
     steps = row["steps"]
     return (n_robots * steps + row["stackelberg_steps"]) / ((n_robots + 1) * steps) if steps else 0.0
@@ -147,9 +147,9 @@ def separability(seed: int, init_noise: float, env: EnvConfig) -> dict[str, np.n
 
 # --- 3. readings of the paper ---------------------------------------------------------------------
 
-#: Each alternative reading of a gap SPEC resolved: (name, what it changes, policies, env change).
+#: Each alternative reading of a gap docs/model.md resolved: (name, what it changes, policies, env change).
 READINGS: list[tuple[str, str, dict[str, str], dict[str, Any]]] = [
-    ("spec", "SPEC's choices (the defaults)",
+    ("default", "the defaults (docs/model.md)",
      {"nash": "nash", "stackelberg": "stackelberg", "switching": "switching"}, {}),
     ("leader_realised", "leader = the robot with the largest realised cost now (not at the predicted Nash profile)",
      {"stackelberg": "stackelberg(leader_from=realised)", "switching": "switching(leader_from=realised)"}, {}),
@@ -181,17 +181,17 @@ def readings(seeds: Sequence[int], init_noise: float, env: EnvConfig, workers: i
 
 
 def readings_table(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per reading: the paper's claims measured (mean, CI), with Nash rows of the SPEC reading
+    """Per reading: the paper's claims measured (mean, CI), with Nash rows of the default reading
     standing in where a reading does not change Nash."""
     out = []
     for name, what, policies, _ in READINGS:
         def pick(plain: str) -> list[dict[str, Any]]:
             own = [r for r in rows if r["reading"] == name and r["as"] == plain]
-            return own or [r for r in rows if r["reading"] == "spec" and r["as"] == plain]
+            return own or [r for r in rows if r["reading"] == "default" and r["as"] == plain]
 
         sw, na, st = pick("switching"), pick("nash"), pick("stackelberg")
         entry: dict[str, Any] = {"reading": name, "what": what, "episodes": len(sw)}
-        for label, key, sub in (("switching comm (SPEC)", "comm_ratio", sw), ("switching comm (strict)", "comm_strict", sw),
+        for label, key, sub in (("switching comm (default)", "comm_ratio", sw), ("switching comm (strict)", "comm_strict", sw),
                                 ("switching I_MAX", "i_max_mean", sw), ("Nash I_MAX", "i_max_mean", na),
                                 ("Stackelberg I_MAX", "i_max_mean", st),
                                 ("switching formation err", "formation_error_mean", sw),

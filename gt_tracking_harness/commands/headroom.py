@@ -1,0 +1,114 @@
+#!/usr/bin/env python
+"""The headroom study (docs/headroom.md): the rollout planner over switching against H on the
+canonical paper episode, why a short lookahead loses, and the 11 evaluation episodes. All logic
+lives in `gt_tracking_harness.headroom`; this file parses arguments and writes the files.
+
+    python scripts/headroom.py sweep --out results/headroom --figure docs/headroom_curve.png \
+        --mechanism-figure docs/headroom_mechanism.png
+    python scripts/headroom.py evaluate --out results/headroom \
+        --policies "switching,rollout(horizon=20,candidates=deviations,formation_weight=50)"
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+STUDIES = ("sweep", "evaluate")
+
+
+def main(argv: list[str] | None = None) -> int:
+    import numpy as np
+
+    from gt_tracking_harness import headroom as hr
+    from gt_tracking_harness.summaries import markdown_table as markdown
+    from gt_tracking_harness.cli import OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list
+    from gt_tracking_harness.episodes import check_policy_name, split_policy_names
+    from gt_tracking_harness.files import atomic_write, check_writable_folder
+    from gt_tracking_env import EnvConfig
+
+    ap = OneLineParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("study", choices=STUDIES, help="which study to run (see the module docstring)")
+    ap.add_argument("--out", type=Path, default=Path("results/headroom"), help="folder of the study's files "
+                                                                              "(default: results/headroom)")
+    ap.add_argument("--horizons", type=seed_list, default=(1, 2, 5, 10, 20, 50, 100),
+                    help="sweep: the planner's horizons H (default: 1,2,5,10,20,50,100)")
+    ap.add_argument("--weights", default="0,50", help="sweep: formation weights w_f, comma-separated (default: 0,50)")
+    ap.add_argument("--candidates", default="deviations", help="sweep: the planner's candidates (default: deviations)")
+    add_env_arguments(ap, EnvConfig(), skip=("init_noise",))
+    ap.add_argument("--policies", default="switching,rollout(horizon=20,candidates=deviations,formation_weight=50)",
+                    help="evaluate: policy names, comma-separated (default: switching and the planner at H = 20, "
+                         "w_f = 50)")
+    ap.add_argument("--seeds", type=seed_list, default=tuple(range(10)), help="evaluate: jittered episodes' seeds "
+                                                                              "(default: 0..9)")
+    ap.add_argument("--canonical-only", action="store_true", help="evaluate: the canonical episode only (no seeds)")
+    ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1),
+                    help="processes running episodes (default: 2 or the core count)")
+    ap.add_argument("--figure", type=Path, help="sweep: plot I_MAX against H here (PNG)")
+    ap.add_argument("--mechanism-figure", type=Path, help="sweep: plot the robots' distances to the target here (PNG)")
+    ap.add_argument("--overwrite", action="store_true", help="replace this study's files in --out")
+    args = ap.parse_args(argv)
+    try:
+        weights = [float(w) for w in args.weights.split(",") if w.strip()]
+    except ValueError:
+        ap.error(f"--weights must be comma-separated numbers, got {args.weights!r}")
+    policies = split_policy_names(args.policies)
+    try:
+        env = env_config(EnvConfig(), env_overrides(vars(args)))
+        for name in policies if args.study == "evaluate" else [hr.planner(1, w, args.candidates) for w in weights]:
+            check_policy_name(name, env)
+        check_writable_folder(args.out)
+    except ValueError as err:
+        ap.error(str(err))
+    label = "" if env.scenario == "paper" and env.n_robots == 3 else f"-{env.scenario}-n{env.n_robots}"
+    label += "-canonical" if args.study == "evaluate" and args.canonical_only else ""
+    target = args.out / f"{args.study}{label}.json"
+    if target.exists() and not args.overwrite:
+        ap.error(f"{target} exists; pass --overwrite to replace it")
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.study == "sweep":
+        if env.replace(max_cycles=EnvConfig().max_cycles) != EnvConfig():
+            ap.error("sweep runs the canonical paper episode: of the env keys only --max-cycles applies")
+        rows, traces = hr.sweep(args.horizons, weights, args.workers, env.max_cycles, args.candidates)
+        columns = ["policy", "horizon", "formation_weight", *hr.METRICS]
+        print(markdown(rows, columns))
+        base = rows[0]["i_max_mean"]
+        if args.figure:
+            print(f"wrote {hr.curve_figure(rows, base, args.figure)}")
+        if args.mechanism_figure:
+            from gt_tracking_env import Params
+
+            h = 20 if 20 in args.horizons else max(args.horizons)
+            names = ["switching"] + [hr.planner(h, w, args.candidates) for w in weights]
+            labels = ["switching"] + [f"rollout H={h}, w_f={w:g}" for w in weights]
+            radius = hr.best_radius(Params())
+            slot = float(np.linalg.norm(EnvConfig().formation_offsets, axis=1).mean())
+            print(f"wrote {hr.mechanism_figure(traces, names, labels, radius, slot, Params().dt, args.mechanism_figure)}")
+            terms = []
+            for name in names:
+                d = hr.distances_to_target(traces[name])
+                print(f"{name}: mean distance to the target per robot {d.mean(axis=0).round(3).tolist()} m")
+                for span, window in hr.SPANS.items():
+                    if not range(len(d))[window]:
+                        continue  # an episode shorter than the span (--max-cycles)
+                    terms.append({"policy": name, "span": span, **hr.max_robot_terms(traces[name], Params(), window)})
+            print(markdown(terms, list(terms[0])))
+            rows = {"sweep": rows, "max_robot_terms": terms}
+    else:
+        seeds = () if args.canonical_only else args.seeds
+        rows, wall = hr.evaluate(policies, args.workers, seeds, env=env)
+        columns = ["policy", "episodes", *(c for m in hr.METRICS for c in (m, f"{m}_ci95"))]
+        print(markdown(rows, columns))
+        print(f"{len(policies)} policies x {len(seeds) + 1} episodes on {args.workers} workers: {wall:.0f} s")
+    atomic_write(target, json.dumps({"rows": rows} if isinstance(rows, list) else rows, indent=2) + "\n")
+    print(f"wrote {target}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

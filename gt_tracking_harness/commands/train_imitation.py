@@ -1,0 +1,288 @@
+#!/usr/bin/env python
+"""Imitate a game-theoretic controller from each robot's own observation: behaviour cloning,
+then DAgger.
+
+Round 0 drives the batched env's worlds with the teacher (Nash or switching, `--teacher`), a
+share `--perturb` of the robots' actions replaced by random ones so that the data also holds
+states off the teacher's path. Every later round drives them with the actor being trained (the
+same perturbation) and labels every visited state with the teacher's decision there (DAgger:
+Ross et al., AISTATS 2011). After each round the actor is trained on all the data so far
+(cross-entropy to the teacher's actions), saved, and validated on random-scenario episodes whose
+seeds no evaluation uses. The actor reads one robot's observation only; the teacher reads the
+whole game state.
+
+    python scripts/train_imitation.py --out runs/imitation-n3
+    python scripts/train_imitation.py --out runs/imitation-n3 --resume --rounds 8   # more rounds
+    python scripts/evaluate_baselines.py --policies nash,switching --actor runs/imitation-n3/actor.pt
+
+The run folder: args.json, data/round_<k>.npz (observations, labels; never rewritten),
+checkpoint.pt (actor, optimizer, round), actor.pt (the best validated actor), actor_last.pt,
+actors/round_<k>.pt (the actor after each round: round_000.pt is plain behaviour cloning),
+evaluations.csv, learning_curve.png, run.json. Timesteps count agent-steps collected.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import numpy as np  # noqa: E402
+
+from gt_tracking_harness.learning import arg  # noqa: E402
+from gt_tracking_env import EnvConfig  # noqa: E402
+
+#: Random scenarios, episodes longer than a round (a round's worlds start afresh), jittered starts.
+TRAIN_ENV = EnvConfig(scenario="random", max_cycles=10_000, init_noise=0.05)
+
+
+@dataclass
+class Args:
+    out: str = arg("runs/imitation", "run folder")
+    seed: int = arg(0, "seeds the training worlds, the perturbations and torch")
+    resume: bool = arg(False, "continue the run in --out after its last finished round")
+    env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --n-robots, --params, ...)")
+    teacher: str = arg("switching", "the controller imitated: a policy name, e.g. switching, nash")
+    rounds: int = arg(6, "rounds: round 0 behaviour cloning, rounds 1.. DAgger")
+    n_worlds: int = arg(32, "worlds of the batched env per round")
+    round_steps: int = arg(3000, "control periods per round (each world's episode starts afresh each round)")
+    perturb: float = arg(0.2, "share of the executed actions replaced by random ones (the label stays the teacher's)")
+    hidden: str = arg("256,256", "hidden layer sizes of the actor")
+    epochs: int = arg(8, "passes over all the data after each round")
+    batch_size: int = arg(2048, "minibatch size")
+    learning_rate: float = arg(1e-3, "Adam step size")
+    val_episodes: int = arg(8, "validation episodes (random scenario) after each round")
+    val_max_cycles: int = arg(3000, "step limit of a validation episode")
+    torch_threads: int = arg(1, "torch CPU threads (1 keeps runs bit-identical)")
+    progress: bool = arg(True, "show a progress bar")
+
+    def check(self) -> None:
+        from baselines.actor import parse_hidden
+        from gt_tracking_harness.episodes import check_policy_name
+
+        for name in ("rounds", "n_worlds", "round_steps", "epochs", "batch_size", "val_episodes", "val_max_cycles",
+                     "torch_threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.seed < 0:
+            raise ValueError(f"--seed must be >= 0, got {self.seed}")
+        if not 0 <= self.perturb <= 1:
+            raise ValueError(f"--perturb must be in [0, 1], got {self.perturb}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"--learning-rate must be > 0, got {self.learning_rate}")
+        parse_hidden(self.hidden)
+        if self.teacher.partition(":")[0] in ("ppo", "rllib", "actor"):
+            raise ValueError(f"--teacher must be a controller (e.g. nash, switching), got {self.teacher!r}")
+        check_policy_name(self.teacher, self.env)
+
+
+#: Arguments a resumed run cannot change (they fix the network, the data's meaning or a round's size).
+FIXED_ON_RESUME = ("hidden", "teacher", "seed", "n_worlds", "round_steps")
+
+
+def collect(batch, teacher, actor, round_: int, args: Args, rng: np.random.Generator, bar) -> tuple[np.ndarray, np.ndarray]:
+    """One round's data: each visited state's observations (T·B·N, D) and the teacher's labels."""
+    import torch
+
+    from gt_tracking_harness.learning import train_seed
+
+    seed = train_seed(args.seed, round_, args.n_worlds)
+    obs, _ = batch.reset(seed=seed)
+    teacher.reset(seed=seed)
+    observations, labels = [], []
+    for _ in range(args.round_steps):
+        label = teacher.act(obs, batch)
+        if round_ == 0:
+            action = label.copy()
+        else:
+            with torch.no_grad():
+                action = actor(torch.from_numpy(obs)).argmax(dim=-1).numpy()
+        flip = rng.random(action.shape) < args.perturb
+        action[flip] = rng.integers(0, 3, int(flip.sum()))
+        observations.append(obs.reshape(-1, obs.shape[-1]))
+        labels.append(label.ravel().astype(np.int8))
+        obs, _, terminated, truncated, _ = batch.step(action)
+        ended = np.flatnonzero(terminated | truncated)
+        if len(ended):
+            teacher.reset(seed=None, worlds=ended)
+        bar.update(obs.shape[0] * obs.shape[1])
+    return np.concatenate(observations), np.concatenate(labels)
+
+
+def round_file(data_dir: Path, round_: int) -> Path:
+    return data_dir / f"round_{round_:03d}.npz"
+
+
+def save_round(data_dir: Path, round_: int, observations: np.ndarray, labels: np.ndarray) -> None:
+    from gt_tracking_harness.files import atomic_write
+
+    buffer = io.BytesIO()
+    np.savez(buffer, observations=observations, labels=labels)
+    atomic_write(round_file(data_dir, round_), buffer.getvalue())
+
+
+def read_rounds(data_dir: Path, n_rounds: int, observation_size: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The data of the first `n_rounds` rounds for a resumed run, each file checked whole (it
+    exists, is an intact .npz of no pickles, holds finite float32 observations of this env's
+    size and one label in 0..2 for each); ValueError naming the file otherwise."""
+    import zipfile
+
+    from gt_tracking_env.validation import first_line
+
+    rounds = []
+    for k in range(n_rounds):
+        path = round_file(data_dir, k)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if set(data.files) != {"observations", "labels"}:
+                    raise ValueError(f"it holds {sorted(data.files)}, not observations and labels")
+                obs, label = data["observations"], data["labels"]
+            if obs.dtype != np.float32 or obs.ndim != 2 or obs.shape[1] != observation_size:
+                raise ValueError(f"its observations are {obs.dtype} {obs.shape}, not float32 (n, {observation_size})")
+            if label.shape != (len(obs),) or label.dtype.kind not in "iu" or len(label) and not (
+                    label.min() >= 0 and label.max() <= 2):
+                raise ValueError(f"its labels ({label.dtype} {label.shape}) are not one turn rate 0..2 per observation")
+            if not np.isfinite(obs).all():
+                raise ValueError("its observations hold non-finite values")
+        except FileNotFoundError:
+            raise ValueError(f"--resume: {str(path)!r} is missing: the run's data of round {k} is gone; start the "
+                             f"run again in another --out") from None
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
+            message = first_line(err)
+            raise ValueError(f"--resume: {str(path)!r} is damaged ({message}); start the run again in another "
+                             f"--out") from None
+        rounds.append((obs, label))
+    return rounds
+
+
+def fit(actor, optimizer, observations: np.ndarray, labels: np.ndarray, args: Args, generator) -> tuple[float, float]:
+    """`args.epochs` passes of cross-entropy over the data: (last epoch's loss, accuracy)."""
+    import torch
+
+    x, y = torch.from_numpy(observations), torch.from_numpy(labels.astype(np.int64))
+    actor.train()
+    for _ in range(args.epochs):
+        order = torch.randperm(len(x), generator=generator)
+        total, correct = 0.0, 0
+        for start in range(0, len(x), args.batch_size):
+            idx = order[start:start + args.batch_size]
+            logits = actor(x[idx])
+            loss = torch.nn.functional.cross_entropy(logits, y[idx])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += float(loss.detach()) * len(idx)
+            correct += int((logits.argmax(dim=-1) == y[idx]).sum())
+    actor.eval()
+    return total / len(x), correct / len(x)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from gt_tracking_harness.learning import run_trainer
+
+    return run_trainer(_main, argv, "train_imitation.py")
+
+
+def _main(argv: list[str] | None = None) -> int:
+    from gt_tracking_harness.learning import dataclass_parser, parse_run_args
+
+    ap = dataclass_parser(Args, __doc__.split("\n\n")[0], TRAIN_ENV)
+    args = parse_run_args(Args, ap, argv, FIXED_ON_RESUME)
+    import torch
+    from tqdm.auto import tqdm
+
+    import gt_tracking_env
+    from baselines.actor import make_actor, parse_hidden, save_actor
+    from baselines.batch import BatchPolicy
+    from gt_tracking_harness.files import atomic_write
+    from gt_tracking_harness.learning import (RunRecords, accept_run_args, interrupts_deferred, read_checkpoint, restore_state,
+                                     start_run_folder, validate, validation_env, write_json)
+
+    out = Path(args.out)
+    checkpoint = start_run_folder(ap, args)
+    data_dir = out / "data"
+    data_dir.mkdir(exist_ok=True)
+
+    torch.set_num_threads(args.torch_threads)
+    torch.manual_seed(args.seed)
+    batch = gt_tracking_env.batched_env(args.n_worlds, **args.env.kwargs())
+    hidden = parse_hidden(args.hidden)
+    actor = make_actor(batch.observations.shape[-1], hidden)
+    optimizer = torch.optim.Adam(actor.parameters(), lr=args.learning_rate)
+    start_round, wall_before, finished = 0, 0.0, []
+    if args.resume:
+        try:
+            state = read_checkpoint(checkpoint, ("actor", "optimizer", "round", "wall_time_s"))
+            restore_state(actor, state["actor"], checkpoint, "actor")
+            restore_state(optimizer, state["optimizer"], checkpoint, "optimizer")
+            start_round, wall_before = int(state["round"]) + 1, float(state["wall_time_s"])
+            if start_round >= args.rounds:
+                raise ValueError(f"the run already has {start_round} rounds >= --rounds {args.rounds}")
+            finished = read_rounds(data_dir, start_round, batch.observations.shape[-1])
+        except ValueError as err:
+            ap.error(str(err))
+        print(f"resuming after round {start_round - 1}")
+    accept_run_args(out, args)
+    for g in optimizer.param_groups:
+        g["lr"] = args.learning_rate
+    teacher = BatchPolicy(args.teacher, args.n_worlds)
+    val_env = validation_env(args.env, args.val_max_cycles)
+    references = {args.teacher: validate(args.teacher, val_env, args.val_episodes)}
+    per_round = args.round_steps * args.n_worlds * args.env.n_robots
+    records = RunRecords(out, f"imitation of {args.teacher} (validation: random scenario)", references,
+                         args.resume, upto=start_round * per_round)
+    # all data so far: the finished rounds read once (checked on resume), each new round kept as it comes
+    observations, labels = [obs for obs, _ in finished], [label for _, label in finished]
+    bar = tqdm(total=args.rounds * per_round, initial=start_round * per_round, unit="step", dynamic_ncols=True,
+               disable=not args.progress)
+    start = time.perf_counter()
+    for round_ in range(start_round, args.rounds):
+        rng = np.random.default_rng([args.seed, round_])
+        generator = torch.Generator().manual_seed(args.seed * 1000 + round_)
+        t0 = time.perf_counter()
+        obs, label = collect(batch, teacher, actor, round_, args, rng, bar)
+        save_round(data_dir, round_, obs, label)
+        observations.append(obs)
+        labels.append(label)
+        all_obs, all_labels = np.concatenate(observations), np.concatenate(labels)
+        t1 = time.perf_counter()
+        loss, accuracy = fit(actor, optimizer, all_obs, all_labels, args, generator)
+        t2 = time.perf_counter()
+        wall = wall_before + time.perf_counter() - start
+        save_actor(out / "actor_last.pt", actor, hidden, {
+            "script": "train_imitation.py", "round": round_, "teacher": args.teacher, "n_robots": args.env.n_robots,
+            "timesteps": (round_ + 1) * per_round, "wall_time_s": wall})
+        row = {"timesteps": float((round_ + 1) * per_round), "round": float(round_), "samples": float(len(all_obs)),
+               "loss": loss, "accuracy": accuracy, **validate(f"actor:{out / 'actor_last.pt'}", val_env, args.val_episodes),
+               "collect_seconds": t1 - t0, "fit_seconds": t2 - t1, "wall_time_s": wall}
+        with interrupts_deferred():  # the round's records and its checkpoint are written together
+            records.add(row)
+            (out / "actors").mkdir(exist_ok=True)
+            atomic_write(out / "actors" / f"round_{round_:03d}.pt", (out / "actor_last.pt").read_bytes())
+            if records.best() is row:
+                atomic_write(out / "actor.pt", (out / "actor_last.pt").read_bytes())
+            saved = io.BytesIO()
+            torch.save({"actor": actor.state_dict(), "optimizer": optimizer.state_dict(), "round": round_,
+                        "wall_time_s": wall}, saved)
+            atomic_write(checkpoint, saved.getvalue())
+        tqdm.write(f"round {round_}: {len(all_obs):,} samples, accuracy {accuracy:.3f}; validation I_MAX "
+                   f"{row['i_max_mean']:.2f} ({args.teacher} {references[args.teacher]['i_max_mean']:.2f}), "
+                   f"contacts {row['collisions_total']:.2f}, lost steps {row['lost_steps']:.0f}")
+    bar.close()
+    best = records.best()
+    write_json(out / "run.json", {"timesteps": args.rounds * per_round, "wall_time_s": wall_before + time.perf_counter() - start,
+                                  "best_round": int(best["round"]), "best_validation": best,
+                                  "teacher_validation": references[args.teacher], "torch": torch.__version__})
+    print(f"wrote {out}/actor.pt (round {int(best['round'])}: validation I_MAX {best['i_max_mean']:.2f}), "
+          f"evaluations.csv, learning_curve.png, run.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,272 @@
+#!/usr/bin/env python
+"""Train PPO (Stable-Baselines3) on the target-tracking env, one policy shared by all robots.
+
+Each robot of each env copy is one slot of an SB3 `VecEnv` (`gt_tracking_env.vector`), so the
+network sees one robot's egocentric observation and picks its turn rate. Truncation at
+`--max-cycles` reaches SB3 as truncation (bootstrapped). Trains on random scenarios by default
+and evaluates on the paper scenario every `--eval-every` timesteps. The run folder (`--out`)
+gets args.json, model.zip, checkpoints/, evaluations.csv, learning_curve.png, run.json and
+tensorboard/ (if tensorboard is installed).
+
+    python scripts/train_ppo.py --total-timesteps 2000000 --out runs/ppo
+    python scripts/train_ppo.py --out runs/ppo --resume          # continue from the last checkpoint
+    python scripts/evaluate_baselines.py --ppo runs/ppo/model.zip  # compare with the baselines
+
+Timesteps count agent-steps (one robot for one control period of 0.1 s).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+from gt_tracking_harness.cli import OneLineParser, env_config, env_overrides, positive_int, seed_list  # noqa: E402
+from gt_tracking_harness.learning import arg, args_json, dataclass_parser  # noqa: E402
+from gt_tracking_env import EnvConfig  # noqa: E402
+
+#: The training env's defaults: random scenarios, shorter episodes, jittered starts.
+TRAIN_ENV = EnvConfig(scenario="random", max_cycles=1000, init_noise=0.05)
+
+
+@dataclass
+class Args:
+    out: str = arg("runs/ppo", "run folder")
+    total_timesteps: int = arg(10_000_000, "agent-steps to train for (all robots of all copies)")
+    seed: int = arg(0, "seeds the envs, PPO and torch: the same seed gives the same run")
+    resume: bool = arg(False, "continue from the newest checkpoint in --out (its args.json, "
+                              "updated by the arguments given now)")
+    env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --scenario, --n-robots, --params, ...; "
+                                    "the paper-scenario evaluation uses the same N, params and formation)")
+    n_envs: int = arg(8, "env copies (slots = n_envs x n_robots)")
+    n_workers: int = arg(0, "0: step the copies in this process; k: in k worker processes")
+    batched: bool = arg(False, "step the copies as the worlds of one batched env (one compiled call; no workers)")
+    # PPO
+    reward_scale: float = arg(0.01, "factor on rewards (costs are 10-100 per step)")
+    learning_rate: float = arg(3e-4, "Adam step size")
+    n_steps: int = arg(256, "steps per slot per rollout")
+    batch_size: int = arg(1024, "minibatch size")
+    n_epochs: int = arg(5, "passes over each rollout")
+    gamma: float = arg(0.98, "discount (horizon about 5 s)")
+    gae_lambda: float = arg(0.95, "GAE lambda")
+    clip_range: float = arg(0.2, "PPO clip range")
+    ent_coef: float = arg(0.0, "entropy bonus (0.01 gave a worse paper-scenario result, see README)")
+    net_arch: str = arg("64,64", "hidden layer sizes of the policy and value networks")
+    torch_threads: int = arg(1, "torch CPU threads (1 keeps runs bit-identical and leaves cores to the envs)")
+    # bookkeeping
+    checkpoint_every: int = arg(250_000, "timesteps between checkpoints (an interruption loses at most this many)")
+    eval_every: int = arg(500_000, "timesteps between evaluations on the paper scenario")
+    eval_max_cycles: int = arg(6000, "step limit of evaluation episodes (the paper route takes 5,502)")
+    eval_seeds: tuple[int, ...] = arg((), "jittered paper episodes per evaluation besides the canonical one, e.g. 0,1")
+    references: str = arg("results/paper/summary.json", "baseline summary drawn on the learning curve (if it exists)")
+    tensorboard: bool = arg(True, "log to --out/tensorboard when tensorboard is installed")
+    progress: bool = arg(True, "show a progress bar")
+
+
+def parser() -> OneLineParser:
+    ints = {f.name: positive_int for f in dataclasses.fields(Args) if f.type == "int" and f.name not in ("seed", "n_workers")}
+    return dataclass_parser(Args, __doc__.split("\n\n")[0], TRAIN_ENV, types={**ints, "eval_seeds": seed_list})
+
+
+#: Arguments a resumed run cannot change: they fix the rollout buffer, the network or the spaces.
+FIXED_ON_RESUME = ("n_steps", "n_envs", "net_arch")
+FIXED_ENV_ON_RESUME = ("n_robots", "obs_obstacles", "obs_robots", "obs_robot_state")
+
+
+def parse(argv: list[str] | None) -> tuple[Args, dict[str, tuple]]:
+    """Defaults, or the run's saved args.json with --resume, updated by the arguments given.
+
+    Returns the arguments and, when resuming, what the given ones change ({name: (old, new)});
+    a change to `FIXED_ON_RESUME` or `FIXED_ENV_ON_RESUME` is refused, naming it."""
+    ap = parser()
+    given = vars(ap.parse_args(argv))
+    env_given = env_overrides(given)
+    given = {k: v for k, v in given.items() if not k.startswith("env_")}
+    args = Args()
+    changes: dict[str, tuple] = {}
+    try:
+        if given.get("resume"):
+            stored = read_args_json(Path(given.get("out", args.out)) / "args.json")
+            new = dataclasses.replace(stored, **given, env=env_config(stored.env, env_given))
+            changes = changed_arguments(stored, new)
+            fixed = [k for k in changes if k in FIXED_ON_RESUME or k.removeprefix("env.") in FIXED_ENV_ON_RESUME
+                     and k.startswith("env.")]
+            if fixed:
+                detail = ", ".join(f"{k} {changes[k][1]!r} (the run's: {changes[k][0]!r})" for k in fixed)
+                raise ValueError(f"cannot resume with another {detail}: it fixes the run's rollout buffer, "
+                                 f"network or spaces; start a new run in another --out")
+            args = new
+        else:
+            args = dataclasses.replace(args, **given, env=env_config(args.env, env_given))
+        check(args)
+    except ValueError as err:
+        ap.error(str(err))
+    return args, changes
+
+
+def read_args_json(path: Path) -> Args:
+    """A run's saved arguments; ValueError (one line) when the file is missing or damaged."""
+    if not path.is_file():
+        raise ValueError(f"--resume: {str(path)!r} does not exist (no run to resume in --out)")
+    try:
+        stored = json.loads(path.read_text())
+        known = {f.name for f in dataclasses.fields(Args)}
+        unknown = sorted(set(stored) - known)
+        if unknown:
+            raise ValueError(f"unknown keys {unknown}")
+        missing = sorted(known - set(stored))
+        if missing:
+            raise ValueError(f"missing keys {missing}")
+        return Args(**{**stored, "eval_seeds": tuple(stored["eval_seeds"]), "env": EnvConfig.from_dict(stored["env"])})
+    except (ValueError, TypeError, AttributeError) as err:
+        raise ValueError(f"--resume: {str(path)!r} is not a readable args.json of this script: {err}") from None
+
+
+def changed_arguments(old: Args, new: Args) -> dict[str, tuple]:
+    """{name: (old, new)} for every argument (env keys as "env.<key>") that differs."""
+    out = {}
+    for f in dataclasses.fields(Args):
+        a, b = getattr(old, f.name), getattr(new, f.name)
+        if f.name == "env":
+            a_env, b_env = a.to_dict(), b.to_dict()
+            out.update({f"env.{k}": (a_env[k], b_env[k]) for k in a_env if a_env[k] != b_env[k]})
+        elif a != b and f.name != "resume":
+            out[f.name] = (a, b)
+    return out
+
+
+def check(a: Args) -> None:
+    if a.seed < 0 or a.n_workers < 0:
+        raise ValueError(f"--seed and --n-workers must be >= 0, got {a.seed}, {a.n_workers}")
+    if a.batched and a.n_workers:
+        raise ValueError(f"--batched steps every copy in this process; --n-workers must be 0, got {a.n_workers}")
+    if a.n_workers > a.n_envs:
+        raise ValueError(f"--n-workers must be at most --n-envs ({a.n_envs}), got {a.n_workers}")
+    for name in ("reward_scale", "learning_rate", "clip_range"):
+        if not getattr(a, name) > 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(a, name)}")
+    for name in ("gamma", "gae_lambda"):
+        if not 0 < getattr(a, name) <= 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be in (0, 1], got {getattr(a, name)}")
+    if not a.ent_coef >= 0:
+        raise ValueError(f"--ent-coef must be >= 0, got {a.ent_coef}")
+    rollout = a.n_steps * a.n_envs * a.env.n_robots
+    if a.batch_size > rollout:
+        raise ValueError(f"--batch-size {a.batch_size} exceeds a rollout (n_steps x n_envs x n_robots = {rollout})")
+    try:
+        layers = [int(x) for x in a.net_arch.split(",")]
+    except ValueError:
+        layers = [0]
+    if not layers or min(layers) <= 0:
+        raise ValueError(f"--net-arch must be comma-separated positive integers, got {a.net_arch!r}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from gt_tracking_harness.cli import sigterm_as_ctrl_c
+
+    with sigterm_as_ctrl_c():
+        return _main(argv)
+
+
+def _main(argv: list[str] | None = None) -> int:
+    args, changes = parse(argv)
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.utils import set_random_seed
+
+    from gt_tracking_harness import run_records, training
+    from gt_tracking_harness.files import atomic_write
+
+    out = Path(args.out)
+    fail = parser().error
+    checkpoint, saved = None, None
+    if args.resume:
+        found = training.intact_checkpoint(out)
+        if found is None:
+            fail(f"--resume: no intact checkpoint in {str(out / training.CHECKPOINTS)!r}")
+        checkpoint, saved, damaged = found
+        for path, reason in damaged:
+            print(f"checkpoint {path} is damaged ({reason}); resuming from the older {checkpoint.name}", file=sys.stderr)
+        if saved.num_timesteps >= args.total_timesteps:
+            fail(f"the run already has {saved.num_timesteps} timesteps >= --total-timesteps {args.total_timesteps}")
+    elif training.latest_checkpoint(out) or (out / "model.zip").exists():
+        fail(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
+    try:
+        training.prepare_run_folder(out, fresh=not args.resume)
+        atomic_write(out / "args.json", args_json(args))
+    except OSError as err:
+        fail(f"cannot write the run folder {str(out)!r}: {err}")
+
+    torch.set_num_threads(args.torch_threads)
+    venv = training.make_vec_env(args.env, args.n_envs, args.n_workers, args.reward_scale, args.batched)
+    tensorboard_log = None
+    if args.tensorboard:
+        try:
+            import tensorboard  # noqa: F401
+
+            tensorboard_log = str(out / "tensorboard")
+        except ImportError:
+            print("tensorboard is not installed: no TensorBoard logs", file=sys.stderr)
+    model = PPO(
+        "MlpPolicy", venv, learning_rate=args.learning_rate, n_steps=args.n_steps, batch_size=args.batch_size,
+        n_epochs=args.n_epochs, gamma=args.gamma, gae_lambda=args.gae_lambda, clip_range=args.clip_range,
+        ent_coef=args.ent_coef, policy_kwargs={"net_arch": [int(x) for x in args.net_arch.split(",")]},
+        tensorboard_log=tensorboard_log, seed=args.seed, device="cpu", verbose=0,
+    )
+    if checkpoint is not None:
+        # the weights and optimizer state only (no pickled object is loaded); the
+        # hyperparameters are this command's, so changes the run allows take effect
+        model.set_parameters(str(checkpoint), exact_match=True, device="cpu")
+        model.num_timesteps = saved.num_timesteps
+        model._n_updates = int(saved.data.get("_n_updates", 0))
+        # a resumed run is reproducible too: seed from the step it resumes at
+        set_random_seed(args.seed + model.num_timesteps)
+        venv.seed(args.seed + model.num_timesteps)
+        print(f"resuming from {checkpoint} at {model.num_timesteps:,} timesteps")
+        if changes:
+            print("applying changed arguments: " + ", ".join(f"{k} {a!r} -> {b!r}" for k, (a, b) in changes.items()))
+    start_steps = model.num_timesteps
+    paper = args.env.replace(scenario="paper", n_obstacles=None, max_cycles=args.eval_max_cycles, init_noise=0.0)
+    evaluation = training.PaperEvaluation(
+        out, args.eval_every, paper, args.eval_seeds, args.env.init_noise, resume=args.resume,
+        references=run_records.references_from_summary(Path(args.references)), verbose=int(args.progress),
+    )
+    callbacks = CallbackList([training.ProgressBar(args.progress), training.CheckpointEvery(out, args.checkpoint_every),
+                              evaluation])
+    start = time.perf_counter()
+    try:
+        model.learn(args.total_timesteps - model.num_timesteps, callback=callbacks,
+                    reset_num_timesteps=checkpoint is None, tb_log_name="ppo")
+    except KeyboardInterrupt:  # Ctrl-C (or SIGTERM, see main): the checkpoints written so far are kept
+        venv.close()
+        kept = training.latest_checkpoint(out)
+        hint = (f"rerun with --resume to continue {str(out)!r} from {kept.name}" if kept else
+                f"{str(out)!r} has no checkpoint yet: start the run again (without --resume)")
+        print(f"train_ppo.py: interrupted; {hint}", file=sys.stderr)
+        return 130
+    wall = time.perf_counter() - start
+    venv.close()
+    training.save_model(model, out / "model.zip")
+    final = evaluation.rows[-1]
+    run = {"timesteps": model.num_timesteps, "resumed_from": start_steps, "wall_time_s": wall,
+           "agent_steps_per_s": (model.num_timesteps - start_steps) / wall,
+           "eval_seconds": sum(r["eval_seconds"] for r in evaluation.rows if r["timesteps"] > start_steps),
+           "final_evaluation": final, "torch": torch.__version__}
+    atomic_write(out / "run.json", json.dumps(run, indent=2) + "\n")
+    print(f"trained {model.num_timesteps - start_steps:,} timesteps in {wall:.0f} s; paper scenario: "
+          f"I_MAX {final['i_max_mean']:.2f}, formation error {final['formation_error_mean']:.3f} m, "
+          f"collisions {final['collisions_total']:.0f}")
+    print(f"wrote {out}/model.zip, evaluations.csv, learning_curve.png, run.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,225 @@
+#!/usr/bin/env python
+"""Train multi-agent PPO with RLlib (Ray) on the target-tracking env, one policy shared by all robots.
+
+RLlib is the scale-out path: rollouts run on `--num-env-runners` Ray workers, on this machine
+by default or on an existing Ray cluster (`--address`). The env reaches RLlib through its own
+PettingZoo wrapper (`ParallelPettingZooEnv`); every robot maps to the module "shared". Trains on
+random scenarios by default and evaluates on the paper scenario every `--eval-every`
+iterations with the evaluation script's metrics. The run folder (`--out`) gets args.json,
+checkpoints/ (RLlib checkpoints, the newest two kept), evaluations.csv, learning_curve.png and
+run.json.
+
+    python scripts/train_rllib.py --out runs/rllib --iterations 50
+    python scripts/train_rllib.py --out runs/rllib --resume --iterations 80      # continue
+    python scripts/train_rllib.py --out runs/rllib --address auto --num-env-runners 16  # a cluster
+    python scripts/evaluate_baselines.py --rllib runs/rllib/checkpoints/<newest>  # compare
+
+Needs ray[rllib] (own venv: it installs gymnasium 1.2.2; see README). Timesteps count
+agent-steps (one robot for one control period), as in train_ppo.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+from gt_tracking_harness.cli import OneLineParser  # noqa: E402
+from gt_tracking_harness.learning import arg, args_json, dataclass_parser, parse_run_args  # noqa: E402
+from gt_tracking_env import EnvConfig  # noqa: E402
+
+#: The training env's defaults, as train_ppo.py's: random scenarios, shorter episodes, jitter.
+TRAIN_ENV = EnvConfig(scenario="random", max_cycles=1000, init_noise=0.05)
+
+
+@dataclass
+class Args:
+    out: str = arg("runs/rllib", "run folder")
+    iterations: int = arg(50, "training iterations (each samples --train-batch env steps)")
+    seed: int = arg(0, "seeds RLlib (env runners, module initialisation)")
+    resume: bool = arg(False, "continue from the newest checkpoint in --out with its args.json")
+    env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --scenario, --n-robots, --params, ...)")
+    # Ray
+    address: str = arg("", "join this Ray cluster (e.g. 'auto' or 'ray://head:10001'); empty: start Ray here")
+    num_cpus: int = arg(0, "CPUs of a local Ray (0: all)")
+    num_env_runners: int = arg(0, "remote rollout workers (0: sample in the driver)")
+    # PPO
+    train_batch: int = arg(4000, "env steps per iteration (x N robots agent-steps)")
+    minibatch: int = arg(1000, "minibatch size (agent-steps)")
+    num_epochs: int = arg(5, "passes over each batch")
+    lr: float = arg(3e-4, "Adam step size")
+    gamma: float = arg(0.98, "discount")
+    gae_lambda: float = arg(0.95, "GAE lambda")
+    clip: float = arg(0.2, "PPO clip parameter")
+    entropy: float = arg(0.0, "entropy coefficient")
+    net_arch: str = arg("64,64", "hidden layer sizes of the policy and value networks")
+    # bookkeeping
+    checkpoint_every: int = arg(5, "iterations between checkpoints")
+    eval_every: int = arg(10, "iterations between evaluations on the paper scenario")
+    eval_max_cycles: int = arg(6000, "step limit of evaluation episodes (the paper route takes 5,502)")
+    progress: bool = arg(True, "show a progress bar")
+
+    def check(self) -> None:
+        check_args(self)
+
+
+def parser() -> OneLineParser:
+    return dataclass_parser(Args, __doc__.split("\n\n")[0], TRAIN_ENV)
+
+
+def parse(argv: list[str] | None) -> Args:
+    """The defaults, or with --resume the run's args.json, updated by the flags given; another
+    --net-arch, N or obs_obstacles on resume is refused (they fix the network or spaces)."""
+    return parse_run_args(Args, parser(), argv, ("net_arch",))
+
+
+def check_args(a: Args) -> None:
+    for name in ("iterations", "train_batch", "minibatch", "num_epochs", "checkpoint_every", "eval_every"):
+        if getattr(a, name) <= 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(a, name)}")
+    if a.seed < 0 or a.num_env_runners < 0 or a.num_cpus < 0:
+        raise ValueError("--seed, --num-env-runners and --num-cpus must be >= 0")
+    if not (a.lr > 0 and a.clip > 0 and a.entropy >= 0 and 0 < a.gamma <= 1 and 0 < a.gae_lambda <= 1):
+        raise ValueError("expected --lr > 0, --clip > 0, --entropy >= 0, --gamma and --gae-lambda in (0, 1]")
+    try:
+        layers = [int(x) for x in a.net_arch.split(",")]
+    except ValueError:
+        layers = [0]
+    if not layers or min(layers) <= 0:
+        raise ValueError(f"--net-arch must be comma-separated positive integers, got {a.net_arch!r}")
+
+
+def make_env(config: dict):
+    """RLlib's env creator: our ParallelEnv in RLlib's PettingZoo wrapper."""
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+
+    import gt_tracking_env
+
+    return ParallelPettingZooEnv(gt_tracking_env.parallel_env(**EnvConfig.from_dict(config).kwargs()))
+
+
+def ppo_config(args: Args):
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+    return (
+        PPOConfig()
+        .environment("gt_tracking", env_config=args.env.to_dict())
+        .env_runners(num_env_runners=args.num_env_runners)
+        .multi_agent(policies={"shared"}, policy_mapping_fn=lambda agent_id, *_, **__: "shared")
+        .rl_module(
+            rl_module_spec=MultiRLModuleSpec(rl_module_specs={"shared": RLModuleSpec()}),
+            model_config=DefaultModelConfig(fcnet_hiddens=[int(x) for x in args.net_arch.split(",")]),
+        )
+        .training(
+            train_batch_size_per_learner=args.train_batch, minibatch_size=args.minibatch,
+            num_epochs=args.num_epochs, lr=args.lr, gamma=args.gamma, lambda_=args.gae_lambda,
+            clip_param=args.clip, entropy_coeff=args.entropy,
+        )
+        .debugging(seed=args.seed)
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    import ray
+    from ray.tune.registry import register_env
+    from tqdm.auto import tqdm
+
+    from baselines.learned import RLlibPolicy
+    from gt_tracking_harness import figures, run_records
+    from gt_tracking_harness.files import atomic_write
+
+    out, fail = Path(args.out), parser().error
+    checkpoints = out / "checkpoints"
+    found = sorted(checkpoints.glob("iter_*")) if checkpoints.is_dir() else []
+    if args.resume and not found:
+        fail(f"--resume: no checkpoint in {str(checkpoints)!r}")
+    if not args.resume and found:
+        fail(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
+    try:
+        checkpoints.mkdir(parents=True, exist_ok=True)
+        if not args.resume:
+            for name in run_records.RUN_RECORDS:
+                (out / name).unlink(missing_ok=True)
+        atomic_write(out / "args.json", args_json(args))
+    except OSError as err:
+        fail(f"cannot write the run folder {str(out)!r}: {err}")
+
+    if args.address:
+        ray.init(address=args.address, log_to_driver=False)
+    else:
+        ray.init(num_cpus=args.num_cpus or None, include_dashboard=False, log_to_driver=False)
+    register_env("gt_tracking", make_env)
+    algo = ppo_config(args).build_algo()
+    start_iteration = 0
+    if args.resume:
+        algo.restore(str(found[-1].resolve()))  # an RLlib checkpoint (pickles): resume your own runs only
+        start_iteration = int(found[-1].name.split("_")[1])
+        print(f"resuming from {found[-1]} at iteration {start_iteration}")
+    if start_iteration >= args.iterations:
+        fail(f"the run already has {start_iteration} iterations >= --iterations {args.iterations}")
+
+    paper = args.env.replace(scenario="paper", n_obstacles=None, max_cycles=args.eval_max_cycles, init_noise=0.0)
+    rows = [r for r in run_records.read_evaluations(out / run_records.EVALUATIONS)
+            if r["iteration"] <= start_iteration] if args.resume else []
+    timesteps = int(rows[-1]["timesteps"]) if rows else 0
+
+    def evaluate(iteration: int) -> None:
+        t0 = time.perf_counter()
+        policy = RLlibPolicy(algo.get_module("shared"))
+        metrics = run_records.evaluate_policy(policy, paper)
+        rows.append({"iteration": float(iteration), "timesteps": float(timesteps), **metrics,
+                     "eval_seconds": time.perf_counter() - t0})
+        run_records.write_evaluations(out / run_records.EVALUATIONS, rows)
+        figures.learning_curve(rows, out / run_records.CURVE, title="RLlib PPO on the paper scenario")
+        tqdm.write(f"eval @ {timesteps:,} agent-steps: I_MAX {metrics['i_max_mean']:.2f}, "
+                   f"formation err {metrics['formation_error_mean']:.3f} m, collisions {metrics['collisions_total']:.0f}")
+
+    def save(iteration: int) -> None:
+        algo.save(str((checkpoints / f"iter_{iteration:06d}").resolve()))
+        for old in sorted(checkpoints.glob("iter_*"))[:-2]:
+            shutil.rmtree(old)
+
+    if not rows:
+        evaluate(start_iteration)
+    bar = tqdm(total=args.iterations, initial=start_iteration, unit="iter", disable=not args.progress)
+    wall = time.perf_counter()
+    sampled = 0
+    for iteration in range(start_iteration + 1, args.iterations + 1):
+        result = algo.train()
+        steps = int(sum(result["env_runners"]["num_agent_steps_sampled"].values()))
+        sampled += steps
+        timesteps += steps
+        bar.update(1)
+        bar.set_postfix(agent_steps=f"{timesteps:,}")
+        if iteration % args.checkpoint_every == 0 or iteration == args.iterations:
+            save(iteration)
+        if iteration % args.eval_every == 0 or iteration == args.iterations:
+            evaluate(iteration)
+    bar.close()
+    wall = time.perf_counter() - wall
+    algo.stop()
+    ray.shutdown()
+    run = {"iterations": args.iterations, "timesteps": timesteps, "resumed_from_iteration": start_iteration,
+           "wall_time_s": wall, "agent_steps_per_s": sampled / wall, "num_env_runners": args.num_env_runners,
+           "final_evaluation": rows[-1], "ray": ray.__version__}
+    atomic_write(out / "run.json", json.dumps(run, indent=2) + "\n")
+    final = rows[-1]
+    print(f"trained {sampled:,} agent-steps in {wall:.0f} s ({sampled / wall:,.0f}/s); paper scenario: "
+          f"I_MAX {final['i_max_mean']:.2f}, formation error {final['formation_error_mean']:.3f} m")
+    print(f"wrote {out}/checkpoints/, evaluations.csv, learning_curve.png, run.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
