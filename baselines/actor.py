@@ -25,12 +25,12 @@ from typing import Any
 
 import numpy as np
 
+from gt_tracking_env.model import N_ACTIONS
 from gt_tracking_env.validation import first_line
 
 from .learned import LearnedPolicy
 
 ACTOR_FORMAT = "gt-tracking-actor/1"
-N_ACTIONS = 3
 #: The most a torch file we read may unpack to: actor files and checkpoints are a few MB, and a
 #: file must not make us allocate what it only claims.
 MAX_UNPACKED_BYTES = 2**30

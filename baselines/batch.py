@@ -36,9 +36,10 @@ from gt_tracking_env.threads import check_threads, using_threads
 from gt_tracking_env.validation import check_int
 
 from . import _batch_kernels, equilibria
-from .learned import LearnedPolicy, _learned_info
+from .contract import Policy, check_env
+from .learned import _learned_info
 from .policies import (
-    NashPolicy, Policy, StackelbergPolicy, SwitchingPolicy, TeamOptimumPolicy, game_info, make_policy, messages_for,
+    NashPolicy, StackelbergPolicy, SwitchingPolicy, TeamOptimumPolicy, game_info, make_policy, messages_for,
 )
 
 #: The policies decided by the compiled kernel, with their rule's index in `_batch_kernels.RULES`.
@@ -108,7 +109,7 @@ class BatchPolicy:
         make = (lambda: make_policy(policy)) if isinstance(policy, str) else policy
         first = make()
         # a learned policy is stateless between steps: one network serves every world at once
-        self.shared = first if isinstance(first, LearnedPolicy) else None
+        self.shared = first if isinstance(first, Policy) and first.stateless else None
         self.rule = _COMPILED_RULES.get(type(first))  # exact types: a subclass may decide otherwise
         self.template = first
         if self.shared or self.rule is not None:
@@ -233,10 +234,9 @@ class BatchPolicy:
         if chosen:
             policy = self.shared
             assert policy is not None
-            policy._check_spaces(batch.world(chosen[0]))
+            check_env(policy, batch.world(chosen[0]))
             flat = np.asarray(observations)[chosen].reshape(-1, observations.shape[-1])
-            joint, _ = policy.model.predict(flat, deterministic=policy.deterministic)
-            actions[chosen] = np.asarray(joint).reshape(len(chosen), -1)
+            actions[chosen] = np.asarray(policy.act_worlds(flat)).reshape(len(chosen), -1)
         info = _learned_info(start)
         info["decision_time"] /= max(1, len(chosen))  # per world, as the per-world policies report it
         infos = self.infos if isinstance(self.infos, list) else [{} for _ in range(self.n_worlds)]

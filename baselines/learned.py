@@ -27,6 +27,8 @@ import numpy as np
 
 from gt_tracking_env.validation import first_line
 
+from .contract import Policy, policy_info
+
 #: policy_kwargs a saved model may carry (plain JSON values only).
 READABLE_POLICY_KWARGS = ("net_arch",)
 
@@ -136,19 +138,20 @@ def trained_team_size(path: str | Path) -> int | None:
 
 
 def _learned_info(start: float) -> dict[str, Any]:
-    """The protocol's `info` for a learned policy: no game, no messages, the decision time."""
-    return {"mode": "learned", "leader": None, "messages": 0, "regret": None, "costs": None,
-            "decision_time": time.perf_counter() - start}
+    """The contract's `info` for a learned policy: no game, no messages, the decision time."""
+    return policy_info("learned", time.perf_counter() - start)
 
 
-class LearnedPolicy:
+class LearnedPolicy(Policy):
     """Acts with a PPO model (or its network); deterministic (the mode of the action
-    distribution) by default."""
+    distribution) by default. Stateless: `act_worlds` decides any stack of observations."""
 
     name = "ppo"
+    stateless = True
 
     def __init__(self, model: Any, deterministic: bool = True, label: str = "ppo",
                  n_robots: int | None = None) -> None:
+        super().__init__()
         self.model = model
         self.deterministic = deterministic
         self.name = label
@@ -179,7 +182,8 @@ class LearnedPolicy:
     def reset(self, seed: int | None = None) -> None:
         self.info = {}
 
-    def _check_spaces(self, env: Any) -> None:
+    def check_env(self, env: Any) -> None:
+        """Refuse an env whose observations or team size the model was not trained on."""
         base = env.unwrapped
         if self._checked_env == id(base):
             return
@@ -200,12 +204,16 @@ class LearnedPolicy:
 
     def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
         start = time.perf_counter()
-        self._check_spaces(env)
+        self.check_env(env)
         agents = list(env.unwrapped.possible_agents)
-        batch = np.stack([observations[a] for a in agents])
-        actions, _ = self.model.predict(batch, deterministic=self.deterministic)
+        actions = self.act_worlds(np.stack([observations[a] for a in agents]))
         self.info = _learned_info(start)
-        return {a: int(x) for a, x in zip(agents, np.asarray(actions).ravel())}
+        return {a: int(x) for a, x in zip(agents, actions)}
+
+    def act_worlds(self, observations: np.ndarray) -> np.ndarray:
+        """Actions (M,) for observations (M, D) of any robots of any worlds, in one pass."""
+        actions, _ = self.model.predict(np.asarray(observations), deterministic=self.deterministic)
+        return np.asarray(actions).ravel()
 
 
 # --- RLlib ----------------------------------------------------------------------------------
@@ -359,18 +367,12 @@ class RLlibPolicy(LearnedPolicy):
         module.eval()
         return cls(module, deterministic, label=f"rllib:{path}")
 
-    def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
+    def act_worlds(self, observations: np.ndarray) -> np.ndarray:
         import torch
 
-        start = time.perf_counter()
-        self._check_spaces(env)
-        agents = list(env.unwrapped.possible_agents)
-        batch = torch.from_numpy(np.stack([observations[a] for a in agents]))
         with torch.no_grad():
-            logits = self.model.forward_inference({"obs": batch})["action_dist_inputs"]
+            logits = self.model.forward_inference({"obs": torch.from_numpy(np.asarray(observations))})[
+                "action_dist_inputs"]
         if self.deterministic:
-            actions = logits.argmax(dim=-1)
-        else:
-            actions = torch.distributions.Categorical(logits=logits).sample()
-        self.info = _learned_info(start)
-        return {a: int(x) for a, x in zip(agents, actions.tolist())}
+            return logits.argmax(dim=-1).numpy()
+        return torch.distributions.Categorical(logits=logits).sample().numpy()

@@ -14,7 +14,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 from collections.abc import Callable, Mapping
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
@@ -22,21 +22,12 @@ from gt_tracking_env.model import GameState, cost_tensor, realised_costs
 from gt_tracking_env.validation import check_choice, check_real
 
 from . import equilibria
+from .contract import Policy, policy_info
 from .equilibria import Decision
 from .actor import ActorPolicy
 from .learned import LearnedPolicy, RLlibPolicy  # adapters of saved models (torch loads only with a model)
 
 
-@runtime_checkable
-class Policy(Protocol):
-    """What every controller implements (baselines and learned policies alike)."""
-
-    name: str
-    info: dict[str, Any]
-
-    def reset(self, seed: int | None = None) -> None: ...
-
-    def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]: ...
 
 
 def messages_for(mode: str, n_robots: int) -> int:
@@ -51,9 +42,8 @@ def game_info(mode: str, leader: int | None, messages: int, regret: float, costs
     """A game policy's `info` after a decision (the one place it is built; `BatchPolicy`'s
     compiled decisions report through it too): `verified` is `pure` (the profile was checked
     to be an equilibrium, or for the team optimum the optimum / a checked local optimum)."""
-    return {"mode": mode, "leader": leader, "messages": messages, "regret": regret, "costs": costs,
-            "decision_time": decision_time, "pure": pure, "epsilon": epsilon, "i_max": i_max, "profile": profile,
-            "method": method, "sweeps": sweeps, "verified": pure}
+    return policy_info(mode, decision_time, leader=leader, messages=messages, regret=regret, costs=costs, pure=pure,
+                       epsilon=epsilon, i_max=i_max, profile=profile, method=method, sweeps=sweeps, verified=pure)
 
 
 #: How a game policy finds its decision: "exhaustive" (every joint action of the cost tensor:
@@ -65,7 +55,7 @@ METHODS = ("auto", "exhaustive", "best_response")
 AUTO_EXHAUSTIVE_MAX = 8
 
 
-class GamePolicy:
+class GamePolicy(Policy):
     """Base of the game-theoretic policies: game state → decision rule → joint action.
 
     Subclasses define `decide(C, env) -> Decision` on the cost tensor (the env gives access
@@ -98,6 +88,10 @@ class GamePolicy:
                 f"got N={n_robots}; use method='best_response' or 'auto'"
             )
         return self.method
+
+    def check_env(self, env: Any) -> None:
+        """Refuse a team this policy's `method` cannot decide (exhaustive above its limit)."""
+        self.method_for(len(env.unwrapped.possible_agents))
 
     def decide(self, costs: np.ndarray, env: Any) -> Decision:
         raise NotImplementedError
@@ -220,16 +214,10 @@ class TeamOptimumPolicy(GamePolicy):
         return equilibria.team_optimum_search_details(state, previous)
 
 
-class _FixedRulePolicy:
+class _FixedRulePolicy(Policy):
     """Base of policies that ignore the game: no costs, no messages."""
 
     name = "fixed"
-
-    def __init__(self) -> None:
-        self.info: dict[str, Any] = {}
-
-    def reset(self, seed: int | None = None) -> None:
-        self.info = {}
 
     def choose(self, agents: list[str]) -> dict[str, int]:
         raise NotImplementedError
@@ -237,10 +225,7 @@ class _FixedRulePolicy:
     def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
         start = time.perf_counter()
         actions = self.choose(list(env.unwrapped.possible_agents))
-        self.info = {
-            "mode": self.name, "leader": None, "messages": 0, "regret": None, "costs": None,
-            "decision_time": time.perf_counter() - start,
-        }
+        self.info = policy_info(self.name, time.perf_counter() - start)
         return actions
 
 
@@ -311,24 +296,21 @@ def learned_model_path(kind: str, path: str) -> str:
     return path
 
 
-class FunctionPolicy:
+class FunctionPolicy(Policy):
     """A user's function `act(observations, env) -> {agent: action}` behind the policy
     protocol: `reset` does nothing and `info` is empty (no mode, no messages)."""
 
     def __init__(self, act: Callable[[Mapping[str, np.ndarray], Any], dict[str, int]], name: str | None = None) -> None:
         if not callable(act):
             raise TypeError(f"a policy function must be callable, got {type(act).__name__}")
+        super().__init__()
         self._act = act
         self.name = name or getattr(act, "__name__", "function")
-        self.info: dict[str, Any] = {}
-
-    def reset(self, seed: int | None = None) -> None:
-        pass
 
     def act(self, observations: Mapping[str, np.ndarray], env: Any) -> dict[str, int]:
         start = time.perf_counter()
         actions = self._act(observations, env)
-        self.info = {"decision_time": time.perf_counter() - start}
+        self.info = policy_info("function", time.perf_counter() - start)
         return actions
 
 
@@ -377,6 +359,42 @@ def import_policy(name: str) -> Any:
         raise ValueError(f"policy {name!r}: {err}") from None
 
 
+#: The names the package ships (`register_policy` refuses to replace them).
+SHIPPED_POLICIES = frozenset(POLICIES)
+#: The entry-point group through which an installed package adds policies by name, e.g. in its
+#: pyproject.toml: [project.entry-points."gt_tracking_env.policies"] mine = "my_pkg.policies:Mine".
+ENTRY_POINT_GROUP = "gt_tracking_env.policies"
+_ENTRY_POINTS_LOADED = False
+
+
+def register_policy(name: str, factory: Callable[..., Any]) -> None:
+    """Make `factory` (a policy class, or any callable taking the name's settings as keyword
+    arguments and returning a policy) a policy name of `make_policy` and the scripts, as the
+    shipped ones are ("name" or "name(key=value,...)"); nothing in the package is edited."""
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"a policy name must be a Python identifier (letters, digits, _), got {name!r}")
+    if name in SHIPPED_POLICIES:
+        raise ValueError(f"{name!r} is a shipped policy; choose another name")
+    if name in POLICIES:
+        raise ValueError(f"a policy named {name!r} is already registered")
+    if not callable(factory):
+        raise TypeError(f"the factory of policy {name!r} must be callable, got {type(factory).__name__}")
+    POLICIES[name] = factory
+
+
+def _load_entry_points() -> None:
+    """Register the policies installed packages declare under `ENTRY_POINT_GROUP` (once)."""
+    global _ENTRY_POINTS_LOADED
+    if _ENTRY_POINTS_LOADED:
+        return
+    _ENTRY_POINTS_LOADED = True
+    from importlib.metadata import entry_points
+
+    for point in entry_points(group=ENTRY_POINT_GROUP):
+        if point.name not in POLICIES:
+            POLICIES[point.name] = lambda _point=point, **settings: _point.load()(**settings)
+
+
 def make_policy(name: str) -> Policy:
     """A baseline policy by name (one of `POLICIES`, with settings as "name(key=value,...)",
     e.g. "switching(leader_from=realised,threshold=8.4)"), "ppo:<path>" for a saved
@@ -394,9 +412,11 @@ def make_policy(name: str) -> Policy:
         return import_policy(name)
     base, settings = parse_settings(name)
     if base not in POLICIES:
+        _load_entry_points()
+    if base not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}, ppo:<path>, rllib:<checkpoint>, actor:<path> or module:attribute")
     try:
-        policy = POLICIES[base](**settings)
+        policy = as_policy(POLICIES[base](**settings))
     except (TypeError, ValueError) as err:
         raise ValueError(f"policy {name!r}: {err}") from None
     if settings:

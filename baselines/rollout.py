@@ -37,6 +37,7 @@ from gt_tracking_env.validation import check_choice, check_int, check_real
 
 from . import _batch_kernels, equilibria
 from .batch import BatchPolicy
+from .contract import Policy
 from .policies import SwitchingPolicy, game_info, make_policy
 
 #: Largest team whose every joint action is a candidate (3^4 = 81 copies of the world).
@@ -65,7 +66,7 @@ def controller_decisions(state: Any, threshold: float) -> list[tuple[tuple[int, 
     return [(tuple(int(x) for x in d.profile), rule) for rule, d in enumerate(decisions)]
 
 
-class RolloutPolicy:
+class RolloutPolicy(Policy):
     """Rollout planner (see the module docstring).
 
     Args:
@@ -107,6 +108,10 @@ class RolloutPolicy:
         self._engine: BatchedEnv | None = None
         self._batch: BatchPolicy | None = None
         self.reset()
+
+    def check_env(self, env: Any) -> None:
+        """The base controller's (its method must handle the team)."""
+        self.base.check_env(env)
 
     def reset(self, seed: int | None = None) -> None:
         self.base.reset(seed)
@@ -155,6 +160,11 @@ class RolloutPolicy:
             self._batch = BatchPolicy(self.base_name, k, n_threads=self.n_threads)
         assert self._batch is not None
         return engine, self._batch
+
+    def __getstate__(self) -> dict[str, Any]:
+        """A copy (deepcopy, pickle) leaves the copies of the world behind: they are scratch
+        space, overwritten by every decision, and rebuilt by the copy on its first `act`."""
+        return {**self.__dict__, "_engine": None, "_batch": None}
 
     # --- the decision ----------------------------------------------------------------------
 

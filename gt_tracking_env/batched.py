@@ -54,7 +54,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from . import _batch_kernels, _chipmunk, model
-from .config import EnvConfig, coordinate_bound
+from .config import EnvConfig, agent_names, coordinate_bound
 from .model import GameState
 from .observations import OMEGA_MAX, ObservationLayout, StateLayout, build_state
 from .physics import CONTACT_KINDS, WALL_RADIUS, World, substep_phases, substep_schedule
@@ -65,6 +65,7 @@ from .validation import check_int, first_line
 
 #: Largest batch accepted (memory: about 5 kB per world at N = 3 plus its pymunk space).
 MAX_WORLDS = 65_536
+#: The cost terms' names in infos (Eqs. 15-18).
 COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
 #: Fewest worlds per thread worth a parallel step (below, the step runs on the calling thread:
 #: waking numba's threads costs more than a few worlds' periods).
@@ -292,7 +293,7 @@ class BatchedEnv:
         c = self.config
         check_memory(self.n_worlds, c.n_robots, c.n_obstacles)
         self.n_robots, self.params = c.n_robots, c.params
-        self.possible_agents = [f"robot_{i}" for i in range(c.n_robots)]  # the single env's names
+        self.possible_agents = agent_names(c.n_robots)
         self.family = scenario_family(c.scenario)
         self.observation_layout = ObservationLayout(c.n_robots, c.obs_obstacles, c.obs_robots, c.obs_robot_state)
         self._obs_fields = self.observation_layout.fields()

@@ -33,6 +33,11 @@ CAMERAS = ("auto", "arena", "follow")
 SLOT_CLEARANCE = 1e-3
 
 
+def agent_names(n_robots: int) -> list[str]:
+    """The agents' names, `robot_0 … robot_{N-1}` (the single env's and the batched engine's)."""
+    return [f"robot_{i}" for i in range(n_robots)]
+
+
 def _as_params(value: Any) -> Params:
     if value is None:
         return Params()

@@ -15,15 +15,14 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
 from . import model
-from .batched import BatchedEnv, WorldSnapshot
-from .config import RENDER_MODES, EnvConfig, check_init_noise, coordinate_bound
+from .batched import COST_TERM_NAMES, BatchedEnv, WorldSnapshot
+from .config import RENDER_MODES, EnvConfig, agent_names, check_init_noise, coordinate_bound
 from .validation import check_int
 from .model import GameState
 from .observations import ObservationLayout, StateLayout, build_state
 from .physics import CONTACT_KINDS
 from .scenarios import Scenario, scenario_family
 
-COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
 FLAT_COLLISION_KEYS = tuple(f"collisions_{kind}" for kind in CONTACT_KINDS)
 
 
@@ -172,7 +171,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self.info_format = config.info_format
         self.camera = config.camera
 
-        self.possible_agents = [f"robot_{i}" for i in range(self.n_robots)]
+        self.possible_agents = agent_names(self.n_robots)
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
 

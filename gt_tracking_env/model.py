@@ -27,8 +27,8 @@ from .params import Params
 
 #: Angular-velocity choices of Eq. 8 [rad/s], indexed by the action d in {0, 1, 2}.
 OMEGAS = np.array([-np.pi / 6, 0.0, np.pi / 6])
-#: Number of actions per robot.
-N_ACTIONS = 3
+#: Number of actions per robot (the compiled loops' constant).
+N_ACTIONS = _kernels.N_ACTIONS
 #: Floor on distances inside I1 (Eq. 15), so that the inverse stays finite.
 EPS_DISTANCE = _kernels.EPS_DISTANCE
 #: Displacement below which Eq. 7's route direction falls back to the true heading [m].

@@ -17,7 +17,8 @@ import numpy as np
 
 import gt_tracking_env
 from baselines.batch import BatchPolicy
-from baselines.policies import LEARNED, POLICIES, make_policy
+from baselines.contract import check_env
+from baselines.policies import POLICIES, make_policy
 from gt_tracking_env import EnvConfig, model
 from gt_tracking_env.physics import CONTACT_KINDS
 
@@ -67,17 +68,14 @@ def episode_specs(
 
 
 def check_policy_name(name: str, env: EnvConfig | None = None) -> None:
-    """Raise ValueError unless `name` is a baseline (with its settings, "name(key=value,...)"),
-    or "ppo:<path>" of a PPO model that fits an env made with `env`."""
-    if name.split(":", 1)[0] in LEARNED and ":" in name:
-        policy = make_policy(name)  # ValueError for a missing file or one we cannot load
-        instance = gt_tracking_env.parallel_env(**(env or EnvConfig()).kwargs())
-        instance.reset(seed=0)
-        policy._check_spaces(instance)
-        return
-    policy = make_policy(name)  # ValueError for an unknown name or setting, e.g. "nash(method=fast)"
-    if hasattr(policy, "method_for"):  # e.g. method=exhaustive for more robots than the tensor holds
-        policy.method_for((env or EnvConfig()).n_robots)
+    """Raise ValueError unless `name` makes a policy (`make_policy`: a baseline with its
+    settings, a learned model's file, a user's module:attribute) that accepts an env made with
+    `env` (its `check_env`: e.g. a model trained at another N, or method=exhaustive for more
+    robots than the tensor holds)."""
+    policy = make_policy(name)
+    instance = gt_tracking_env.parallel_env(**(env or EnvConfig()).kwargs())
+    instance.reset(seed=0)
+    check_env(policy, instance)
 
 
 def split_policy_names(text: str) -> tuple[str, ...]:

@@ -48,6 +48,7 @@ OBSERVATION_TESTS = "tests/test_observations.py"
 DAMAGED_FILE_TESTS = "tests/test_damaged_files.py -m 'not slow'"
 DOCS_TESTS = "tests/test_docs.py -m 'not slow'"
 SCORING_TESTS = "tests/test_scoring.py"
+CONTRACT_TESTS = "tests/test_contract.py"
 MUTANTS = [
     Mutant("baselines/_batch_kernels.py", "if best_flat < 0 or min_cost < best_cost - tol:",
            "if best_flat < 0 or min_cost < best_cost + tol:", BATCH_TESTS,
@@ -246,6 +247,22 @@ MUTANTS = [
            DOCS_TESTS + " -k every_argument", "a help line that states its default gets a second one"),
     Mutant("mkdocs.yml", "    anchors: warn", "    anchors: info", DOCS_TESTS + " -k broken",
            "the site builds with a link to a missing section"),
+    Mutant("baselines/batch.py", "        self.shared = first if isinstance(first, Policy) and first.stateless else None",
+           "        self.shared = None", CONTRACT_TESTS + " -k learned", "a learned policy's worlds are decided one by one"),
+    Mutant("baselines/policies.py", "    if base not in POLICIES:\n        _load_entry_points()\n", "",
+           CONTRACT_TESTS + " -k entry_point", "an installed package's entry-point policy is not found"),
+    Mutant("baselines/contract.py", "    if isinstance(policy, Policy):\n        policy.check_env(env)",
+           "    if False:\n        policy.check_env(env)", CONTRACT_TESTS + " -k refuses",
+           "a policy's check_env is never called: it acts in an env it was not made for"),
+    Mutant("baselines/contract.py", '            _check(env.unwrapped.game_state() is state_before, "env not stepped"',
+           '            _check(True, "env not stepped"', CONTRACT_TESTS + " -k each_check", "policy_api_test misses a policy that steps the env"),
+    Mutant("baselines/policies.py", "        self.method_for(len(env.unwrapped.possible_agents))", "        pass",
+           "tests/test_large_teams.py -k evaluation_script_at_16", "method=exhaustive accepted for a team it cannot decide"),
+    Mutant("gt_tracking_harness/commands/reproduction.py", "    window = max(1, min(50, len(time)))", "    window = 50",
+           "tests/test_scripts.py -k separability", "the separability figure fails for an episode shorter than its window"),
+    Mutant("gt_tracking_harness/commands/ablation.py", '(", learning_curves.png" if curves else',
+           '(", learning_curves.png" if True else', "tests/test_scripts.py -k ablation",
+           "the ablation claims a learning-curve figure it did not write"),
     Mutant("gt_tracking_env/batched.py", '"contacts": snap.contacts, "time_step": snap.time_step})',
            '"contacts": (), "time_step": snap.time_step})', "tests/test_snapshots.py -k lose_nothing",
            "snapshots written to bytes lose their cached contacts"),

@@ -75,6 +75,13 @@ def test_checkpoint_joins_the_evaluation_and_acts_like_rllib(run, tmp_path):
     obs, _ = env.reset(seed=0)
     while env.agents:
         obs, *_ = env.step(ours.act(obs, env))
+    # the contract, and a batched evaluation deciding every world in one call (act_worlds)
+    from baselines import policy_api_test
+    from baselines.batch import BatchPolicy
+
+    assert "act_worlds" in policy_api_test(ours, gt_tracking_env.EnvConfig(max_cycles=20), steps=5)
+    batched = BatchPolicy(lambda: ours, 3)
+    assert batched.shared is ours and "one info per world" in policy_api_test(batched, steps=3)
 
 
 def test_resume_continues_and_refuses_another_network(run):

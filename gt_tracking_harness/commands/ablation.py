@@ -56,9 +56,10 @@ def main(argv: list[str] | None = None) -> int:
               f"over the {rows[0]['episodes']} episodes.\n\n")
     atomic_write(args.out / "ablation.md", header + table)
     atomic_write(args.out / "ablation.json", json.dumps({"env": env.to_dict(), "rows": rows}, indent=2) + "\n")
-    learning_curves(methods, args.out / "learning_curves.png")
+    curves = learning_curves(methods, args.out / "learning_curves.png")
     print(header + table)
-    print(f"wrote {args.out}/ablation.md, ablation.json, learning_curves.png")
+    print(f"wrote {args.out}/ablation.md, ablation.json" + (", learning_curves.png" if curves else
+          " (no learning curves: no method's files have a run's evaluations.csv beside them)"))
     return 0
 
 

@@ -97,7 +97,7 @@ def _plot_sweep(summary, path):
     import matplotlib.pyplot as plt
 
     from gt_tracking_harness import reproduction as rp
-    from gt_tracking_harness.figures import _save
+    from gt_tracking_harness.figures import save_figure
 
     sw = sorted((e for e in summary if e["policy"] == "switching"), key=lambda e: e["Ith"])
     nash = next(e for e in summary if e["policy"] == "nash")
@@ -116,17 +116,17 @@ def _plot_sweep(summary, path):
         ax.legend(fontsize=7)
     fig.suptitle("Switching threshold sweep, paper scenario (Ith = -1e9: always Stackelberg; 1e9: always Nash)")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _plot_separability(t, dt, path):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from gt_tracking_harness.figures import _save
+    from gt_tracking_harness.figures import save_figure
 
     time = np.arange(1, len(t["dominant"]) + 1) * dt
-    window = 50
+    window = max(1, min(50, len(time)))  # "same" convolution keeps the length only while window <= len
 
     def smooth(x):  # running mean, normalised at the ends (no drop from zero padding)
         kernel = np.ones(window)
@@ -146,7 +146,7 @@ def _plot_separability(t, dt, path):
     axes[3].set_xlabel("time [s]")
     fig.suptitle("Why switching ≈ Nash: the canonical paper episode (switching controller's states)")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _readings_markdown(table):

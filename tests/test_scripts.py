@@ -1,0 +1,54 @@
+"""Every study command runs end to end at a tiny budget, so a renamed helper cannot break a
+script silently (the evaluation, trainers, benchmark and headroom have their own files)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
+
+pytestmark = pytest.mark.slow
+
+
+def run(module: str, *args: str) -> subprocess.CompletedProcess:
+    res = subprocess.run([sys.executable, "-m", f"gt_tracking_harness.commands.{module}", *args], cwd=ROOT,
+                         capture_output=True, text=True, env=ENV, timeout=900)
+    assert res.returncode == 0, f"{module} {' '.join(args)}:\n{res.stderr[-3000:]}"
+    return res
+
+
+@pytest.mark.parametrize("study,files", [
+    ("sweep", ["sweep.json", "sweep_episodes.csv", "sweep_pareto.png"]),
+    ("separability", ["separability.json", "separability.png"]),
+    ("readings", ["readings.json", "readings.md", "readings_episodes.csv"]),
+])
+def test_each_reproduction_study_runs(study, files, tmp_path):
+    run("reproduction", study, "--episodes", "1", "--max-cycles", "25", "--workers", "2", "--out", str(tmp_path))
+    for name in files:
+        assert (tmp_path / name).stat().st_size > 0, name
+    data = json.loads((tmp_path / f"{study}.json").read_text())
+    assert data["env"]["max_cycles"] == 25
+
+
+def test_the_large_team_episodes_study_runs(tmp_path):
+    run("large_teams", "episodes", "--sizes", "3,4", "--episodes", "1", "--max-cycles", "20", "--out", str(tmp_path))
+    assert (tmp_path / "episodes.json").is_file()
+
+
+def test_the_ablation_runs_on_the_shipped_actor(tmp_path):
+    pytest.importorskip("torch")
+    res = run("ablation", "--method", "switching=switching", "--method",
+              f"actor={ROOT / 'baselines' / 'models' / 'actor_n3.pt'}", "--episodes", "1", "--max-cycles", "25",
+              "--out", str(tmp_path))
+    assert "switching" in (tmp_path / "ablation.md").read_text()
+    for name in ("ablation.md", "ablation.json"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    # the shipped actor has no run folder around it: no curves, and the script does not claim any
+    assert not (tmp_path / "learning_curves.png").exists() and "no learning curves" in res.stdout
