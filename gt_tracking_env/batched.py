@@ -54,14 +54,22 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from . import _batch_kernels, _chipmunk, model
-from .config import EnvConfig, agent_names, coordinate_bound
-from .model import GameState
+from .config import ENV_METADATA, EnvConfig, agent_names, coordinate_bound
+from .model import N_ACTIONS, GameState
 from .observations import OMEGA_MAX, ObservationLayout, StateLayout, build_state
 from .physics import CONTACT_KINDS, WALL_RADIUS, World, substep_phases, substep_schedule
 from .scenarios import initial_poses, scenario_family
 from .compile_notice import notice_compiling
 from .threads import check_threads, using_threads
 from .validation import check_int, first_line
+
+try:  # Gymnasium >= 1.1 names the modes; on 1.0 the same value as a string
+    from gymnasium.vector import AutoresetMode
+
+    #: Gymnasium's name for how the batch auto-resets: in the step that ends an episode.
+    AUTORESET_MODE: Any = AutoresetMode.SAME_STEP
+except ImportError:  # pragma: no cover - gymnasium 1.0
+    AUTORESET_MODE = "SameStep"
 
 #: Largest batch accepted (memory: about 5 kB per world at N = 3 plus its pymunk space).
 MAX_WORLDS = 65_536
@@ -278,8 +286,16 @@ class BatchedEnv:
         **config: the keys of `EnvConfig` (as `parallel_env` takes them); `render_mode` must
             be None (render one world with `parallel_env` instead).
 
-    Attributes:
-        observation_space, action_space: one robot's (as the single env's `observation_space(agent)`).
+    Attributes (Gymnasium's vector names where they fit a batch of multi-agent worlds):
+        num_envs: B (= `n_worlds`).
+        single_observation_space, single_action_space: one robot's (the single env's
+            `observation_space(agent)`, `action_space(agent)`).
+        observation_space, action_space: the batch's, Box (B, N, D) and MultiDiscrete (B, N) of
+            3 — what `reset`/`step` return and `step` takes (built on first use).
+        state_space (= single_state_space): one world's `state()` vector, as the single env's.
+        metadata: the single env's, with `autoreset_mode` (a world that ends restarts within
+            the same `step`; its last observation is in `infos["final_obs"]`: Gymnasium's
+            same-step mode).
         observation_layout, state_layout: the single env's layouts.
     """
 
@@ -299,9 +315,10 @@ class BatchedEnv:
         self._obs_fields = self.observation_layout.fields()
         self.state_layout = StateLayout(c.n_robots, c.n_obstacles)
         bound = coordinate_bound(c.formation_offsets, c.params)
-        self.observation_space = self.observation_layout.space(2.0 * bound)
-        self.state_space = self.state_layout.space(bound)
-        self.action_space = spaces.Discrete(3)
+        self.single_observation_space = self.observation_layout.space(2.0 * bound)
+        self.single_action_space = spaces.Discrete(N_ACTIONS)
+        self.state_space = self.single_state_space = self.state_layout.space(bound)
+        self._batched_spaces: tuple[spaces.Box, spaces.MultiDiscrete] | None = None
         self.n_threads = check_threads(n_threads)
         kernels = [_batch_kernels.step_worlds, _batch_kernels.observe]
         if self.n_threads > 1 and self.n_worlds >= 2 * MIN_WORLDS_PER_THREAD:
@@ -527,6 +544,33 @@ class BatchedEnv:
         return np.unique(w.astype(np.int64))
 
     # --- API ------------------------------------------------------------------------------
+
+    @property
+    def num_envs(self) -> int:
+        """B, Gymnasium's name for the batch size."""
+        return self.n_worlds
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        return {**ENV_METADATA, "render_modes": [], "autoreset_mode": AUTORESET_MODE}
+
+    def _vector_spaces(self) -> tuple[spaces.Box, spaces.MultiDiscrete]:
+        if self._batched_spaces is None:  # (B, N, D) bounds: built when asked for, not per engine
+            single, shape = self.single_observation_space, (self.n_worlds, self.n_robots)
+            box = spaces.Box(np.broadcast_to(single.low, shape + single.shape).copy(),
+                             np.broadcast_to(single.high, shape + single.shape).copy(), dtype=single.dtype)
+            self._batched_spaces = (box, spaces.MultiDiscrete(np.full(shape, N_ACTIONS, dtype=np.int64)))
+        return self._batched_spaces
+
+    @property
+    def observation_space(self) -> spaces.Box:
+        """The batch's observations, Box (B, N, D)."""
+        return self._vector_spaces()[0]
+
+    @property
+    def action_space(self) -> spaces.MultiDiscrete:
+        """The batch's actions, MultiDiscrete (B, N) of 3 (`sample()` is a valid `step` input)."""
+        return self._vector_spaces()[1]
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Every world's first observation (B, N, D) and the infos at the start; world k is
@@ -820,10 +864,10 @@ class WorldView:
         return self.batch.config
 
     def observation_space(self, agent: str) -> spaces.Box:
-        return self.batch.observation_space
+        return self.batch.single_observation_space
 
     def action_space(self, agent: str) -> spaces.Discrete:
-        return self.batch.action_space
+        return self.batch.single_action_space
 
 
 def _frozen_copy(a: np.ndarray) -> np.ndarray:

@@ -29,6 +29,9 @@ MAX_OBS_OBSTACLES = 32
 RENDER_MODES = ("human", "rgb_array")
 INFO_FORMATS = ("nested", "flat")
 CAMERAS = ("auto", "arena", "follow")
+#: The env's metadata (PettingZoo's keys); the batched engine adds its own to it.
+ENV_METADATA = {"render_modes": list(RENDER_MODES), "name": "target_tracking_v0", "is_parallelizable": True,
+                "render_fps": 30}
 #: Smallest gap between formation slots, and between a slot and the target, beyond 2·Dr [m].
 SLOT_CLEARANCE = 1e-3
 

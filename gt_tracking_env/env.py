@@ -16,7 +16,7 @@ from pettingzoo.utils import parallel_to_aec
 
 from . import model
 from .batched import COST_TERM_NAMES, BatchedEnv, WorldSnapshot
-from .config import RENDER_MODES, EnvConfig, agent_names, check_init_noise, coordinate_bound
+from .config import ENV_METADATA, RENDER_MODES, EnvConfig, agent_names, check_init_noise, coordinate_bound
 from .validation import check_int
 from .model import GameState
 from .observations import ObservationLayout, StateLayout, build_state
@@ -124,12 +124,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     through `env.unwrapped.set_overlay(policy.info)`. `"human"` shows the same in a window.
     """
 
-    metadata = {
-        "render_modes": list(RENDER_MODES),
-        "name": "target_tracking_v0",
-        "is_parallelizable": True,
-        "render_fps": 30,
-    }
+    metadata = ENV_METADATA
 
     def __init__(
         self,

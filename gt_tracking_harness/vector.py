@@ -148,7 +148,7 @@ class BatchedVecEnv(VecEnv):
         self.reward_scale = check_real("reward_scale", reward_scale, gt=0)
         self.batch = batch
         self.n_worlds, self.n_agents = batch.n_worlds, batch.n_robots
-        super().__init__(self.n_worlds * self.n_agents, batch.observation_space, batch.action_space)
+        super().__init__(self.n_worlds * self.n_agents, batch.single_observation_space, batch.single_action_space)
         self._actions: np.ndarray | None = None
         self.last_infos: dict[str, np.ndarray] = {}
 

@@ -170,7 +170,7 @@ def test_infos_and_spaces():
     batch = batched_env(4, scenario="random", n_robots=3, max_cycles=5)
     obs, infos = batch.reset(seed=0)
     assert obs.shape == (4, 3, batch.observation_layout.size) and obs.dtype == np.float32
-    assert all(batch.observation_space.contains(o) for o in obs.reshape(-1, obs.shape[-1]))
+    assert all(batch.single_observation_space.contains(o) for o in obs.reshape(-1, obs.shape[-1]))
     keys = {"cost", "I1", "I2", "I3", "I4", "distance_to_target", "episode_step", "final_obs", "_final_obs",
             *(f"collisions_{k}" for k in CONTACT_KINDS)}
     assert set(infos) == keys
@@ -472,3 +472,29 @@ def test_a_batch_that_would_not_fit_in_memory_is_refused(monkeypatch):
     with pytest.raises(ValueError, match=r"n_worlds=1024 needs about 0\.2 GiB .* 0\.1 GiB is available"):
         batched_env(1024, scenario="random", n_robots=3)
     assert batched_env(64, scenario="random", n_robots=3).n_worlds == 64  # ~12 MiB: fits
+
+
+def test_gymnasium_vector_conventions():
+    """num_envs, single_* spaces per robot, the batch's spaces (B, N, ...) as reset and step
+    give and take them, metadata with the same-step autoreset mode, close."""
+    batch = gt_tracking_env.batched_env(n_worlds=5, scenario="random", n_robots=3, max_cycles=4)
+    single = gt_tracking_env.parallel_env(scenario="random", n_robots=3)
+    assert batch.num_envs == 5
+    assert batch.single_observation_space == single.observation_space("robot_0")
+    assert batch.single_action_space == single.action_space("robot_0")
+    assert batch.state_space == batch.single_state_space == single.state_space
+    obs, _ = batch.reset(seed=0)
+    assert batch.observation_space.shape == obs.shape == (5, 3, batch.single_observation_space.shape[0])
+    assert batch.observation_space.contains(obs)
+    assert batch.action_space.shape == (5, 3) and (batch.action_space.nvec == 3).all()
+    batch.action_space.seed(0)
+    ended = []
+    for _ in range(6):  # through the auto-reset at max_cycles
+        obs, rewards, terminations, truncations, infos = batch.step(batch.action_space.sample())
+        assert batch.observation_space.contains(obs) and rewards.shape == (5, 3)
+        ended.append(bool(infos["_final_obs"].all()))
+    assert ended == [False, False, False, True, False, False]  # all restarted within step 4
+    meta = batch.metadata
+    assert str(getattr(meta["autoreset_mode"], "value", meta["autoreset_mode"])) == "SameStep"
+    assert meta["name"] == single.metadata["name"] and meta["render_modes"] == []
+    batch.close()
