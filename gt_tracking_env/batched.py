@@ -608,6 +608,21 @@ class BatchedEnv:
             self._start(int(w))
         return self._obs.copy(), rewards, terminated, truncated, infos
 
+    def reset_worlds(self, worlds: Any) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Restart the episodes of `worlds` (an index, indices or a boolean mask of B), each from
+        its own generator as an auto-reset does; the other worlds are untouched (none chosen:
+        nothing changes). Returns every world's observations (B, N, D) and infos (the restarted
+        worlds' at their start)."""
+        self._require_open("reset_worlds()")
+        if not self._rngs:
+            raise RuntimeError("reset_worlds() called before reset(); call env.reset() first")
+        chosen = self._world_indices(worlds)
+        self._contacts[chosen] = 0
+        self._states = None
+        for w in chosen.tolist():
+            self._start(w)
+        return self._obs.copy(), self._infos(np.zeros(self.n_worlds, dtype=np.bool_), None)
+
     def advance(self, turns: np.ndarray) -> np.ndarray:
         """One control period of every world with checked actions `turns` (B, N) int64 and no
         auto-reset: returns the contacts begun (B, N, 4), a view; the reports are in place.

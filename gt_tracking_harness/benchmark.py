@@ -780,3 +780,54 @@ def snapshots(budget: Budget) -> list[dict[str, Any]]:
                      "deepcopy_us": 1e6 * float(np.median(copies)),
                      "restore_into_27_worlds_us": 1e6 * float(np.median(into))})
     return rows
+
+
+def torchrl_throughput(budget: Budget) -> list[dict[str, Any]]:
+    """World-steps/s of a TorchRL `rollout` (random actions, paper scenario, N = 3, one
+    thread): the native batched env (`gt_tracking_env.torchrl_env`) at B = 1, 64 and 1,024
+    beside TorchRL's `PettingZooWrapper` over one single env, and VMAS's `VmasEnv`
+    (simple_spread, N = 3) at the same B; stepping only (the reset before is not timed); medians
+    over repeats, interleaved."""
+    try:
+        import torch
+        from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    except ImportError:
+        MISSING["torchrl"] = "pip install -e '.[torchrl]' (torch first)"
+        return []
+    from torchrl.envs.utils import step_mdp
+
+    from gt_tracking_env.torchrl_env import TargetTrackingTorchRLEnv
+
+    torch.set_num_threads(1)
+    try:
+        from torchrl.envs.libs.vmas import VmasEnv
+        import vmas  # noqa: F401
+    except ImportError:
+        VmasEnv = None
+        MISSING["VMAS (TorchRL)"] = "pip install -e '.[bench]'"
+    steps = max(20, budget.steps // 10)
+    makers: dict[str, Callable[[], Any]] = {
+        "PettingZooWrapper, 1 single env": lambda: PettingZooWrapper(
+            gt_tracking_env.parallel_env(info_format="flat"), categorical_actions=True, seed=0)}
+    for b in (1, 64, 1024):
+        makers[f"native TorchRL env, B = {b}"] = lambda b=b: TargetTrackingTorchRLEnv(n_worlds=b, seed=0, n_threads=1)
+        if VmasEnv is not None:
+            makers[f"VMAS VmasEnv simple_spread, B = {b}"] = lambda b=b: VmasEnv(
+                "simple_spread", num_envs=b, n_agents=3, continuous_actions=False, device="cpu", seed=0)
+    envs = {name: make() for name, make in makers.items()}
+    starts = {}
+    for name, env in envs.items():
+        env.rollout(3, break_when_any_done=False)  # compile, warm up
+        starts[name] = env.reset()
+    times: dict[str, list[float]] = {name: [] for name in envs}
+    for _ in range(budget.repeats):  # stepping only: each rollout goes on from where the last ended
+        for name, env in envs.items():
+            start = time.perf_counter()
+            out = env.rollout(steps, break_when_any_done=False, auto_reset=False, tensordict=starts[name])
+            times[name].append(time.perf_counter() - start)
+            starts[name] = step_mdp(out[..., -1])
+    rows = []
+    for name, env in envs.items():
+        worlds = int(env.batch_size[0]) if len(env.batch_size) else 1
+        rows.append({"route": name, "world_steps_per_s": round(worlds * steps / float(np.median(times[name])))})
+    return rows

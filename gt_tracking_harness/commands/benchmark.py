@@ -21,7 +21,7 @@ from pathlib import Path
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 SECTIONS = ("env", "decisions", "large_teams", "episodes", "ppo", "batched", "batched_decisions", "batched_scaling",
-            "snapshots", "render")
+            "snapshots", "render", "torchrl")
 
 
 def table(rows: list[dict], title: str) -> str:
@@ -84,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         "batched_scaling": ("Our batched engine against B and N", bm.batched_scaling),
         "snapshots": ("World snapshots: snapshot() + restore() against deepcopy, N = 3 [µs]", bm.snapshots),
         "render": ("Rendering, rgb_array frames/s", bm.render_throughput),
+        "torchrl": ("TorchRL rollouts: native batched env, PettingZooWrapper, VMAS, world-steps/s", bm.torchrl_throughput),
     }
     for key in sections:
         title, fn = steps[key]
