@@ -831,9 +831,14 @@ class BatchedEnv:
         return self._scenarios[w]
 
     def state(self) -> np.ndarray:
-        """Every world's global state vector (B, state_layout.size), as `env.state()`."""
-        self._require_open("state()")
-        return np.stack([build_state(s) for s in self.game_states()])
+        """Every world's global state vector (B, state_layout.size), as `env.state()` — the
+        same numbers as `build_state` of each world's `GameState` (tested), from the arrays."""
+        g = self.game_arrays()
+        b, vmax = self.n_worlds, self.params.vmax
+        parts = [g.positions.reshape(b, -1), np.stack([np.cos(g.headings), np.sin(g.headings)], axis=2).reshape(b, -1),
+                 g.prev_v / vmax, g.prev_omega / OMEGA_MAX, g.target, g.prev_target,
+                 np.stack([np.cos(g.route_heading), np.sin(g.route_heading)], axis=1), g.obstacles.reshape(b, -1)]
+        return np.concatenate(parts, axis=1).astype(np.float32)
 
     def close(self) -> None:
         """Free every world's pymunk space; the env refuses every later call (its bodies are

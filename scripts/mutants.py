@@ -242,7 +242,7 @@ MUTANTS = [
            "for spec in episode_specs((policy.name,), seeds, 0.0, canonical, env)]", SCORING_TESTS,
            "the user's policy runs unjittered episodes, the baselines jittered ones"),
     Mutant("baselines/policies.py", '        policy.name = name  # rows name the model as the user did ("actor:shipped-n3")',
-           "        pass", SCORING_TESTS + " -k shipped", "rows name a shipped model by its installed path"),
+           "        pass", SCORING_TESTS + " -k shipped_model_loads", "rows name a shipped model by its installed path"),
     Mutant("gt_tracking_harness/cli.py", '        if ("default" in text or', "        if (False or",
            DOCS_TESTS + " -k every_argument", "a help line that states its default gets a second one"),
     Mutant("mkdocs.yml", "    anchors: warn", "    anchors: info", DOCS_TESTS + " -k broken",

@@ -498,3 +498,19 @@ def test_gymnasium_vector_conventions():
     assert str(getattr(meta["autoreset_mode"], "value", meta["autoreset_mode"])) == "SameStep"
     assert meta["name"] == single.metadata["name"] and meta["render_modes"] == []
     batch.close()
+
+
+@pytest.mark.parametrize("config", [dict(scenario="paper"), dict(scenario="random", n_robots=5, n_obstacles=0),
+                                    dict(scenario="random", n_robots=2, n_obstacles=3)])
+def test_state_from_the_arrays_is_build_state_of_each_world(config):
+    """`BatchedEnv.state()` (vectorised) gives bit for bit what `build_state` gives each world's
+    GameState — after resets and steps with turns, through auto-resets."""
+    from gt_tracking_env.observations import build_state
+
+    batch = gt_tracking_env.batched_env(n_worlds=4, max_cycles=6, init_noise=0.05, **config)
+    batch.reset(seed=2)
+    rng = np.random.default_rng(0)
+    for _ in range(9):
+        np.testing.assert_array_equal(batch.state(), np.stack([build_state(s) for s in batch.game_states()]))
+        batch.step(rng.integers(0, 3, (4, batch.n_robots)))
+    assert batch.state().dtype == np.float32 and batch.state().shape == (4, batch.state_layout.size)

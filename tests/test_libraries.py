@@ -94,3 +94,31 @@ def test_native_torchrl_env_restarts_a_running_world_on_request():
     restarted = env.engine.game_state(0)
     np.testing.assert_array_equal(restarted.positions, restarted.prev_positions)  # at a start
     assert not np.array_equal(running.positions, running.prev_positions)
+
+
+def test_benchmarl_task_runs_mappo_on_the_native_env(tmp_path):
+    """Where BenchMARL 1.5 is installed (its own venv: it pins torchrl < 0.12, CI does not
+    build it; docs/recipes/benchmarl_native.py is the hand-run comparison)."""
+    pytest.importorskip("benchmarl")
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+
+    from gt_tracking_env.benchmarl_task import TrackingTask
+
+    task = TrackingTask.TRACKING.get_task({"scenario": "random", "n_robots": 3, "max_cycles": 30})
+    env = task.get_env_fun(num_envs=4, continuous_actions=False, seed=0, device="cpu")()
+    assert env.batch_size == (4,) and task.group_map(env) == {"robot": ["robot_0", "robot_1", "robot_2"]}
+    assert "state" in task.state_spec(env).keys() and ("robot", "observation") in task.observation_spec(env).keys(True)
+    with pytest.raises(ValueError, match="discrete"):
+        task.get_env_fun(num_envs=4, continuous_actions=True, seed=0, device="cpu")
+    config = ExperimentConfig.get_from_yaml()
+    config.sampling_device = config.train_device = "cpu"
+    config.max_n_frames = config.on_policy_collected_frames_per_batch = 120
+    config.on_policy_n_envs_per_worker, config.on_policy_minibatch_size = 4, 60
+    config.evaluation, config.loggers, config.render, config.checkpoint_at_end = False, [], False, False
+    config.save_folder = str(tmp_path)
+    experiment = Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(), model_config=MlpConfig.get_from_yaml(),
+                            critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=config)
+    experiment.run()
+    assert experiment.total_frames == 120

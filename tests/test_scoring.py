@@ -141,7 +141,11 @@ def test_bad_policies_and_names_are_refused(user_folder):
 
 
 def test_shipped_models_are_named(user_folder):
-    policy = make_policy("ppo:shipped-n3")
-    assert policy.name == "ppo:shipped-n3"
     with pytest.raises(ValueError, match=r"no shipped actor model named 'shipped-n8'; shipped: \['shipped-n3'\]"):
         make_policy("actor:shipped-n8")
+
+
+def test_a_shipped_model_loads_by_name(user_folder):
+    pytest.importorskip("stable_baselines3")
+    policy = make_policy("ppo:shipped-n3")
+    assert policy.name == "ppo:shipped-n3"

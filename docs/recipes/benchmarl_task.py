@@ -1,20 +1,14 @@
-"""BenchMARL 1.5 recipe: the env as a custom BenchMARL task, then a short MAPPO run (hand-run;
-see README, "Use with your library"). BenchMARL reaches PettingZoo through TorchRL, whose
-wrapper builds the info spec from reset's infos: `info_format="flat"` gives numbers only, so
-cost, I1..I4, contacts and distance reach the tensordicts.
-
-    pip install torch==2.13.0 && pip install benchmarl "torchvision<0.29" "torchrl<0.12" && pip install -e .
-    python docs/recipes/benchmarl_task.py
+"""BenchMARL 1.5, the PettingZooWrapper route: the env as a custom BenchMARL task over one
+single env per world (BenchMARL runs `n_envs` copies in a SerialEnv). The package's task,
+`gt_tracking_env.benchmarl_task`, runs the batched engine natively instead; this one is the
+comparison route of `benchmarl_native.py --routes pettingzoo`. BenchMARL reaches PettingZoo
+through TorchRL, whose wrapper builds the info spec from reset's infos: `info_format="flat"`
+gives numbers only, so cost, I1..I4, contacts and distance reach the tensordicts.
 """
 
-import tempfile
-import time
 
-from benchmarl.algorithms import MappoConfig
 from benchmarl.environments.common import Task
 from benchmarl.environments.pettingzoo.common import PettingZooClass
-from benchmarl.experiment import Experiment, ExperimentConfig
-from benchmarl.models.mlp import MlpConfig
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 import gt_tracking_env
@@ -56,30 +50,3 @@ class TrackingTask(Task):
     @staticmethod
     def associated_class():
         return TrackingClass
-
-
-def main() -> None:
-    start = time.perf_counter()
-    experiment_config = ExperimentConfig.get_from_yaml()
-    experiment_config.sampling_device = experiment_config.train_device = "cpu"
-    experiment_config.max_n_frames = 6_000
-    experiment_config.on_policy_collected_frames_per_batch = 2_000
-    experiment_config.on_policy_n_envs_per_worker = 2
-    experiment_config.on_policy_minibatch_size = 500
-    experiment_config.on_policy_n_minibatch_iters = 2
-    experiment_config.evaluation = False
-    experiment_config.loggers = []
-    experiment_config.render = False
-    experiment_config.save_folder = tempfile.mkdtemp()
-    experiment_config.checkpoint_at_end = False
-    task = TrackingTask.TRACKING.get_task({"scenario": "random", "n_robots": 3, "max_cycles": 200})
-    experiment = Experiment(
-        task=task, algorithm_config=MappoConfig.get_from_yaml(), model_config=MlpConfig.get_from_yaml(),
-        critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=experiment_config,
-    )
-    experiment.run()
-    print(f"benchmarl: {experiment.total_frames} frames in {time.perf_counter() - start:.1f} s")
-
-
-if __name__ == "__main__":
-    main()
