@@ -10,7 +10,7 @@ export SDL_VIDEODRIVER ?= dummy
 export SDL_AUDIODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test test-floor test-rllib docs bench mutants train train-actor clean
+.PHONY: demo test test-floor test-rllib test-benchmarl docs bench mutants train train-actor clean
 
 # the oldest versions pyproject.toml declares, for `make test-floor`
 FLOOR       := .venv-floor
@@ -53,6 +53,19 @@ $(RLLIB_STAMP): pyproject.toml Makefile
 test-rllib: $(RLLIB_STAMP)
 	$(RLLIB)/bin/python -m pytest -q -p no:cacheprovider tests/test_rllib.py tests/test_pettingzoo_suite.py
 
+# BenchMARL in its own venv (it pins torchrl < 0.12): the native TorchRL env and the BenchMARL task
+BENCHMARL       := .venv-benchmarl
+BENCHMARL_STAMP := $(BENCHMARL)/.installed
+$(BENCHMARL_STAMP): pyproject.toml Makefile
+	$(PYTHON) -m venv $(BENCHMARL)
+	$(BENCHMARL)/bin/python -m pip install -q --upgrade pip
+	$(BENCHMARL)/bin/python -m pip install -q torch==2.13.0
+	$(BENCHMARL)/bin/python -m pip install -q -e ".[dev,benchmarl]"
+	touch $@
+
+test-benchmarl: $(BENCHMARL_STAMP)
+	$(BENCHMARL)/bin/python -m pytest -q -p no:cacheprovider tests/test_libraries.py
+
 # the shipped PPO model and the shipped actor get their own rows beside the baselines (same seeds)
 demo: $(STAMP)
 	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo baselines/models/ppo_n3.zip --actor baselines/models/actor_n3.pt --out results/paper --overwrite --batched
@@ -80,4 +93,4 @@ train-actor: $(STAMP)
 	$(BIN)/python scripts/train_mappo.py --critic local --seed 2 --init runs/actor-n3/imitation/actor.pt --out runs/actor-n3/ppo
 
 clean:
-	rm -rf $(VENV) $(FLOOR) $(RLLIB) results site .pytest_cache
+	rm -rf $(VENV) $(FLOOR) $(RLLIB) $(BENCHMARL) results site .pytest_cache
