@@ -833,6 +833,7 @@ class BatchedEnv:
     def state(self) -> np.ndarray:
         """Every world's global state vector (B, state_layout.size), as `env.state()` — the
         same numbers as `build_state` of each world's `GameState` (tested), from the arrays."""
+        self._require_open("state()")
         g = self.game_arrays()
         b, vmax = self.n_worlds, self.params.vmax
         parts = [g.positions.reshape(b, -1), np.stack([np.cos(g.headings), np.sin(g.headings)], axis=2).reshape(b, -1),

@@ -351,7 +351,8 @@ def test_a_closed_engine_refuses_every_call():
              "advance()": lambda: batch.advance(np.ones((2, 3), dtype=np.int64)), "game_states()": batch.game_states,
              "game_arrays()": batch.game_arrays, "game_state()": lambda: batch.game_state(0),
              "world()": lambda: batch.world(0), "scenario()": lambda: batch.scenario(0), "state()": batch.state,
-             "timings()": lambda: batch.timings(np.ones((2, 3), dtype=int), repeats=1)}
+             "timings()": lambda: batch.timings(np.ones((2, 3), dtype=int), repeats=1),
+             "reset_worlds()": lambda: batch.reset_worlds([0])}
     for name, call in calls.items():
         with pytest.raises(RuntimeError, match=rf"{re.escape(name)} called on a closed BatchedEnv"):
             call()
