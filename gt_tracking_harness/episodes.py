@@ -73,9 +73,9 @@ def check_policy_name(name: str, env: EnvConfig | None = None) -> None:
     `env` (its `check_env`: e.g. a model trained at another N, or method=exhaustive for more
     robots than the tensor holds)."""
     policy = make_policy(name)
-    instance = gt_tracking_env.parallel_env(**(env or EnvConfig()).kwargs())
-    instance.reset(seed=0)
-    check_env(policy, instance)
+    # not reset: the spaces and agents are there before any episode, and a config that fails
+    # at its first step (e.g. overflowing weights) fails in the run, naming its policies
+    check_env(policy, gt_tracking_env.parallel_env(**(env or EnvConfig()).kwargs()))
 
 
 def split_policy_names(text: str) -> tuple[str, ...]:
