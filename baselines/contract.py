@@ -126,6 +126,7 @@ def policy_api_test(policy: Any, config: Any = None, steps: int = 20, seed: int 
     """
     import gt_tracking_env
     from gt_tracking_env import EnvConfig
+    from gt_tracking_env.env import check_action
 
     from .batch import BatchPolicy
     from .policies import as_policy, make_policy
@@ -168,10 +169,10 @@ def policy_api_test(policy: Any, config: Any = None, steps: int = 20, seed: int 
             _check(set(actions) == set(env.agents), "one action per agent",
                    f"act returned actions for {sorted(actions)}, the env's agents are {env.agents}")
             for agent, action in actions.items():
-                value = action.item() if isinstance(action, np.ndarray) and action.shape == () else action
-                _check(isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-                       and 0 <= int(value) <= 2, "actions in {0, 1, 2}",
-                       f"action for {agent!r} must be an integer in {{0, 1, 2}}, got {action!r}")
+                try:
+                    check_action(agent, action)
+                except ValueError as err:
+                    raise PolicyContractError(f"policy_api_test, check 'actions in {{0, 1, 2}}': {err}") from None
             _check(all(np.array_equal(before[a], observations[a]) for a in before), "observations untouched",
                    "act changed the observations it was given")
             _check(env.unwrapped.game_state() is state_before, "env not stepped", "act must not step the env")
@@ -227,8 +228,8 @@ def _batch_api_test(policy: Any, config: Any, steps: int, seed: int) -> list[str
     import gt_tracking_env
 
     batch = gt_tracking_env.batched_env(n_worlds=policy.n_worlds, **config.kwargs())
-    passed = ["name"]
     _check(isinstance(policy.name, str) and bool(policy.name), "name", f"name must be a non-empty str, got {policy.name!r}")
+    passed = ["name"]
 
     def run() -> list[np.ndarray]:
         observations, _ = batch.reset(seed=seed)

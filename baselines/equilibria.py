@@ -69,7 +69,7 @@ class Decision:
 
 
 def tolerance(costs: np.ndarray) -> float:
-    """the model's tolerance for ties and zero regret: 1e-12 · max(1, max |C|)."""
+    """The model's tolerance (docs/model.md, Equilibria) for ties and zero regret: 1e-12 · max(1, max |C|)."""
     return _tolerance(float(np.max(np.abs(costs))))
 
 

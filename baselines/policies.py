@@ -139,7 +139,7 @@ LEADER_FROM = ("predicted", "realised")
 
 
 class _StackelbergReadings:
-    """The paper's gaps in the Stackelberg step as settings (the default readings are the defaults):
+    """The paper's gaps in the Stackelberg step as settings (docs/model.md's readings are the defaults):
     `leader_from` ("predicted" | "realised") and `follower_ties` ("leader" | "eq23", see
     `equilibria.stackelberg_details`)."""
 
@@ -298,7 +298,7 @@ def learned_model_path(kind: str, path: str) -> str:
 
 class FunctionPolicy(Policy):
     """A user's function `act(observations, env) -> {agent: action}` behind the policy
-    protocol: `reset` does nothing and `info` is empty (no mode, no messages)."""
+    contract: `reset` does nothing and `info` holds mode "function" and the decision time."""
 
     def __init__(self, act: Callable[[Mapping[str, np.ndarray], Any], dict[str, int]], name: str | None = None) -> None:
         if not callable(act):

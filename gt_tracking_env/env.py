@@ -26,8 +26,9 @@ from .scenarios import Scenario, scenario_family
 FLAT_COLLISION_KEYS = tuple(f"collisions_{kind}" for kind in CONTACT_KINDS)
 
 
-def _check_action(agent: str, action: Any) -> int:
-    """An action is an integer (Python or numpy, or a 0-d integer array) in {0, 1, 2}."""
+def check_action(agent: str, action: Any) -> int:
+    """An action is an integer (Python or numpy, or a 0-d integer array) in {0, 1, 2}: that
+    integer, or a ValueError naming the agent and the value (the env's and `policy_api_test`'s check)."""
     if type(action) is int and 0 <= action <= 2:  # the common case, checked first
         return action
     value = action
@@ -326,7 +327,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"missing action(s) for {missing}; every agent in {self.agents} must act")
-        turns = [_check_action(a, actions[a]) for a in self.possible_agents]
+        turns = [check_action(a, actions[a]) for a in self.possible_agents]
         self._episode = {**self._episode, "turns": (turns, self._episode["turns"])}  # a snapshot keeps the old one
         contacts = self._advance(turns)
         self._step_count += 1

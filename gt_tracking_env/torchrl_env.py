@@ -66,12 +66,10 @@ class TargetTrackingTorchRLEnv(EnvBase):
 
     def _make_specs(self) -> None:
         b, n = self.engine.n_worlds, self.engine.n_robots
-        single = self.engine.single_observation_space
-        shape = (b, n, single.shape[0])
-        low = torch.as_tensor(np.broadcast_to(single.low, shape).copy())
-        high = torch.as_tensor(np.broadcast_to(single.high, shape).copy())
+        box = self.engine.observation_space  # the batch's (B, N, D) bounds
         robot = Composite(
-            observation=Bounded(low, high, shape=shape, dtype=torch.float32, device=self.device),
+            observation=Bounded(torch.as_tensor(box.low), torch.as_tensor(box.high), shape=box.shape,
+                                dtype=torch.float32, device=self.device),
             info=Composite({k: Unbounded(shape=(b, n), dtype=torch.float32, device=self.device) for k in INFO_KEYS},
                            shape=(b, n), device=self.device),
             shape=(b, n), device=self.device)
