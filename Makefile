@@ -18,13 +18,19 @@ FLOOR_STAMP := $(FLOOR)/.installed
 FLOOR_PINS  := numpy==1.26.4 numba==0.60.0 gymnasium==1.0.0 pettingzoo==1.24.3 pymunk==7.0.0 \
                pygame==2.5.0 scipy==1.10.1 matplotlib==3.8.0 tqdm==4.60.0 pytest==8.0.0 hypothesis==6.100.0
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	# torch first, pinned: 2.13.0 is a CPU build; anything else may pull a multi-GB CUDA build
-	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e ".[dev,train,torchrl,docs]"
+# a venv at $(1) with torch first, pinned (2.13.0 is a CPU build; anything else may pull a
+# multi-GB CUDA build), then the package with the extras $(2)
+define torch_venv
+	$(PYTHON) -m venv $(1)
+	$(1)/bin/python -m pip install -q --upgrade pip
+	$(1)/bin/python -m pip install -q torch==2.13.0
+	$(1)/bin/python -m pip install -q -e ".[$(2)]"
 	touch $@
+endef
+
+DEV_EXTRAS := dev,train,torchrl,docs
+$(STAMP): pyproject.toml
+	$(call torch_venv,$(VENV),$(DEV_EXTRAS))
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
@@ -43,12 +49,9 @@ test-floor: $(FLOOR_STAMP)
 # RLlib in its own venv (ray[rllib] installs gymnasium 1.2.2): training, resume, evaluation
 RLLIB       := .venv-rllib
 RLLIB_STAMP := $(RLLIB)/.installed
+RLLIB_EXTRAS := dev,rllib
 $(RLLIB_STAMP): pyproject.toml Makefile
-	$(PYTHON) -m venv $(RLLIB)
-	$(RLLIB)/bin/python -m pip install -q --upgrade pip
-	$(RLLIB)/bin/python -m pip install -q torch==2.13.0
-	$(RLLIB)/bin/python -m pip install -q -e ".[dev,rllib]"
-	touch $@
+	$(call torch_venv,$(RLLIB),$(RLLIB_EXTRAS))
 
 test-rllib: $(RLLIB_STAMP)
 	$(RLLIB)/bin/python -m pytest -q -p no:cacheprovider tests/test_rllib.py tests/test_pettingzoo_suite.py
@@ -56,12 +59,9 @@ test-rllib: $(RLLIB_STAMP)
 # BenchMARL in its own venv (it pins torchrl < 0.12): the native TorchRL env and the BenchMARL task
 BENCHMARL       := .venv-benchmarl
 BENCHMARL_STAMP := $(BENCHMARL)/.installed
+BENCHMARL_EXTRAS := dev,benchmarl
 $(BENCHMARL_STAMP): pyproject.toml Makefile
-	$(PYTHON) -m venv $(BENCHMARL)
-	$(BENCHMARL)/bin/python -m pip install -q --upgrade pip
-	$(BENCHMARL)/bin/python -m pip install -q torch==2.13.0
-	$(BENCHMARL)/bin/python -m pip install -q -e ".[dev,benchmarl]"
-	touch $@
+	$(call torch_venv,$(BENCHMARL),$(BENCHMARL_EXTRAS))
 
 test-benchmarl: $(BENCHMARL_STAMP)
 	$(BENCHMARL)/bin/python -m pytest -q -p no:cacheprovider tests/test_libraries.py
