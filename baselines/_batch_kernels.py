@@ -15,14 +15,14 @@ and the result does not depend on the thread count.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
-from gt_tracking_env._batch_kernels import formation_slots, step_worlds
-from gt_tracking_env._kernels import joint_costs, predict_positions
-
-from gt_tracking_env._kernels import profile_costs
+from gt_tracking_env._batch_kernels import Engine, formation_slots, step_worlds
+from gt_tracking_env.batched import GameArrays
+from gt_tracking_env._kernels import joint_costs, predict_positions, profile_costs
 
 from ._kernels import (
     RELATIVE_TOL, _row_in, best_scored, candidates, coordinate_descent, deviation_costs_using, nash,
@@ -39,27 +39,65 @@ OK, NOT_FINITE = 0, 1
 MIN_DISPLACEMENT = 1e-9
 
 
+class Rule(NamedTuple):
+    """A decision rule and its settings (`BatchPolicy`'s template policy)."""
+
+    code: int  #: index into `RULES`
+    threshold: float  #: the switching rule's Ith (−inf for the other rules)
+    realised_leader: bool  #: the leader is argmax of the realised costs (ties → lowest index), not the predicted
+    leader_ties: bool  #: the "leader" reading of the followers' ties
+    max_sweeps: int  #: best-response sweeps at most (`equilibria.MAX_SWEEPS`; the searched decisions)
+
+
+class TeamModel(NamedTuple):
+    """The model's constants the decisions need (the same in every world)."""
+
+    offsets: np.ndarray  #: formation offsets f_i (N, 2)
+    omegas: np.ndarray  #: the turning rates of the three actions (3,)
+    t0: float  #: the command delay T0
+    dt: float  #: the control period
+    iref3: np.ndarray  #: Iref3_i (N,)
+    weights: np.ndarray  #: K1..K4 (N, 4)
+    gaps: np.ndarray  #: Eq. 15's gaps (3,)
+
+
+class BatchDecisions(NamedTuple):
+    """The compiled decisions of the last `act`, one row per world (rows of worlds not decided
+    in that call keep their earlier values)."""
+
+    profiles: np.ndarray  #: the joint actions, (B, N) int64
+    modes: np.ndarray  #: index into `MODES` ("nash", "stackelberg", "team_optimum"), (B,)
+    leaders: np.ndarray  #: the Stackelberg leader, −1 for none, (B,)
+    costs: np.ndarray  #: each robot's predicted cost I_i at the profile, (B, N)
+    regret: np.ndarray  #: ρ of the profile over the deciding robots, (B,)
+    epsilon: np.ndarray  #: the fallback's ε (0: a pure equilibrium), (B,)
+    i_max: np.ndarray  #: max_i I_i at the Nash decision (NaN for the team optimum), (B,)
+    status: np.ndarray  #: `OK` or `NOT_FINITE`, (B,)
+    sweeps: np.ndarray  #: best-response sweeps used (0 for the exhaustive rules), (B,)
+    pure: np.ndarray  #: a checked pure equilibrium (team optimum: the optimum, or a checked local one), (B,)
+
+
 @njit(cache=True, nogil=True)
-def world_game(w: int, positions: np.ndarray, prev_positions: np.ndarray, headings: np.ndarray,
-               prev_v: np.ndarray, prev_omega: np.ndarray, speed: np.ndarray, target: np.ndarray,
-               g_hat: np.ndarray, route_heading: np.ndarray, offsets: np.ndarray, omegas: np.ndarray,
-               t0: float, dt: float, slots: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+def world_game(w: int, g: GameArrays, route_heading: float, m: TeamModel,
+               slots: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """World w's predicted positions p̂_{i,d} (N, 3, 2) and, into `slots` (N, 2), the slots about
     ĝ: `model.estimate` and `model.predict_positions` on the engine's arrays (the speeds of
-    Eq. 9 and ĝ are the engine's own, computed with `model.commanded_speed`'s operations)."""
+    Eq. 9 and ĝ are the engine's own, computed with `model.commanded_speed`'s operations);
+    `route_heading` is the direction of the world's route leg."""
+    positions, prev_positions, offsets = g.positions, g.prev_positions, m.offsets
     n = positions.shape[1]
     direction = np.empty(n)
     for i in range(n):  # Eq. 7, [resolved] fallback to the true heading
         dx, dy = positions[w, i, 0] - prev_positions[w, i, 0], positions[w, i, 1] - prev_positions[w, i, 1]
-        direction[i] = math.atan2(dy, dx) if math.hypot(dx, dy) >= MIN_DISPLACEMENT else headings[w, i]
-    gx, gy = g_hat[w, 0], g_hat[w, 1]
-    ax, ay = gx - target[w, 0], gy - target[w, 1]
-    heading = route_heading[w] if math.hypot(ax, ay) < MIN_DISPLACEMENT else math.atan2(ay, ax)
+        direction[i] = math.atan2(dy, dx) if math.hypot(dx, dy) >= MIN_DISPLACEMENT else g.headings[w, i]
+    gx, gy = g.predicted_target[w, 0], g.predicted_target[w, 1]
+    ax, ay = gx - g.target[w, 0], gy - g.target[w, 1]
+    heading = route_heading if math.hypot(ax, ay) < MIN_DISPLACEMENT else math.atan2(ay, ax)
     c, s = math.cos(heading), math.sin(heading)
     for i in range(n):  # model.formation_slots
         slots[i, 0] = gx + (offsets[i, 0] * c - offsets[i, 1] * s)
         slots[i, 1] = gy + (offsets[i, 0] * s + offsets[i, 1] * c)
-    return predict_positions(positions[w], direction, prev_v[w], prev_omega[w], speed[w], omegas, t0, dt)
+    return predict_positions(positions[w], direction, g.prev_v[w], g.prev_omega[w], g.speed[w], m.omegas, m.t0, m.dt)
 
 
 @njit(cache=True, nogil=True)
@@ -205,36 +243,25 @@ def decide_flat(c: np.ndarray, rule: int, threshold: float, leader: int, leader_
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def decide_worlds(
-    worlds: np.ndarray, rule: int, threshold: float, realised_leader: bool, leader_ties: bool,
-    positions: np.ndarray, prev_positions: np.ndarray, headings: np.ndarray, prev_v: np.ndarray,
-    prev_omega: np.ndarray, speed: np.ndarray, target: np.ndarray, g_hat: np.ndarray, route_heading: np.ndarray,
-    obstacles: np.ndarray, realised: np.ndarray,
-    offsets: np.ndarray, omegas: np.ndarray, t0: float, dt: float, iref3: np.ndarray, weights: np.ndarray,
-    gaps: np.ndarray,
-    profiles: np.ndarray, modes: np.ndarray, leaders: np.ndarray, costs: np.ndarray, regret: np.ndarray,
-    epsilon: np.ndarray, i_max: np.ndarray, status: np.ndarray,
-) -> None:  # pragma: no cover - compiled; tested against the per-world policies
-    """The exhaustive decision of `RULES[rule]` (`decide_flat`) for each world of `worlds`, into
-    row w of the outputs: the joint action `profiles` (B, N), `modes` (index into `MODES`),
-    `leaders` (−1: none), each robot's cost at the profile `costs` (B, N), ρ `regret`, the
-    fallback's ε `epsilon` (0: a pure equilibrium), `i_max` (max cost at the Nash decision;
-    NaN for the team optimum) and `status` (`OK`, or `NOT_FINITE`: the caller raises).
-
-    `threshold` is the switching rule's Ith; `realised_leader` picks the leader as argmax of
-    the realised costs (`realised`, (B, N); ties → lowest index) instead of the predicted
-    ones; `leader_ties` is the "leader" reading of the followers' ties."""
-    n = positions.shape[1]
+def decide_worlds(worlds: np.ndarray, rule: Rule, g: GameArrays, m: TeamModel,
+                  out: BatchDecisions) -> None:  # pragma: no cover - compiled; tested against the per-world policies
+    """The exhaustive decision of `RULES[rule.code]` (`decide_flat`) for each world of `worlds`,
+    into row w of `out`: the joint action, the mode (index into `MODES`), the leader (−1: none),
+    each robot's cost at the profile, ρ, the fallback's ε (0: a pure equilibrium), I_max (max
+    cost at the Nash decision; NaN for the team optimum) and the status (`OK`, or `NOT_FINITE`:
+    the caller raises); `sweeps` and `pure` are left to the caller."""
+    n = g.positions.shape[1]
+    # the outputs as locals: numba's parfor loses writes made through a tuple's fields
+    profiles, modes, leaders, costs, regret, epsilon, i_max, status = out[:8]
     for t in prange(worlds.shape[0]):
         w = worlds[t]
         slots = np.empty((n, 2))
-        q = world_game(w, positions, prev_positions, headings, prev_v, prev_omega, speed, target, g_hat,
-                       route_heading, offsets, omegas, t0, dt, slots)
-        c = joint_costs(q, obstacles[w], g_hat[w], slots, iref3, weights, gaps)
-        leader = realised_leader_of(realised, w) if realised_leader else -1
+        q = world_game(w, g, g.route_heading[w], m, slots)
+        c = joint_costs(q, g.obstacles[w], g.predicted_target[w], slots, m.iref3, m.weights, m.gaps)
+        leader = realised_leader_of(g.realised_costs, w) if rule.realised_leader else -1
         flat, modes[w], leaders[w], regret[w], epsilon[w], i_max[w], status[w] = decide_flat(
-            c, rule, threshold, leader, leader_ties)
-        _unravel(flat, n, omegas.shape[0], profiles[w])
+            c, rule.code, rule.threshold, leader, rule.leader_ties)
+        _unravel(flat, n, m.omegas.shape[0], profiles[w])
         for i in range(n):
             costs[w, i] = c[i, flat]
 
@@ -444,26 +471,20 @@ def team_optimum_searched(predicted: np.ndarray, obstacles: np.ndarray, g_hat: n
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def search_worlds(
-    worlds: np.ndarray, rule: int, threshold: float, realised_leader: bool, leader_ties: bool, max_sweeps: int,
-    positions: np.ndarray, prev_positions: np.ndarray, headings: np.ndarray, prev_v: np.ndarray,
-    prev_omega: np.ndarray, speed: np.ndarray, target: np.ndarray, g_hat: np.ndarray, route_heading: np.ndarray,
-    obstacles: np.ndarray, realised: np.ndarray,
-    offsets: np.ndarray, omegas: np.ndarray, t0: float, dt: float, iref3: np.ndarray, weights: np.ndarray,
-    gaps: np.ndarray, previous: np.ndarray, has_previous: np.ndarray,
-    profiles: np.ndarray, modes: np.ndarray, leaders: np.ndarray, costs: np.ndarray, regret: np.ndarray,
-    epsilon: np.ndarray, i_max: np.ndarray, status: np.ndarray, sweeps: np.ndarray, pure: np.ndarray,
-) -> None:  # pragma: no cover - compiled; tested against the per-world policies
+def search_worlds(worlds: np.ndarray, rule: Rule, g: GameArrays, m: TeamModel, previous: np.ndarray,
+                  has_previous: np.ndarray, out: BatchDecisions) -> None:  # pragma: no cover - compiled
     """`decide_worlds` by best-response search (`method="best_response"`, any N): the searched
     decisions of `equilibria` for each world of `worlds`, starting from `previous` (B, N) where
     `has_previous`; also `sweeps` and `pure` (a checked equilibrium, or for the team optimum a
-    checked local optimum). `previous` and `has_previous` are updated to the decisions."""
-    n = positions.shape[1]
+    checked local optimum). `previous` and `has_previous` are updated to the decisions. Tested
+    against the per-world policies."""
+    n = g.positions.shape[1]
+    iref3, weights, gaps, max_sweeps = m.iref3, m.weights, m.gaps, rule.max_sweeps
+    profiles, modes, leaders, costs, regret, epsilon, i_max, status, sweeps, pure = out  # locals: see decide_worlds
     for t in prange(worlds.shape[0]):
         w = worlds[t]
         slots = np.empty((n, 2))
-        q = world_game(w, positions, prev_positions, headings, prev_v, prev_omega, speed, target, g_hat,
-                       route_heading, offsets, omegas, t0, dt, slots)
+        q = world_game(w, g, g.route_heading[w], m, slots)
         finite = True
         for i in range(n):
             for b in range(q.shape[1]):
@@ -471,9 +492,9 @@ def search_worlds(
         if not finite:
             status[w] = NOT_FINITE
             continue
-        ob, gh, prev, has = obstacles[w], g_hat[w], previous[w], has_previous[w]
+        ob, gh, prev, has = g.obstacles[w], g.predicted_target[w], previous[w], has_previous[w]
         leaders[w] = -1
-        if rule == 3:
+        if rule.code == 3:
             d, c, done, rho, used = team_optimum_searched(q, ob, gh, slots, iref3, weights, gaps, prev, has,
                                                           max_sweeps)
             modes[w], epsilon[w], i_max[w], pure[w] = 2, 0.0, np.nan, done
@@ -486,12 +507,12 @@ def search_worlds(
                     lead = i
             i_max[w] = top
             modes[w], epsilon[w] = 0, eps
-            if rule == 1 or (rule == 2 and not top < threshold):
-                if realised_leader:
-                    lead = realised_leader_of(realised, w)
+            if rule.code == 1 or (rule.code == 2 and not top < rule.threshold):
+                if rule.realised_leader:
+                    lead = realised_leader_of(g.realised_costs, w)
                 nash_sweeps = used
-                d, c, eps, rho, used = stackelberg_searched(q, ob, gh, slots, iref3, weights, gaps, lead, leader_ties,
-                                                            d, prev, has, max_sweeps)
+                d, c, eps, rho, used = stackelberg_searched(q, ob, gh, slots, iref3, weights, gaps, lead,
+                                                            rule.leader_ties, d, prev, has, max_sweeps)
                 used += nash_sweeps
                 modes[w], leaders[w], epsilon[w] = 1, lead, eps
             pure[w] = epsilon[w] == 0.0
@@ -507,35 +528,30 @@ def search_worlds(
 
 
 @njit(cache=True, nogil=True)
-def rollout_worlds(horizon: int, rules: np.ndarray, first: int, threshold: float, realised_leader: bool,
-                   leader_ties: bool, formation_weight: float, terminal_weight: float, step_args: tuple,
+def rollout_worlds(horizon: int, rules: np.ndarray, first: int, rule: Rule, formation_weight: float,
+                   terminal_weight: float, e: Engine, game: GameArrays, m: TeamModel,
                    totals: np.ndarray) -> None:  # pragma: no cover
     """`horizon` control periods of every world of a batched engine, in place: in periods
     before `first` (0 or 1) each world plays the joint action already in the engine's `turns`
-    (a candidate), in the others the exhaustive decision of its rule `RULES[rules[w]]` (as
-    `decide_worlds`, world by world on this thread); `totals` (B,) gains each period's max_i I_i plus `formation_weight` × the
-    robots' mean distance from their realised slots, and after the last period
-    `terminal_weight` × that distance. `step_args` are the engine's
-    `step_worlds` arguments after lo and hi (`BatchedEnv.kernel_arguments`)."""
-    (f_step, f_velocity, f_position, spaces, robots, targets, turns, omegas, pos, prev_pos, head, prev_v, prev_w,
-     speed, tgt, prev_tgt, g_hat, target_s, leg, last_tv, has_last_tv, waypoints, cumulative, units, headings,
-     n_points, length, obstacles, offsets, iref3, weights, gaps, scalars, phase_steps, durations, ends,
-     obs_fields, arena, clear_before, free, obs, terms, costs, distance, finished) = step_args
+    (a candidate), in the others the exhaustive decision of its rule `RULES[rules[w]]` with
+    `rule`'s settings (as `decide_worlds`, world by world on this thread); `totals` (B,) gains each period's max_i I_i
+    plus `formation_weight` × the robots' mean distance from their realised slots, and after the
+    last period `terminal_weight` × that distance. `e` is the engine's arrays
+    (`BatchedEnv.kernel_arguments`), `game` views of them (`BatchedEnv.game_arrays`: the
+    decisions read it, its `route_heading` aside, as the engine steps)."""
+    s, turns, costs = e.worlds, e.turns, e.reports.costs
+    pos, tgt, leg, leg_headings, offsets = s.pos, s.tgt, s.leg, e.routes.leg_headings, m.offsets
     b, n = turns.shape
-    t0, dt = scalars[5], scalars[6]
-    route_heading = np.empty(b)
     slots = np.empty((n, 2))
     for t in range(horizon):
         if t >= first:
             for w in range(b):
-                route_heading[w] = headings[w, leg[w]]
-                q = world_game(w, pos, prev_pos, head, prev_v, prev_w, speed, tgt, g_hat, route_heading, offsets,
-                               omegas, t0, dt, slots)
-                c = joint_costs(q, obstacles[w], g_hat[w], slots, iref3, weights, gaps)
-                leader = realised_leader_of(costs, w) if realised_leader else -1
-                flat = decide_flat(c, rules[w], threshold, leader, leader_ties)[0]
-                _unravel(flat, n, omegas.shape[0], turns[w])
-        step_worlds(0, b, *step_args)
+                q = world_game(w, game, leg_headings[w, leg[w]], m, slots)
+                c = joint_costs(q, e.scene.obstacles[w], s.g_hat[w], slots, m.iref3, m.weights, m.gaps)
+                leader = realised_leader_of(costs, w) if rule.realised_leader else -1
+                flat = decide_flat(c, rules[w], rule.threshold, leader, rule.leader_ties)[0]
+                _unravel(flat, n, m.omegas.shape[0], turns[w])
+        step_worlds(0, b, e)
         for w in range(b):
             top = costs[w, 0]
             for i in range(1, n):
@@ -543,7 +559,7 @@ def rollout_worlds(horizon: int, rules: np.ndarray, first: int, threshold: float
             totals[w] += top
             weight = formation_weight + (terminal_weight if t == horizon - 1 else 0.0)
             if weight != 0.0:
-                formation_slots(tgt[w, 0], tgt[w, 1], headings[w, leg[w]], offsets, slots)
+                formation_slots(tgt[w, 0], tgt[w, 1], leg_headings[w, leg[w]], offsets, slots)
                 error = 0.0
                 for i in range(n):
                     error += math.hypot(pos[w, i, 0] - slots[i, 0], pos[w, i, 1] - slots[i, 1])

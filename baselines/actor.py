@@ -73,7 +73,7 @@ def make_actor(observation_size: int, hidden: Sequence[int]):
 
 def save_actor(path: str | Path, actor: Any, hidden: Sequence[int], meta: dict[str, Any]) -> Path:
     """Write an actor file atomically (see the module docstring)."""
-    from gt_tracking_harness.files import atomic_write
+    from .files import atomic_write
 
     torch = _torch()
     first = actor[0]

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +37,7 @@ from gt_tracking_env.validation import check_int
 
 from . import _batch_kernels, equilibria
 from .contract import Policy, check_env
-from .learned import _learned_info
+from .learned import learned_info
 from .policies import (
     NashPolicy, StackelbergPolicy, SwitchingPolicy, TeamOptimumPolicy, game_info, make_policy, messages_for,
 )
@@ -46,20 +46,15 @@ from .policies import (
 _COMPILED_RULES = {NashPolicy: 0, StackelbergPolicy: 1, SwitchingPolicy: 2, TeamOptimumPolicy: 3}
 
 
-class BatchDecisions(NamedTuple):
-    """The compiled decisions of the last `act`, one row per world (rows of worlds not decided
-    in that call keep their earlier values)."""
+#: The compiled decisions' arrays (defined beside the kernels that fill them).
+BatchDecisions = _batch_kernels.BatchDecisions
 
-    profiles: np.ndarray  #: the joint actions, (B, N) int64
-    modes: np.ndarray  #: index into `_batch_kernels.MODES` ("nash", "stackelberg", "team_optimum"), (B,)
-    leaders: np.ndarray  #: the Stackelberg leader, −1 for none, (B,)
-    costs: np.ndarray  #: each robot's predicted cost I_i at the profile, (B, N)
-    regret: np.ndarray  #: ρ of the profile over the deciding robots, (B,)
-    epsilon: np.ndarray  #: the fallback's ε (0: a pure equilibrium), (B,)
-    i_max: np.ndarray  #: max_i I_i at the Nash decision (NaN for the team optimum), (B,)
-    status: np.ndarray  #: `_batch_kernels.OK` or `NOT_FINITE`, (B,)
-    sweeps: np.ndarray  #: best-response sweeps used (0 for the exhaustive rules), (B,)
-    pure: np.ndarray  #: a checked pure equilibrium (team optimum: the optimum, or a checked local one), (B,)
+
+def team_model(engine: Any) -> _batch_kernels.TeamModel:
+    """The model's constants a compiled decision reads, of a batched engine."""
+    p = engine.params
+    return _batch_kernels.TeamModel(engine.formation_offsets, model.OMEGAS, p.T0, p.dt, engine.iref3,
+                                    engine.weights, engine.i1_gaps)
 
 
 class _CompiledInfos(Sequence):
@@ -181,6 +176,18 @@ class BatchPolicy:
             raise ValueError(f"worlds must be indices in 0..{b - 1}, got {int(bad)}")
         return np.unique(w.astype(np.int64))
 
+    def compiled_rule(self, params: Any) -> _batch_kernels.Rule:
+        """The template policy's decision rule and its settings, for the compiled decisions (with
+        `params`' Ith for a switching policy without its own threshold)."""
+        policy = self.template
+        threshold = -np.inf
+        if isinstance(policy, SwitchingPolicy):
+            threshold = params.Ith if policy.threshold is None else policy.threshold
+        return _batch_kernels.Rule(
+            code=self.rule, threshold=float(threshold),
+            realised_leader=getattr(policy, "leader_from", "predicted") == "realised",
+            leader_ties=getattr(policy, "follower_ties", "leader") == "leader", max_sweeps=equilibria.MAX_SWEEPS)
+
     def _act_compiled(self, batch: Any, chosen: np.ndarray, rows: Any, actions: np.ndarray, method: str) -> np.ndarray:
         start = time.perf_counter()
         b, n = self.n_worlds, batch.n_robots
@@ -191,28 +198,18 @@ class BatchPolicy:
                 np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.bool_))
             self._previous, self._has_previous = np.ones((b, n), dtype=np.int64), np.zeros(b, dtype=np.bool_)
             self.infos = _CompiledInfos(self)
-        policy, p = self.template, batch.params
-        threshold = -np.inf
-        if isinstance(policy, SwitchingPolicy):
-            threshold = p.Ith if policy.threshold is None else policy.threshold
-        realised = getattr(policy, "leader_from", "predicted") == "realised"
-        leader_ties = getattr(policy, "follower_ties", "leader") == "leader"
-        g, d = batch.game_arrays(), self.decisions
-        game = (g.positions, g.prev_positions, g.headings, g.prev_v, g.prev_omega, g.speed, g.target,
-                g.predicted_target, g.route_heading, g.obstacles, g.realised_costs,
-                batch.formation_offsets, model.OMEGAS, p.T0, p.dt, batch.iref3, batch.weights, batch.i1_gaps)
+        rule, g, m, d = self.compiled_rule(batch.params), batch.game_arrays(), team_model(batch), self.decisions
         kernel = _batch_kernels.decide_worlds if method == "exhaustive" else _batch_kernels.search_worlds
         notice_compiling(f"the batched controllers ({method})", kernel, seconds="10 s")
         # a few worlds per thread cost more to hand out than to decide (as the engine's step)
         threads = max(1, min(self.n_threads, chosen.size // MIN_WORLDS_PER_THREAD))
         with using_threads(threads):
             if method == "exhaustive":
-                _batch_kernels.decide_worlds(chosen, self.rule, float(threshold), realised, leader_ties, *game, *d[:8])
+                _batch_kernels.decide_worlds(chosen, rule, g, m, d)
                 d.sweeps[rows] = 0
                 d.pure[rows] = d.epsilon[rows] == 0.0
             else:
-                _batch_kernels.search_worlds(chosen, self.rule, float(threshold), realised, leader_ties,
-                                             equilibria.MAX_SWEEPS, *game, self._previous, self._has_previous, *d)
+                _batch_kernels.search_worlds(chosen, rule, g, m, self._previous, self._has_previous, d)
         if not (d.status[rows] == _batch_kernels.OK).all():
             bad = chosen[d.status[chosen] != _batch_kernels.OK]
             raise ValueError(f"world {int(bad[0])}: cost tensor contains non-finite values (NaN or inf); "
@@ -237,7 +234,7 @@ class BatchPolicy:
             check_env(policy, batch.world(chosen[0]))
             flat = np.asarray(observations)[chosen].reshape(-1, observations.shape[-1])
             actions[chosen] = np.asarray(policy.act_worlds(flat)).reshape(len(chosen), -1)
-        info = _learned_info(start)
+        info = learned_info(start)
         info["decision_time"] /= max(1, len(chosen))  # per world, as the per-world policies report it
         infos = self.infos if isinstance(self.infos, list) else [{} for _ in range(self.n_worlds)]
         for k in chosen:

@@ -126,7 +126,6 @@ def policy_api_test(policy: Any, config: Any = None, steps: int = 20, seed: int 
     """
     import gt_tracking_env
     from gt_tracking_env import EnvConfig
-    from gt_tracking_env.env import check_action
 
     from .batch import BatchPolicy
     from .policies import as_policy, make_policy
@@ -161,31 +160,7 @@ def policy_api_test(policy: Any, config: Any = None, steps: int = 20, seed: int 
         for _ in range(steps):
             if not env.agents:
                 break
-            before = {a: o.copy() for a, o in observations.items()}
-            state_before = env.unwrapped.game_state()
-            actions = policy.act(observations, env)
-            _check(isinstance(actions, Mapping), "act returns a dict",
-                   f"act must return {{agent: action}}, got {type(actions).__name__}")
-            _check(set(actions) == set(env.agents), "one action per agent",
-                   f"act returned actions for {sorted(actions)}, the env's agents are {env.agents}")
-            for agent, action in actions.items():
-                try:
-                    check_action(agent, action)
-                except ValueError as err:
-                    raise PolicyContractError(f"policy_api_test, check 'actions in {{0, 1, 2}}': {err}") from None
-            _check(all(np.array_equal(before[a], observations[a]) for a in before), "observations untouched",
-                   "act changed the observations it was given")
-            _check(env.unwrapped.game_state() is state_before, "env not stepped", "act must not step the env")
-            info = getattr(policy, "info", None)
-            _check(isinstance(info, dict), "info is a dict", f"info must be a dict after act, got {type(info).__name__}")
-            unknown = set(info) - set(INFO_KEYS)
-            _check(not unknown, "info keys", f"info has keys {sorted(unknown)} outside INFO_KEYS {list(INFO_KEYS)}")
-            if "messages" in info:
-                _check(isinstance(info["messages"], (int, np.integer)) and info["messages"] >= 0, "info keys",
-                       f"info['messages'] must be a count >= 0, got {info['messages']!r}")
-            if "decision_time" in info:
-                _check(float(info["decision_time"]) >= 0, "info keys",
-                       f"info['decision_time'] must be seconds >= 0, got {info['decision_time']!r}")
+            actions = _checked_act(policy, observations, env)
             taken.append({a: int(x) for a, x in actions.items()})
             observations, *_ = env.step(actions)
         return taken
@@ -201,15 +176,7 @@ def policy_api_test(policy: Any, config: Any = None, steps: int = 20, seed: int 
     passed.append("reproducible with the seed")
 
     if isinstance(policy, Policy) and policy.stateless:
-        observations, _ = env.reset(seed=seed)
-        policy.reset(seed=seed)
-        one = policy.act(observations, env)
-        stacked = np.stack([observations[a] for a in env.agents])
-        many = np.asarray(policy.act_worlds(np.concatenate([stacked, stacked])))
-        _check(many.shape == (2 * len(env.agents),), "act_worlds", f"act_worlds of ({2 * len(env.agents)}, D) "
-                                                                   f"observations must give that many actions, got shape {many.shape}")
-        _check([int(x) for x in many] == [one[a] for a in env.agents] * 2, "act_worlds",
-               "act_worlds must give the actions act gives for the same observations")
+        _check_act_worlds(policy, env, seed)
         passed.append("act_worlds")
 
     copied = copy.deepcopy(policy)
@@ -221,6 +188,53 @@ def policy_api_test(policy: Any, config: Any = None, steps: int = 20, seed: int 
     passed.append("a copy acts alike")
     env.close()
     return passed
+
+
+def _checked_act(policy: Any, observations: dict, env: Any) -> dict:
+    """One `act` of `policy_api_test`'s episodes, with the checks of what it returns and of
+    what it must leave alone (the observations, the env) and its `info`."""
+    from gt_tracking_env.env import check_action
+
+    before = {a: o.copy() for a, o in observations.items()}
+    state_before = env.unwrapped.game_state()
+    actions = policy.act(observations, env)
+    _check(isinstance(actions, Mapping), "act returns a dict",
+           f"act must return {{agent: action}}, got {type(actions).__name__}")
+    _check(set(actions) == set(env.agents), "one action per agent",
+           f"act returned actions for {sorted(actions)}, the env's agents are {env.agents}")
+    for agent, action in actions.items():
+        try:
+            check_action(agent, action)
+        except ValueError as err:
+            raise PolicyContractError(f"policy_api_test, check 'actions in {{0, 1, 2}}': {err}") from None
+    _check(all(np.array_equal(before[a], observations[a]) for a in before), "observations untouched",
+           "act changed the observations it was given")
+    _check(env.unwrapped.game_state() is state_before, "env not stepped", "act must not step the env")
+    info = getattr(policy, "info", None)
+    _check(isinstance(info, dict), "info is a dict", f"info must be a dict after act, got {type(info).__name__}")
+    unknown = set(info) - set(INFO_KEYS)
+    _check(not unknown, "info keys", f"info has keys {sorted(unknown)} outside INFO_KEYS {list(INFO_KEYS)}")
+    if "messages" in info:
+        _check(isinstance(info["messages"], (int, np.integer)) and info["messages"] >= 0, "info keys",
+               f"info['messages'] must be a count >= 0, got {info['messages']!r}")
+    if "decision_time" in info:
+        _check(float(info["decision_time"]) >= 0, "info keys",
+               f"info['decision_time'] must be seconds >= 0, got {info['decision_time']!r}")
+    return actions
+
+
+def _check_act_worlds(policy: Any, env: Any, seed: int) -> None:
+    """A stateless policy's `act_worlds` gives, for two worlds' observations stacked, the
+    actions `act` gives each."""
+    observations, _ = env.reset(seed=seed)
+    policy.reset(seed=seed)
+    one = policy.act(observations, env)
+    stacked = np.stack([observations[a] for a in env.agents])
+    many = np.asarray(policy.act_worlds(np.concatenate([stacked, stacked])))
+    _check(many.shape == (2 * len(env.agents),), "act_worlds",
+           f"act_worlds of ({2 * len(env.agents)}, D) observations must give that many actions, got shape {many.shape}")
+    _check([int(x) for x in many] == [one[a] for a in env.agents] * 2, "act_worlds",
+           "act_worlds must give the actions act gives for the same observations")
 
 
 def _batch_api_test(policy: Any, config: Any, steps: int, seed: int) -> list[str]:

@@ -175,9 +175,11 @@ def team_optimum_reference(costs: np.ndarray) -> Profile:
 #: states the dynamics converge in 1-3 sweeps (measured; see docs/large_teams.md).
 MAX_SWEEPS = 32
 
-#: How a best-response search ended: every robot already best-responding, a sweep that
-#: ended at an earlier sweep's profile, or `MAX_SWEEPS` reached.
-SEARCH_STATUS = ("converged", "cycle", "budget")
+#: How a best-response search ended, by the compiled search's status code: every robot
+#: already best-responding, a sweep that ended at an earlier sweep's profile, `MAX_SWEEPS`
+#: reached, or a sweep that ended on another start's path (whose end it would repeat; only
+#: with known paths, which `best_response_reference` has none of).
+SEARCH_STATUS = ("converged", "cycle", "budget", "merged")
 
 
 def best_response_reference(costs: np.ndarray, start: Profile, players: list[int] | None = None,

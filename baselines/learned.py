@@ -137,7 +137,7 @@ def trained_team_size(path: str | Path) -> int | None:
     return None
 
 
-def _learned_info(start: float) -> dict[str, Any]:
+def learned_info(start: float) -> dict[str, Any]:
     """The contract's `info` for a learned policy: no game, no messages, the decision time."""
     return policy_info("learned", time.perf_counter() - start)
 
@@ -207,7 +207,7 @@ class LearnedPolicy(Policy):
         self.check_env(env)
         agents = list(env.unwrapped.possible_agents)
         actions = self.act_worlds(np.stack([observations[a] for a in agents]))
-        self.info = _learned_info(start)
+        self.info = learned_info(start)
         return {a: int(x) for a, x in zip(agents, actions)}
 
     def act_worlds(self, observations: np.ndarray) -> np.ndarray:

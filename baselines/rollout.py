@@ -36,9 +36,9 @@ from gt_tracking_env.batched import BatchedEnv
 from gt_tracking_env.validation import check_choice, check_int, check_real
 
 from . import _batch_kernels, equilibria
-from .batch import BatchPolicy
+from .batch import BatchPolicy, team_model
 from .contract import Policy
-from .policies import SwitchingPolicy, game_info, make_policy
+from .policies import game_info, make_policy
 
 #: Largest team whose every joint action is a candidate (3^4 = 81 copies of the world).
 MAX_EXHAUSTIVE = 4
@@ -184,17 +184,11 @@ class RolloutPolicy(Policy):
         engine.clear_contacts()
         if batch.rule is not None and batch.template.method_for(engine.n_robots) == "exhaustive":
             turns = np.array(candidates, dtype=np.int64)  # a copy: overwritten by the base's decisions
-            policy = batch.template
-            threshold = -np.inf
-            if isinstance(policy, SwitchingPolicy):
-                threshold = engine.params.Ith if policy.threshold is None else policy.threshold
-            realised = getattr(policy, "leader_from", "predicted") == "realised"
-            leader_ties = getattr(policy, "follower_ties", "leader") == "leader"
             if rules is None:
                 rules = np.full(len(candidates), batch.rule, dtype=np.int64)
-            _batch_kernels.rollout_worlds(self.horizon, rules, 1, float(threshold), realised, leader_ties,
+            _batch_kernels.rollout_worlds(self.horizon, rules, 1, batch.compiled_rule(engine.params),
                                           self.formation_weight, self.terminal_weight, engine.kernel_arguments(turns),
-                                          totals)
+                                          engine.game_arrays(), team_model(engine), totals)
             engine.kernel_steps_done(self.horizon)
             if not np.isfinite(totals).all():
                 raise ValueError(f"the rollouts' costs are not finite ({totals.tolist()}); check the env's params")

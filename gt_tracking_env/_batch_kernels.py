@@ -28,6 +28,7 @@ its whole period, reports included, ~2 µs. Called from Python each chipmunk cal
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import literal_unroll, njit, prange
@@ -77,27 +78,162 @@ def _interp(x: float, xp: np.ndarray, fp: np.ndarray) -> float:  # pragma: no co
     return slope * (x - xp[j]) + fp[j]
 
 
+# --- the engine's arrays, in named groups (numba compiles namedtuples of arrays) ------------
+
+
+class Chipmunk(NamedTuple):
+    """chipmunk's C functions (addresses, `_chipmunk.function_address`) and each world's space
+    and bodies (addresses)."""
+
+    space_step: int  #: cpSpaceStep
+    set_velocity: int  #: cpBodySetVelocity
+    set_position: int  #: cpBodySetPosition
+    spaces: np.ndarray  #: (B,)
+    robot_bodies: np.ndarray  #: (B, N)
+    target_bodies: np.ndarray  #: (B,)
+
+
+class WorldArrays(NamedTuple):
+    """Each world's dynamic state (a row per world), Eq. 9's speeds and ĝ of it included."""
+
+    pos: np.ndarray  #: p_i(t_n) (B, N, 2)
+    prev_pos: np.ndarray  #: p_i(t_{n-1}) (B, N, 2)
+    head: np.ndarray  #: θ_i(t_n) (B, N)
+    prev_v: np.ndarray  #: v_i(t_{n-1}) (B, N)
+    prev_w: np.ndarray  #: ω_i(t_{n-1}) (B, N)
+    speed: np.ndarray  #: Eq. 9's v_i(t_n) (B, N)
+    tgt: np.ndarray  #: g(t_n) (B, 2)
+    prev_tgt: np.ndarray  #: g(t_{n-1}) (B, 2)
+    g_hat: np.ndarray  #: ĝ, Eq. 6 (B, 2)
+    target_s: np.ndarray  #: the target's arc length along its route (B,)
+    leg: np.ndarray  #: the route leg holding it (B,) int64
+    last_tv: np.ndarray  #: the target body's velocity last set (B, 2)
+    has_last_tv: np.ndarray  #: whether `last_tv` is the body's (B,) bool
+    clear_before: np.ndarray  #: no contact was possible in the previous period (B,) bool
+    free: np.ndarray  #: the last period ran in free space (B,) bool
+    finished: np.ndarray  #: the target has reached its route's end (B,) bool
+
+
+class Routes(NamedTuple):
+    """Each world's target route, padded to the longest (P waypoints)."""
+
+    waypoints: np.ndarray  #: (B, P, 2)
+    cumulative: np.ndarray  #: arc length at each waypoint (B, P), inf beyond the route
+    units: np.ndarray  #: each leg's unit direction (B, P, 2)
+    leg_headings: np.ndarray  #: each leg's direction (B, P) [rad]
+    n_points: np.ndarray  #: waypoints of the route (B,) int64
+    length: np.ndarray  #: the route's length (B,)
+
+
+class Scene(NamedTuple):
+    """Each world's obstacles and walls."""
+
+    obstacles: np.ndarray  #: o_k (B, M, 2)
+    arena: np.ndarray  #: x_min, y_min, x_max, y_max (B, 4)
+
+
+class Team(NamedTuple):
+    """The team's model constants (the same in every world) and the observation's fields."""
+
+    omegas: np.ndarray  #: the turning rates of the three actions (3,)
+    offsets: np.ndarray  #: formation offsets f_i (N, 2)
+    iref3: np.ndarray  #: Iref3_i (N,)
+    weights: np.ndarray  #: K1..K4 (N, 4)
+    gaps: np.ndarray  #: Eq. 15's gaps (3,)
+    obs_fields: np.ndarray  #: `ObservationLayout.fields()`
+
+
+class Physics(NamedTuple):
+    """The period's constants (Table 1 and the engine's)."""
+
+    vg: float  #: target speed
+    vmax: float  #: robots' top speed
+    dr: float  #: robot radius Dr
+    kf: float  #: Eq. 9's feed-forward gain
+    gain: float  #: Eq. 9's gain kp·vmax / (km·Dr)
+    t0: float  #: the command delay T0
+    dt: float  #: the control period
+    omega_max: float  #: the largest turning rate
+    r_obstacle: float  #: obstacle radius
+    r_wall: float  #: wall segments' radius
+
+
+class Substeps(NamedTuple):
+    """The pymunk substeps of a period."""
+
+    phase_steps: np.ndarray  #: substeps in the delay phase, in the new-command phase (2,)
+    durations: np.ndarray  #: each substep's length (S,)
+    ends: np.ndarray  #: the cumulative substep ends (S + 1,)
+
+
+class Reports(NamedTuple):
+    """What a step reports of each world's new state."""
+
+    obs: np.ndarray  #: observations (B, N, D) float32
+    terms: np.ndarray  #: realised cost terms I1..I4 (B, N, 4)
+    costs: np.ndarray  #: realised costs I_i (B, N)
+    distance: np.ndarray  #: each robot's distance to the target (B, N)
+
+
+class Engine(NamedTuple):
+    """Everything a control period reads and writes: the actions `turns` (B, N) int64 and the
+    groups above (`BatchedEnv.kernel_arguments`)."""
+
+    turns: np.ndarray
+    chipmunk: Chipmunk
+    worlds: WorldArrays
+    routes: Routes
+    scene: Scene
+    team: Team
+    physics: Physics
+    substeps: Substeps
+    reports: Reports
+
+
+class Work(NamedTuple):
+    """Scratch arrays of one thread's periods, allocated once per call (`work_arrays`)."""
+
+    phase_v: np.ndarray  #: each phase's chord velocities (2, N, 2)
+    new_head: np.ndarray  #: headings at the period's end (N,)
+    omega: np.ndarray  #: the turning rates commanded (N,)
+    tv: np.ndarray  #: the target's velocity in each substep (S, 2)
+    tx: np.ndarray  #: the target's x at each substep end (S + 1,)
+    ty: np.ndarray  #: its y (S + 1,)
+    slots: np.ndarray  #: formation slots (N, 2)
+    scratch: np.ndarray  #: normalised speeds (3, N)
+    taken: np.ndarray  #: the observation's nearest-k picks (max(M, N),) bool
+
+
+@njit(cache=True)
+def work_arrays(n: int, m: int, n_sub: int) -> Work:  # pragma: no cover - compiled
+    """`Work` for N robots, M obstacles and S substeps."""
+    return Work(np.empty((2, n, 2)), np.empty(n), np.empty(n), np.empty((n_sub, 2)), np.empty(n_sub + 1),
+                np.empty(n_sub + 1), np.empty((n, 2)), np.empty((3, n)), np.zeros(max(m, n), dtype=np.bool_))
+
+
+# --- a control period, stage by stage (`physics.World.step`'s stages) ----------------------
+
+
 @njit(cache=True)
 def no_contact_possible(pos: np.ndarray, tgt: np.ndarray, obstacles: np.ndarray, arena: np.ndarray,
-                        scalars: np.ndarray) -> bool:  # pragma: no cover - compiled
+                        c: Physics) -> bool:  # pragma: no cover - compiled
     """Whether no contact can begin in this control period: every gap between two bodies that
     pymunk collides (robot-robot, robot-target, robot-obstacle, robot-wall) exceeds what both
     can travel in one period (a robot at most vmax·dt: its chord is at most its arc; the
     target vg·dt), plus 1 µm."""
-    vg, vmax, dr, dt, r_obstacle, r_wall = scalars[0], scalars[1], scalars[2], scalars[6], scalars[8], scalars[9]
-    reach = vmax * dt + 1e-6
+    reach = c.vmax * c.dt + 1e-6
     n = pos.shape[0]
     for i in range(n):
         x, y = pos[i, 0], pos[i, 1]
-        if min(x - arena[0], arena[2] - x, y - arena[1], arena[3] - y) - dr - r_wall <= reach:
+        if min(x - arena[0], arena[2] - x, y - arena[1], arena[3] - y) - c.dr - c.r_wall <= reach:
             return False
-        if math.hypot(x - tgt[0], y - tgt[1]) - 2.0 * dr <= reach + vg * dt:
+        if math.hypot(x - tgt[0], y - tgt[1]) - 2.0 * c.dr <= reach + c.vg * c.dt:
             return False
         for o in range(obstacles.shape[0]):
-            if math.hypot(x - obstacles[o, 0], y - obstacles[o, 1]) - dr - r_obstacle <= reach:
+            if math.hypot(x - obstacles[o, 0], y - obstacles[o, 1]) - c.dr - c.r_obstacle <= reach:
                 return False
         for j in range(i + 1, n):
-            if math.hypot(x - pos[j, 0], y - pos[j, 1]) - 2.0 * dr <= 2.0 * reach:
+            if math.hypot(x - pos[j, 0], y - pos[j, 1]) - 2.0 * c.dr <= 2.0 * reach:
                 return False
     return True
 
@@ -119,211 +255,216 @@ def free_substeps(w: int, pos: np.ndarray, phase_v: np.ndarray, phase_steps: np.
             k += 1
 
 
-@njit(cache=True, nogil=True)
-def step_worlds(
-    lo: int, hi: int, f_step: int, f_velocity: int, f_position: int,
-    spaces: np.ndarray, robots: np.ndarray, targets: np.ndarray,
-    turns: np.ndarray, omegas: np.ndarray,
-    pos: np.ndarray, prev_pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray,
-    speed: np.ndarray, tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray,
-    target_s: np.ndarray, leg: np.ndarray, last_tv: np.ndarray, has_last_tv: np.ndarray,
-    waypoints: np.ndarray, cumulative: np.ndarray, units: np.ndarray, headings: np.ndarray,
-    n_points: np.ndarray, length: np.ndarray,
-    obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
-    scalars: np.ndarray, phase_steps: np.ndarray, durations: np.ndarray, ends: np.ndarray,
-    obs_fields: np.ndarray, arena: np.ndarray, clear_before: np.ndarray, free: np.ndarray,
-    obs: np.ndarray, terms: np.ndarray, costs: np.ndarray, distance: np.ndarray, finished: np.ndarray,
-) -> None:  # pragma: no cover - compiled; tested against the single env
-    """One control period of worlds lo..hi−1 (see the module docstring), in place.
+@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
+def command_velocities(w: int, turns: np.ndarray, s: WorldArrays, omegas: np.ndarray, c: Physics,
+                       work: Work) -> None:  # pragma: no cover - compiled
+    """`World.command_velocities`: each robot's chord velocity in the delay phase (the previous
+    command) and in the new-command phase into `work.phase_v`, its heading at the period's end
+    into `work.new_head`, the turning rate commanded into `work.omega`."""
+    tail = c.dt - c.t0
+    for i in range(s.pos.shape[1]):
+        work.omega[i] = omegas[turns[w, i]]
+        h, v0, w0, v1, w1 = s.head[w, i], s.prev_v[w, i], s.prev_w[w, i], s.speed[w, i], work.omega[i]
+        h1 = h + w0 * c.t0
+        for k in range(2):
+            start, spd, turn, duration = (h, v0, w0, c.t0) if k == 0 else (h1, v1, w1, tail)
+            half = 0.5 * turn * duration
+            chord = spd * math.sin(half) / half if half != 0.0 else spd
+            work.phase_v[k, i, 0] = chord * math.cos(start + half)
+            work.phase_v[k, i, 1] = chord * math.sin(start + half)
+        work.new_head[i] = (h1 + w1 * tail + math.pi) % (2 * math.pi) - math.pi
 
-    `turns` (B, N) are the actions; `speed` (B, N) holds Eq. 9's speeds of the current state
-    and `g_hat` (B, 2) its ĝ, both updated for the new state. `scalars` = (vg, vmax, Dr, kf,
-    gain, T0, dt, ω_max, obstacle radius, wall radius); `phase_steps` = (substeps in the delay
-    phase, in the new-command phase) and `durations` their lengths, `ends` the cumulative
-    substep ends (S + 1,). `arena` (B, 4) holds each world's walls; `clear_before` (B,) whether
-    no contact was possible in the world's previous period (updated); `free` (B,) whether the
-    world's last period ran in free space (`no_contact_possible`), updated (False for a new
-    world: its bodies are where the arrays say)."""
-    vg, vmax, dr, kf, gain, t0, dt, omega_max = (
-        scalars[0], scalars[1], scalars[2], scalars[3], scalars[4], scalars[5], scalars[6], scalars[7])
-    n = pos.shape[1]
-    tail = dt - t0
-    n_sub = durations.shape[0]
-    phase_v = np.empty((2, n, 2))
-    new_head = np.empty(n)
-    omega = np.empty(n)
-    tv = np.empty((n_sub, 2))
-    slots = np.empty((n, 2))
-    scratch, taken = np.empty((3, n)), np.zeros(max(obstacles.shape[1], n), dtype=np.bool_)
-    tx, ty = np.empty(n_sub + 1), np.empty(n_sub + 1)
+
+@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
+def target_velocities(w: int, s: WorldArrays, r: Routes, c: Physics, sub: Substeps,
+                      work: Work) -> tuple[float, float]:  # pragma: no cover - compiled
+    """`World.target_velocities`: the target's velocity in each substep into `work.tv` —
+    constant along a leg; a corner period follows the polyline — and its arc length and leg
+    advanced; returns where the period ends on the route."""
+    n_sub = sub.durations.shape[0]
+    j = s.leg[w]
+    s1 = s.target_s[w] + c.vg * c.dt
+    if s1 < r.cumulative[w, j + 1]:
+        s.target_s[w] = s1
+        t = s1 - r.cumulative[w, j]
+        ux, uy = r.units[w, j, 0], r.units[w, j, 1]
+        for k in range(n_sub):
+            work.tv[k, 0], work.tv[k, 1] = c.vg * ux, c.vg * uy
+        return r.waypoints[w, j, 0] + t * ux, r.waypoints[w, j, 1] + t * uy
+    p = r.n_points[w]
+    tx, ty = work.tx, work.ty
+    for k in range(n_sub + 1):
+        arc = min(s.target_s[w] + c.vg * sub.ends[k], r.length[w])
+        tx[k] = _interp(arc, r.cumulative[w, :p], r.waypoints[w, :p, 0])
+        ty[k] = _interp(arc, r.cumulative[w, :p], r.waypoints[w, :p, 1])
+        if k == n_sub:
+            s.target_s[w] = arc
+    for k in range(n_sub):
+        work.tv[k, 0] = (tx[k + 1] - tx[k]) / sub.durations[k]
+        work.tv[k, 1] = (ty[k + 1] - ty[k]) / sub.durations[k]
+    arc = min(s.target_s[w], r.length[w] - 1e-12)  # Route.segment: the leg holding the arc length
+    j = 0
+    while j < p - 2 and r.cumulative[w, j + 1] <= arc:
+        j += 1
+    s.leg[w] = j
+    return tx[n_sub], ty[n_sub]
+
+
+@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
+def integrate(w: int, e: Engine, work: Work, end_x: float, end_y: float) -> None:  # pragma: no cover - compiled
+    """`World.integrate`: in free space the bodies' own motion, else the world's pymunk
+    substeps; the target pinned at (`end_x`, `end_y`) on its route; t_n becomes t_{n-1}."""
+    s, ch, sub = e.worlds, e.chipmunk, e.substeps
+    n = s.pos.shape[1]
+    was_free = s.free[w]
+    clear = no_contact_possible(s.pos[w], s.tgt[w], e.scene.obstacles[w], e.scene.arena[w], e.physics)
+    s.free[w] = clear and s.clear_before[w]
+    s.clear_before[w] = clear
+    for i in range(n):
+        s.prev_pos[w, i, 0], s.prev_pos[w, i, 1] = s.pos[w, i, 0], s.pos[w, i, 1]
+    s.prev_tgt[w, 0], s.prev_tgt[w, 1] = s.tgt[w, 0], s.tgt[w, 1]
+    if s.free[w]:
+        free_substeps(w, s.pos, work.phase_v, sub.phase_steps, sub.durations)
+        s.tgt[w, 0], s.tgt[w, 1] = end_x, end_y  # pinned on the route, as in pymunk
+        s.has_last_tv[w] = False  # the target body's velocity goes stale
+        return
+    robots, target = ch.robot_bodies[w], ch.target_bodies[w]
+    if was_free:  # the bodies have stood still while the world ran in free space
+        for i in range(n):
+            call_set_vector(ch.set_position, robots[i], s.pos[w, i, 0], s.pos[w, i, 1])
+        call_set_vector(ch.set_position, target, s.tgt[w, 0], s.tgt[w, 1])
+    k = 0
+    for phase in range(2):
+        for i in range(n):
+            call_set_vector(ch.set_velocity, robots[i], work.phase_v[phase, i, 0], work.phase_v[phase, i, 1])
+        for _ in range(sub.phase_steps[phase]):
+            tv = work.tv[k]
+            if not s.has_last_tv[w] or tv[0] != s.last_tv[w, 0] or tv[1] != s.last_tv[w, 1]:
+                s.last_tv[w, 0], s.last_tv[w, 1] = tv[0], tv[1]
+                s.has_last_tv[w] = True
+                call_set_vector(ch.set_velocity, target, tv[0], tv[1])
+            call_space_step(ch.space_step, ch.spaces[w], sub.durations[k])
+            k += 1
+    call_set_vector(ch.set_position, target, end_x, end_y)  # pin exactly on the route
+    for i in range(n):
+        s.pos[w, i, 0] = read_double(robots[i] + _POSITION)
+        s.pos[w, i, 1] = read_double(robots[i] + _POSITION + 8)
+    s.tgt[w, 0] = read_double(target + _POSITION)
+    s.tgt[w, 1] = read_double(target + _POSITION + 8)
+
+
+@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
+def record(w: int, s: WorldArrays, r: Routes, work: Work) -> None:  # pragma: no cover - compiled
+    """`World.record`: the new headings and the command just applied; whether the target has
+    reached its route's end."""
+    for i in range(s.pos.shape[1]):
+        s.head[w, i] = work.new_head[i]
+        s.prev_v[w, i] = s.speed[w, i]
+        s.prev_w[w, i] = work.omega[i]
+    s.finished[w] = s.target_s[w] >= r.length[w] - 1e-12
+
+
+@njit(cache=True, nogil=True)
+def step_worlds(lo: int, hi: int, e: Engine) -> None:  # pragma: no cover - compiled; tested against the single env
+    """One control period of worlds lo..hi−1 (see the module docstring), in place: the stages
+    of `physics.World.step`, then the reports of the new state (`observe`).
+
+    `e.worlds.speed` holds Eq. 9's speeds of the current state and `g_hat` its ĝ, both updated
+    for the new state; `clear_before` whether no contact was possible in the world's previous
+    period, `free` whether its last period ran in free space (False for a new world: its
+    bodies are where the arrays say), both updated."""
+    s = e.worlds
+    work = work_arrays(s.pos.shape[1], e.scene.obstacles.shape[1], e.substeps.durations.shape[0])
     for w in range(lo, hi):
-        # --- command_velocities: each phase's chord velocity, the heading at the period's end
-        for i in range(n):
-            omega[i] = omegas[turns[w, i]]
-            h, v0, w0, v1, w1 = head[w, i], prev_v[w, i], prev_w[w, i], speed[w, i], omega[i]
-            h1 = h + w0 * t0
-            for k in range(2):
-                start, spd, turn, duration = (h, v0, w0, t0) if k == 0 else (h1, v1, w1, tail)
-                half = 0.5 * turn * duration
-                chord = spd * math.sin(half) / half if half != 0.0 else spd
-                phase_v[k, i, 0] = chord * math.cos(start + half)
-                phase_v[k, i, 1] = chord * math.sin(start + half)
-            new_head[i] = (h1 + w1 * tail + math.pi) % (2 * math.pi) - math.pi
-        # --- target_velocities: constant along a leg; a corner period follows the polyline
-        j = leg[w]
-        s1 = target_s[w] + vg * dt
-        if s1 < cumulative[w, j + 1]:
-            target_s[w] = s1
-            t = s1 - cumulative[w, j]
-            ux, uy = units[w, j, 0], units[w, j, 1]
-            end_x, end_y = waypoints[w, j, 0] + t * ux, waypoints[w, j, 1] + t * uy
-            for k in range(n_sub):
-                tv[k, 0], tv[k, 1] = vg * ux, vg * uy
-        else:
-            p = n_points[w]
-            for k in range(n_sub + 1):
-                s = min(target_s[w] + vg * ends[k], length[w])
-                tx[k] = _interp(s, cumulative[w, :p], waypoints[w, :p, 0])
-                ty[k] = _interp(s, cumulative[w, :p], waypoints[w, :p, 1])
-                if k == n_sub:
-                    target_s[w] = s
-            for k in range(n_sub):
-                tv[k, 0] = (tx[k + 1] - tx[k]) / durations[k]
-                tv[k, 1] = (ty[k + 1] - ty[k]) / durations[k]
-            s = min(target_s[w], length[w] - 1e-12)  # Route.segment: the leg holding s
-            j = 0
-            while j < p - 2 and cumulative[w, j + 1] <= s:
-                j += 1
-            leg[w] = j
-            end_x, end_y = tx[n_sub], ty[n_sub]
-        # --- integrate: in free space the bodies' own motion, else the world's pymunk space
-        was_free = free[w]
-        clear = no_contact_possible(pos[w], tgt[w], obstacles[w], arena[w], scalars)
-        free[w] = clear and clear_before[w]
-        clear_before[w] = clear
-        for i in range(n):  # t_n becomes t_{n-1}
-            prev_pos[w, i, 0], prev_pos[w, i, 1] = pos[w, i, 0], pos[w, i, 1]
-        prev_tgt[w, 0], prev_tgt[w, 1] = tgt[w, 0], tgt[w, 1]
-        if free[w]:
-            free_substeps(w, pos, phase_v, phase_steps, durations)
-            tgt[w, 0], tgt[w, 1] = end_x, end_y  # pinned on the route, as in pymunk
-            has_last_tv[w] = False  # the target body's velocity goes stale
-        else:
-            if was_free:  # the bodies have stood still while the world ran in free space
-                for i in range(n):
-                    call_set_vector(f_position, robots[w, i], pos[w, i, 0], pos[w, i, 1])
-                call_set_vector(f_position, targets[w], tgt[w, 0], tgt[w, 1])
-            k = 0
-            for phase in range(2):
-                for i in range(n):
-                    call_set_vector(f_velocity, robots[w, i], phase_v[phase, i, 0], phase_v[phase, i, 1])
-                for _ in range(phase_steps[phase]):
-                    if not has_last_tv[w] or tv[k, 0] != last_tv[w, 0] or tv[k, 1] != last_tv[w, 1]:
-                        last_tv[w, 0], last_tv[w, 1] = tv[k, 0], tv[k, 1]
-                        has_last_tv[w] = True
-                        call_set_vector(f_velocity, targets[w], tv[k, 0], tv[k, 1])
-                    call_space_step(f_step, spaces[w], durations[k])
-                    k += 1
-            call_set_vector(f_position, targets[w], end_x, end_y)  # pin exactly on the route
-            for i in range(n):
-                pos[w, i, 0] = read_double(robots[w, i] + _POSITION)
-                pos[w, i, 1] = read_double(robots[w, i] + _POSITION + 8)
-            tgt[w, 0] = read_double(targets[w] + _POSITION)
-            tgt[w, 1] = read_double(targets[w] + _POSITION + 8)
-        # --- record: the new headings and the command just applied
-        for i in range(n):
-            head[w, i] = new_head[i]
-            prev_v[w, i] = speed[w, i]
-            prev_w[w, i] = omega[i]
-        finished[w] = target_s[w] >= length[w] - 1e-12
-        observe(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
-                iref3, weights, gaps, scalars, obs_fields, slots, scratch, taken, obs, terms, costs, distance)
+        command_velocities(w, e.turns, s, e.team.omegas, e.physics, work)
+        end_x, end_y = target_velocities(w, s, e.routes, e.physics, e.substeps, work)
+        integrate(w, e, work, end_x, end_y)
+        record(w, s, e.routes, work)
+        observe(w, s, e.routes, e.scene, e.team, e.physics, work, e.reports)
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def step_worlds_parallel(n_ranges: int, *arrays) -> None:  # pragma: no cover - compiled
+def step_worlds_parallel(n_ranges: int, e: Engine) -> None:  # pragma: no cover - compiled
     """`step_worlds` of every world, split into `n_ranges` contiguous ranges run on numba's
-    threads (`prange`); `arrays` are `step_worlds`' arguments after lo and hi. The same result
-    for any split: worlds are independent, each its own chipmunk space."""
-    n_worlds = arrays[3].shape[0]
+    threads (`prange`). The same result for any split: worlds are independent, each its own
+    chipmunk space."""
+    # numba's parallel loops take arrays and scalars, not tuples of arrays (they fail to compile,
+    # or lose writes): the groups go in field by field and each range rebuilds them
+    turns, (space_step, set_velocity, set_position, spaces, robot_bodies, target_bodies) = e.turns, e.chipmunk
+    (pos, prev_pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, target_s, leg, last_tv, has_last_tv,
+     clear_before, free, finished) = e.worlds
+    waypoints, cumulative, units, leg_headings, n_points, length = e.routes
+    obstacles, arena = e.scene
+    omegas, offsets, iref3, weights, gaps, obs_fields = e.team
+    vg, vmax, dr, kf, gain, t0, dt, omega_max, r_obstacle, r_wall = e.physics
+    phase_steps, durations, ends = e.substeps
+    obs, terms, costs, distance = e.reports
+    n_worlds = turns.shape[0]
     for t in prange(n_ranges):
-        step_worlds(t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges, *arrays)
+        step_worlds(t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges, Engine(
+            turns, Chipmunk(space_step, set_velocity, set_position, spaces, robot_bodies, target_bodies),
+            WorldArrays(pos, prev_pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, target_s, leg, last_tv,
+                        has_last_tv, clear_before, free, finished),
+            Routes(waypoints, cumulative, units, leg_headings, n_points, length), Scene(obstacles, arena),
+            Team(omegas, offsets, iref3, weights, gaps, obs_fields),
+            Physics(vg, vmax, dr, kf, gain, t0, dt, omega_max, r_obstacle, r_wall),
+            Substeps(phase_steps, durations, ends), Reports(obs, terms, costs, distance)))
 
 
-@njit(cache=True)
-def observe(
-    w: int, pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray, speed: np.ndarray,
-    tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray, leg: np.ndarray, headings: np.ndarray,
-    obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
-    scalars: np.ndarray, obs_fields: np.ndarray, slots: np.ndarray, scratch: np.ndarray, taken: np.ndarray,
-    obs: np.ndarray, terms: np.ndarray, costs: np.ndarray, distance: np.ndarray,
-) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
-    """World w's reports at its current state: `realised_costs` then `observations`; `slots`
-    (N, 2), `scratch` (3, N) and `taken` (M,) are work arrays, allocated once per step."""
-    realised_costs(w, pos, tgt, leg, headings, obstacles, offsets, iref3, weights, gaps, slots, terms, costs, distance)
-    observations(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
-                 scalars, obs_fields, slots, obs, scratch, taken)
+# --- the reports of a world's state ----------------------------------------------------------
 
 
-@njit(cache=True)
-def realised_costs(
-    w: int, pos: np.ndarray, tgt: np.ndarray, leg: np.ndarray, headings: np.ndarray, obstacles: np.ndarray,
-    offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray, slots: np.ndarray,
-    terms: np.ndarray, costs: np.ndarray, distance: np.ndarray,
-) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
+@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
+def observe(w: int, s: WorldArrays, r: Routes, scene: Scene, team: Team, c: Physics, work: Work,
+            out: Reports) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
+    """World w's reports at its current state: `realised_costs` then `observations`."""
+    realised_costs(w, s, r, scene, team, work, out)
+    observations(w, s, r, scene, team, c, work, out)
+
+
+@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
+def realised_costs(w: int, s: WorldArrays, r: Routes, scene: Scene, team: Team, work: Work,
+                   out: Reports) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
     """The model's part: world w's realised cost terms and costs (about the real target and its
     route heading) and each robot's distance to the target."""
-    n = pos.shape[1]
-    formation_slots(tgt[w, 0], tgt[w, 1], headings[w, leg[w]], offsets, slots)
-    cost_terms(pos[w:w + 1], tgt[w], obstacles[w], slots, iref3, gaps, terms[w:w + 1])
-    for i in range(n):
-        costs[w, i] = weighted_cost(weights, i, terms[w, i, 0], terms[w, i, 1], terms[w, i, 2], terms[w, i, 3])
-        distance[w, i] = math.hypot(pos[w, i, 0] - tgt[w, 0], pos[w, i, 1] - tgt[w, 1])
+    pos, tgt = s.pos, s.tgt
+    formation_slots(tgt[w, 0], tgt[w, 1], r.leg_headings[w, s.leg[w]], team.offsets, work.slots)
+    cost_terms(pos[w:w + 1], tgt[w], scene.obstacles[w], work.slots, team.iref3, team.gaps, out.terms[w:w + 1])
+    t = out.terms
+    for i in range(pos.shape[1]):
+        out.costs[w, i] = weighted_cost(team.weights, i, t[w, i, 0], t[w, i, 1], t[w, i, 2], t[w, i, 3])
+        out.distance[w, i] = math.hypot(pos[w, i, 0] - tgt[w, 0], pos[w, i, 1] - tgt[w, 1])
 
 
-@njit(cache=True)
-def observations(
-    w: int, pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray, speed: np.ndarray,
-    tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray, leg: np.ndarray, headings: np.ndarray,
-    obstacles: np.ndarray, offsets: np.ndarray, scalars: np.ndarray, obs_fields: np.ndarray, slots: np.ndarray,
-    obs: np.ndarray, scratch: np.ndarray, taken: np.ndarray,
-) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
+@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
+def observations(w: int, s: WorldArrays, r: Routes, scene: Scene, team: Team, c: Physics, work: Work,
+                 out: Reports) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
     """The observations' part: Eq. 9's speeds and ĝ for the next step, then world w's
     observations (slots about ĝ)."""
-    vmax, dr, kf, gain, dt, omega_max = scalars[1], scalars[2], scalars[3], scalars[4], scalars[6], scalars[7]
-    n = pos.shape[1]
-    commanded_speeds(pos[w], tgt[w], prev_tgt[w], dt, gain, kf, dr, vmax, g_hat[w], speed[w])
-    dx, dy = g_hat[w, 0] - tgt[w, 0], g_hat[w, 1] - tgt[w, 1]
-    slot_heading = headings[w, leg[w]] if math.hypot(dx, dy) < 1e-9 else math.atan2(dy, dx)
-    formation_slots(g_hat[w, 0], g_hat[w, 1], slot_heading, offsets, slots)
-    v_norm, w_norm, s_norm = scratch[0], scratch[1], scratch[2]
-    for i in range(n):
-        v_norm[i], w_norm[i], s_norm[i] = prev_v[w, i] / vmax, prev_w[w, i] / omega_max, speed[w, i] / vmax
-    obs[w] = 0.0
-    taken[:] = False
-    fill_observations_using(obs[w], pos[w], head[w], v_norm, w_norm, s_norm, tgt[w], g_hat[w], slots, obstacles[w],
-                            obs_fields, taken)
+    commanded_speeds(s.pos[w], s.tgt[w], s.prev_tgt[w], c.dt, c.gain, c.kf, c.dr, c.vmax, s.g_hat[w], s.speed[w])
+    dx, dy = s.g_hat[w, 0] - s.tgt[w, 0], s.g_hat[w, 1] - s.tgt[w, 1]
+    slot_heading = r.leg_headings[w, s.leg[w]] if math.hypot(dx, dy) < 1e-9 else math.atan2(dy, dx)
+    formation_slots(s.g_hat[w, 0], s.g_hat[w, 1], slot_heading, team.offsets, work.slots)
+    v_norm, w_norm, s_norm = work.scratch[0], work.scratch[1], work.scratch[2]
+    for i in range(s.pos.shape[1]):
+        v_norm[i], w_norm[i], s_norm[i] = s.prev_v[w, i] / c.vmax, s.prev_w[w, i] / c.omega_max, s.speed[w, i] / c.vmax
+    out.obs[w] = 0.0
+    work.taken[:] = False
+    fill_observations_using(out.obs[w], s.pos[w], s.head[w], v_norm, w_norm, s_norm, s.tgt[w], s.g_hat[w],
+                            work.slots, scene.obstacles[w], team.obs_fields, work.taken)
 
 
 @njit(cache=True)
-def time_reports(
-    part: int, pos: np.ndarray, head: np.ndarray, prev_v: np.ndarray, prev_w: np.ndarray, speed: np.ndarray,
-    tgt: np.ndarray, prev_tgt: np.ndarray, g_hat: np.ndarray, leg: np.ndarray, headings: np.ndarray,
-    obstacles: np.ndarray, offsets: np.ndarray, iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
-    scalars: np.ndarray, obs_fields: np.ndarray, obs: np.ndarray, terms: np.ndarray, costs: np.ndarray,
-    distance: np.ndarray,
-) -> None:  # pragma: no cover - compiled; the benchmark's time breakdown
+def time_reports(part: int, e: Engine) -> None:  # pragma: no cover - compiled; the benchmark's time breakdown
     """`realised_costs` (part 0) or `observations` (part 1) for every world, as a step computes
     them: for the benchmark's split of a step's time."""
-    slots = np.empty((pos.shape[1], 2))
-    scratch, taken = np.empty((3, pos.shape[1])), np.zeros(max(obstacles.shape[1], pos.shape[1]), dtype=np.bool_)
-    for w in range(pos.shape[0]):
+    s = e.worlds
+    work = work_arrays(s.pos.shape[1], e.scene.obstacles.shape[1], e.substeps.durations.shape[0])
+    for w in range(s.pos.shape[0]):
         if part == 0:
-            realised_costs(w, pos, tgt, leg, headings, obstacles, offsets, iref3, weights, gaps, slots, terms, costs,
-                           distance)
+            realised_costs(w, s, e.routes, e.scene, e.team, work, e.reports)
         else:
-            observations(w, pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, leg, headings, obstacles, offsets,
-                         scalars, obs_fields, slots, obs, scratch, taken)
+            observations(w, s, e.routes, e.scene, e.team, e.physics, work, e.reports)
 
 
 # --- snapshots: one world's state packed into one float64 row and back ---------------------

@@ -115,6 +115,29 @@ def cost_terms(
 
 
 @njit(cache=True, nogil=True)
+def _single_action_tables(q: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
+                          gaps: np.ndarray) -> tuple:  # pragma: no cover - compiled
+    """`joint_costs`' tables over r = i·A + d_i: each robot's predicted x and y, its inverse
+    distance to the nearest of target and obstacles, its slot distance, and the robot-robot
+    inverses for each pair (r, s)."""
+    n, a = q.shape[0], N_ACTIONS
+    na = n * a
+    qx, qy, inv_static, slot_distance = np.empty(na), np.empty(na), np.empty(na), np.empty(na)
+    for i in range(n):
+        for di in range(a):
+            x, y = q[i, di, 0], q[i, di, 1]
+            r = i * a + di
+            qx[r], qy[r] = x, y
+            inv_static[r] = 1.0 / max(EPS_DISTANCE, nearest_static(x, y, g_hat, obstacles, gaps))
+            slot_distance[r] = distance(x, y, slots[i, 0], slots[i, 1])
+    inv_pair = np.empty((na, na))
+    for r in range(na):
+        for s in range(na):
+            inv_pair[r, s] = 1.0 / max(EPS_DISTANCE, distance(qx[r], qy[r], qx[s], qy[s]) - gaps[0])
+    return qx, qy, inv_static, slot_distance, inv_pair
+
+
+@njit(cache=True, nogil=True)
 def joint_costs(
     q: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarray, slots: np.ndarray,
     iref3: np.ndarray, weights: np.ndarray, gaps: np.ndarray,
@@ -135,19 +158,7 @@ def joint_costs(
     is computed once per prefix, so the team centre (Eq. 12) is a running sum, not `centre`.
     """
     n, a = q.shape[0], N_ACTIONS
-    na = n * a
-    qx, qy, inv_static, slot_distance = np.empty(na), np.empty(na), np.empty(na), np.empty(na)
-    for i in range(n):
-        for di in range(a):
-            x, y = q[i, di, 0], q[i, di, 1]
-            r = i * a + di
-            qx[r], qy[r] = x, y
-            inv_static[r] = 1.0 / max(EPS_DISTANCE, nearest_static(x, y, g_hat, obstacles, gaps))
-            slot_distance[r] = distance(x, y, slots[i, 0], slots[i, 1])
-    inv_pair = np.empty((na, na))
-    for r in range(na):
-        for s in range(na):
-            inv_pair[r, s] = 1.0 / max(EPS_DISTANCE, distance(qx[r], qy[r], qx[s], qy[s]) - gaps[0])
+    qx, qy, inv_static, slot_distance, inv_pair = _single_action_tables(q, obstacles, g_hat, slots, gaps)
     out = np.empty((n, a ** n))
     last = n - 1
     d = np.zeros(n, dtype=np.int64)  # actions of robots 0..N-2 (odometer, C order)

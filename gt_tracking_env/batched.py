@@ -111,6 +111,23 @@ def check_memory(n_worlds: int, n_robots: int, n_obstacles: int) -> None:
                          f"use fewer worlds")
 
 
+def compiled_entry(kernel: Any, *args: Any) -> Any:
+    """`kernel`'s compiled entry point for the numba types of `args` (compiled, or loaded from
+    the cache, if need be). Calling it skips numba's dispatcher, which types a tuple argument in
+    Python at every call: 49 µs a step for the engine's groups against 15 µs for the arrays they
+    replaced (measured), as much as stepping 64 worlds. Later calls must pass the same types
+    (`BatchedEnv` keeps one entry per kernel: its groups' types are fixed by its config)."""
+    import numba
+
+    return kernel.compile(tuple(numba.typeof(a) for a in args))
+
+
+def physics_constants(p: Any) -> _batch_kernels.Physics:
+    """The control period's constants of `Params` p, as the engine's kernels read them."""
+    return _batch_kernels.Physics(vg=p.vg, vmax=p.vmax, dr=p.Dr, kf=p.kf, gain=p.kp * p.vmax / (p.km * p.Dr), t0=p.T0,
+                                  dt=p.dt, omega_max=OMEGA_MAX, r_obstacle=p.obstacle_radius, r_wall=WALL_RADIUS)
+
+
 #: The arrays holding one world's dynamic state (a row per world): what a snapshot copies. The
 #: route, obstacles and walls belong to the scenario, which a snapshot holds by reference.
 #: Then the reports derived from it (Eq. 9's speeds, ĝ, observations, costs).
@@ -325,8 +342,7 @@ class BatchedEnv:
             kernels.append(_batch_kernels.step_worlds_parallel)
         notice_compiling("the engine's kernels", *kernels, seconds="10 s")
         p = self.params
-        self._scalars = np.array([p.vg, p.vmax, p.Dr, p.kf, p.kp * p.vmax / (p.km * p.Dr), p.T0, p.dt, OMEGA_MAX,
-                                  p.obstacle_radius, WALL_RADIUS])
+        self._physics = physics_constants(p)
         self._offsets = np.ascontiguousarray(c.formation_offsets, dtype=float)
         self._iref3 = p.iref3(c.n_robots)
         self._weights = np.ascontiguousarray(p.weights(c.n_robots))
@@ -335,8 +351,10 @@ class BatchedEnv:
         #: and Eq. 15's gaps (3,), as `GameState` and `model.predicted_game` hold them.
         self.formation_offsets, self.iref3, self.weights, self.i1_gaps = (
             _frozen_copy(a) for a in (self._offsets, self._iref3, self._weights, self._gaps))
-        self._phase_steps = np.array([count for _, count in substep_phases(p, c.substeps)], dtype=np.int64)
-        self._durations, self._ends = substep_schedule(p, c.substeps)
+        self._substeps = _batch_kernels.Substeps(np.array([count for _, count in substep_phases(p, c.substeps)], dtype=np.int64),
+                                    *substep_schedule(p, c.substeps))
+        self._team = _batch_kernels.Team(model.OMEGAS, self._offsets, self._iref3, self._weights, self._gaps, self._obs_fields)
+        self._entries: dict[Any, Any] = {}  # compiled entry points (`_entry`)
         self._allocate()
         self._worlds: list[World | None] = [None] * self.n_worlds
         self._scenarios: list[Any] = [None] * self.n_worlds
@@ -372,7 +390,14 @@ class BatchedEnv:
         self._clear_before, self._free = np.ones(b, dtype=np.bool_), np.zeros(b, dtype=np.bool_)
         self._contacts = np.zeros((b, n, len(CONTACT_KINDS)), dtype=np.int64)
         self._state_arrays = tuple(getattr(self, name) for name in _WORLD_STATE)
-        self._observe_work = (np.empty((n, 2)), np.empty((3, n)), np.zeros(max(m, n), dtype=np.bool_))
+        self._work = _batch_kernels.work_arrays(n, m, self._substeps.durations.shape[0])
+        self._world_arrays = _batch_kernels.WorldArrays(
+            self._pos, self._prev_pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt, self._prev_tgt,
+            self._g_hat, self._target_s, self._leg, self._last_tv, self._has_last_tv, self._clear_before, self._free,
+            self._finished)
+        self._scene = _batch_kernels.Scene(self._obstacles, self._arena)
+        self._reports = _batch_kernels.Reports(self._obs, self._terms, self._costs, self._distance)
+        self._chipmunk = _batch_kernels.Chipmunk(*_FUNCTIONS, self._spaces, self._robots, self._targets)
         self._packed_size = sum(a[0].size for a in self._state_arrays) + 2 * n  # + the bodies' bias velocities
         # read-only views handed out (built once: the arrays are never reallocated)
         self._views = {name: _read_only(getattr(self, name)) for name in (
@@ -386,8 +411,10 @@ class BatchedEnv:
         old = getattr(self, "_waypoints", None)
         self._waypoints = np.zeros((b, n_points, 2))
         self._cumulative = np.full((b, n_points), np.inf)
-        self._units, self._headings = np.zeros((b, n_points, 2)), np.zeros((b, n_points))
+        self._units, self._leg_headings = np.zeros((b, n_points, 2)), np.zeros((b, n_points))
         self._n_points, self._length = np.zeros(b, dtype=np.int64), np.zeros(b)
+        self._route_arrays = _batch_kernels.Routes(self._waypoints, self._cumulative, self._units, self._leg_headings,
+                                      self._n_points, self._length)
         if old is not None:  # keep the routes already drawn
             for w, world in enumerate(self._worlds):
                 if world is not None:
@@ -400,7 +427,7 @@ class BatchedEnv:
             self._routes(p)
         self._waypoints[w, :p], self._cumulative[w, :p] = route.waypoints, route.cumulative
         self._cumulative[w, p:] = np.inf
-        self._units[w, :p - 1], self._headings[w, :p - 1] = route.units, route.headings
+        self._units[w, :p - 1], self._leg_headings[w, :p - 1] = route.units, route.leg_headings
         self._n_points[w], self._length[w] = p, route.length
 
     def _start(self, w: int) -> None:
@@ -427,12 +454,9 @@ class BatchedEnv:
 
     def _observe(self, w: int) -> None:
         """World w's reports (Eq. 9's speeds, ĝ, realised costs, observations) of its state."""
-        _batch_kernels.observe(
-            w, self._pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt, self._prev_tgt,
-            self._g_hat, self._leg, self._headings, self._obstacles, self._offsets, self._iref3, self._weights,
-            self._gaps, self._scalars, self._obs_fields, *self._observe_work, self._obs, self._terms,
-            self._costs, self._distance,
-        )
+        groups = (self._world_arrays, self._route_arrays, self._scene, self._team, self._physics, self._work,
+                  self._reports)
+        self._entry(_batch_kernels.observe, w, *groups)(w, *groups)
 
     def _attach_world(self, w: int, scenario: Any, positions: np.ndarray, headings: np.ndarray) -> World:
         """A new pymunk space for world w holding `scenario` with the robots at `positions`
@@ -444,9 +468,9 @@ class BatchedEnv:
         self._put_route(w, world)
         self._obstacles[w] = world.obstacles
         self._arena[w] = scenario.arena
-        self._spaces[w] = _chipmunk.address(world._space_handle)
-        self._robots[w] = [_chipmunk.address(h) for h in world._robot_handles]
-        self._targets[w] = _chipmunk.address(world._target_handle)
+        self._spaces[w] = _chipmunk.address(world.space_handle)
+        self._robots[w] = [_chipmunk.address(h) for h in world.robot_handles]
+        self._targets[w] = _chipmunk.address(world.target_handle)
         return world
 
     # --- snapshots ------------------------------------------------------------------------
@@ -636,11 +660,12 @@ class BatchedEnv:
 
     def _step_kernel(self, turns: np.ndarray) -> None:
         ranges = min(self.n_threads, self.n_worlds // MIN_WORLDS_PER_THREAD)
+        engine = self.kernel_arguments(np.ascontiguousarray(turns, dtype=np.int64))  # the types compiled for
         if ranges <= 1:
-            self._step_range(_batch_kernels.step_worlds, 0, self.n_worlds, turns)
+            self._entry(_batch_kernels.step_worlds, 0, 0, engine)(0, self.n_worlds, engine)
         else:
             with using_threads(self.n_threads):
-                self._step_range(_batch_kernels.step_worlds_parallel, ranges, turns)
+                self._entry(_batch_kernels.step_worlds_parallel, ranges, engine)(ranges, engine)
         self._check_costs(self._costs)
 
     def _check_costs(self, costs: np.ndarray, first: int = 0) -> None:
@@ -654,20 +679,20 @@ class BatchedEnv:
                              f"weights K1={p.K1}, K2={p.K2}, K3={p.K3}, K4={p.K4} overflow (expected weights "
                              f"whose weighted terms stay finite)")
 
-    def _step_range(self, kernel: Any, *head: Any) -> None:
-        kernel(*head[:-1], *self.kernel_arguments(head[-1]))
+    def _entry(self, kernel: Any, *args: Any) -> Any:
+        """`compiled_entry` of `kernel` for this engine's calls (typed at the first)."""
+        entry = self._entries.get(kernel)
+        if entry is None:
+            entry = self._entries[kernel] = compiled_entry(kernel, *args)
+        return entry
 
-    def kernel_arguments(self, turns: np.ndarray) -> tuple:
-        """The arguments of `_batch_kernels.step_worlds` after lo and hi, with `turns` (B, N)
-        int64 as the actions: for compiled code that steps the worlds itself, many periods in
-        one call (`baselines._batch_kernels.rollout_worlds`); it then calls `kernel_steps_done`."""
-        return (*_FUNCTIONS, self._spaces, self._robots, self._targets, turns, model.OMEGAS,
-                self._pos, self._prev_pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt,
-                self._prev_tgt, self._g_hat, self._target_s, self._leg, self._last_tv, self._has_last_tv,
-                self._waypoints, self._cumulative, self._units, self._headings, self._n_points, self._length,
-                self._obstacles, self._offsets, self._iref3, self._weights, self._gaps, self._scalars,
-                self._phase_steps, self._durations, self._ends, self._obs_fields, self._arena,
-                self._clear_before, self._free, self._obs, self._terms, self._costs, self._distance, self._finished)
+    def kernel_arguments(self, turns: np.ndarray) -> _batch_kernels.Engine:
+        """The engine's arrays in `_batch_kernels.Engine`'s named groups, with `turns` (B, N)
+        int64 as the actions: what `_batch_kernels.step_worlds` steps, and what compiled code
+        that steps the worlds itself, many periods in one call, takes
+        (`baselines._batch_kernels.rollout_worlds`); it then calls `kernel_steps_done`."""
+        return _batch_kernels.Engine(turns, self._chipmunk, self._world_arrays, self._route_arrays, self._scene, self._team,
+                        self._physics, self._substeps, self._reports)
 
     def kernel_steps_done(self, periods: int) -> None:
         """After compiled code stepped every world `periods` times through `kernel_arguments`
@@ -719,11 +744,8 @@ class BatchedEnv:
         return float(self._free.mean())
 
     def _time_reports(self, part: int) -> None:
-        _batch_kernels.time_reports(
-            part, self._pos, self._head, self._prev_v, self._prev_w, self._speed, self._tgt, self._prev_tgt,
-            self._g_hat, self._leg, self._headings, self._obstacles, self._offsets, self._iref3, self._weights,
-            self._gaps, self._scalars, self._obs_fields, self._obs, self._terms, self._costs, self._distance,
-        )
+        idle = np.zeros((self.n_worlds, self.n_robots), dtype=np.int64)  # not stepped: the actions are not read
+        _batch_kernels.time_reports(part, self.kernel_arguments(idle))
 
     def timings(self, actions: Any, repeats: int = 20) -> dict[str, float]:
         """Where a step's time goes [s, median of `repeats`], for the benchmark: the whole `step`,
@@ -801,7 +823,7 @@ class BatchedEnv:
         if not self._rngs:
             raise RuntimeError("game_arrays() called before reset(); call env.reset() first")
         v = self._views
-        heading = self._headings[np.arange(self.n_worlds), self._leg]
+        heading = self._leg_headings[np.arange(self.n_worlds), self._leg]
         heading.flags.writeable = False
         return GameArrays(v["_pos"], v["_prev_pos"], v["_head"], v["_prev_v"], v["_prev_w"], v["_speed"], v["_tgt"],
                           v["_prev_tgt"], v["_g_hat"], heading, v["_obstacles"], v["_costs"])
@@ -813,7 +835,7 @@ class BatchedEnv:
         return GameState(
             positions=f(self._pos[w]), prev_positions=f(self._prev_pos[w]), headings=f(self._head[w]),
             prev_v=f(self._prev_v[w]), prev_omega=f(self._prev_w[w]), target=f(self._tgt[w]),
-            prev_target=f(self._prev_tgt[w]), target_heading=float(self._headings[w, self._leg[w]]),
+            prev_target=f(self._prev_tgt[w]), target_heading=float(self._leg_headings[w, self._leg[w]]),
             obstacles=self._worlds[w].obstacles, params=self.params, formation_offsets=self.config.formation_offsets,
             iref3=self._iref3,
         )

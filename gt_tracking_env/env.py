@@ -295,11 +295,10 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        state = self._state
-        observations = self._observations(state)
+        observations = self._observations()
         # the same keys as step's (TorchRL builds its info spec from reset): costs of the start
         no_contacts = np.zeros((self.n_robots, len(CONTACT_KINDS)), dtype=np.int64)
-        costs, infos = self._infos(state, no_contacts, False)
+        costs, infos = self._infos(no_contacts, False)
         self._last_step = (costs, no_contacts)
         if self.render_mode == "human":
             self.render()
@@ -332,11 +331,10 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         contacts = self._advance(turns)
         self._step_count += 1
 
-        state = self._state
         terminated = bool(self._engine.finished[0])
         truncated = (not terminated) and self._step_count >= self.max_cycles
-        observations = self._observations(state)
-        costs, infos = self._infos(state, contacts, truncated)
+        observations = self._observations()
+        costs, infos = self._infos(contacts, truncated)
         self._last_step = (costs, contacts)  # for the rendered panel
         rewards = {a: -cost for a, cost in zip(self.possible_agents, costs)}
         terminations = dict.fromkeys(self.possible_agents, terminated)
@@ -360,12 +358,12 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         self._snapshot()
         return contacts
 
-    def _infos(self, state: GameState, contacts: np.ndarray, truncated: bool) -> tuple[list[float], dict]:
-        """Each robot's realised cost (the reward is its negative) and its info dict: `cost`,
+    def _infos(self, contacts: np.ndarray, truncated: bool) -> tuple[list[float], dict]:
+        """Each robot's realised cost at the current state (the reward is its negative) and its info dict: `cost`,
         the terms I1..I4, contacts by kind, distance to the target and `TimeLimit.truncated`,
         nested (`cost_terms`, `collisions` dicts) or flat (`I1`, `collisions_robot`, ...) as
         `info_format` says."""
-        engine = self._engine  # its reports are `model.realised_cost_terms` etc. of this state
+        engine = self._engine  # its reports are `model.realised_cost_terms` etc. of the state
         costs = engine.costs[0].tolist()
         infos = {}
         rows = zip(self.possible_agents, costs, engine.terms[0].tolist(), contacts.tolist(), engine.distance[0].tolist())
@@ -387,7 +385,7 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
                 }
         return costs, infos
 
-    def _observations(self, state: GameState) -> dict[str, np.ndarray]:
+    def _observations(self) -> dict[str, np.ndarray]:
         obs = self._engine.observations[0].copy()  # `build_observations(state, layout)`, computed by the engine
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}
 

@@ -208,9 +208,11 @@ class World:
         return space
 
     def _bind_handles(self) -> None:
-        self._robot_handles = [_chipmunk.body_handle(b) for b in self.bodies]
-        self._target_handle = _chipmunk.body_handle(self.target_body)
-        self._space_handle = _chipmunk.space_handle(self.space)
+        """chipmunk's handles of the robots' bodies, the target's and the space (cffi): what
+        the engine's kernels step by address (`_chipmunk.address`)."""
+        self.robot_handles = [_chipmunk.body_handle(b) for b in self.bodies]
+        self.target_handle = _chipmunk.body_handle(self.target_body)
+        self.space_handle = _chipmunk.space_handle(self.space)
 
     # --- reading ------------------------------------------------------------------------
 
@@ -223,17 +225,17 @@ class World:
 
     def target_heading(self) -> float:
         """Direction of the target's current leg (the last leg once it has arrived) [rad]."""
-        return float(self.route.headings[self._leg])
+        return float(self.route.leg_headings[self._leg])
 
     @property
     def target_finished(self) -> bool:
         return self.target_s >= self.route.length - 1e-12
 
     def _read_positions(self) -> np.ndarray:
-        return _frozen(_chipmunk.positions(self._robot_handles))
+        return _frozen(_chipmunk.positions(self.robot_handles))
 
     def _read_target(self) -> np.ndarray:
-        q = _chipmunk.get_position(self._target_handle)
+        q = _chipmunk.get_position(self.target_handle)
         return _frozen((q.x, q.y))
 
     # --- stepping -----------------------------------------------------------------------
@@ -311,10 +313,10 @@ class World:
 
     def integrate(self, robot_velocities: tuple[list, list], target_velocities: list[tuple[float, float]]) -> None:
         """Step the space through both phases' substeps; pymunk resolves and counts contacts."""
-        space, target = self._space_handle, self._target_handle
+        space, target = self.space_handle, self.target_handle
         k = 0
         for velocities, (h, count) in zip(robot_velocities, self.phases):
-            for handle, vel in zip(self._robot_handles, velocities):
+            for handle, vel in zip(self.robot_handles, velocities):
                 _chipmunk.set_velocity(handle, vel)
             for _ in range(count):
                 if target_velocities[k] != self._last_target_v:

@@ -215,12 +215,12 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
     while env.agents:
         actions = policy.act(obs, env)
         info = policy.info
-        obs, rewards, terms, _, infos = env.step(actions)
+        obs, rewards, terminations, _, infos = env.step(actions)
         recorder.step(
             np.array([-rewards[a] for a in agents]),
             np.array([[infos[a]["collisions"][k] for k in CONTACT_KINDS] for a in agents]),
             np.array([infos[a]["distance_to_target"] for a in agents]),
-            env.game_state(), info, all(terms.values()),
+            env.game_state(), info, all(terminations.values()),
         )
         if frames is not None and len(recorder.positions) % frame_every == 0:
             env.set_overlay({"policy": policy.name, **info})

@@ -14,35 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from baselines.files import atomic_write  # noqa: F401 - the result set's writes, re-exported
 from gt_tracking_env.validation import first_line
 
 from .metrics import CSV_COLUMNS, parse_row
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def atomic_write(path: Path, data: bytes | str) -> None:
-    """Write to a new temporary file in the same folder, then rename it over `path`.
-
-    Nothing is written through a link: the temporary file is created exclusively, and the
-    rename replaces a symlink at `path` rather than its target. The file gets the mode a
-    plain `open` would (0666 less the umask), not mkstemp's 0600."""
-    path = Path(path)
-    raw = data.encode() if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def check_writable_folder(folder: Path) -> None:

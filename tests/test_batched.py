@@ -361,16 +361,12 @@ def test_a_closed_engine_refuses_every_call():
 
 def _free_space_check(pos, tgt, obstacles, arena=(-10.0, -10.0, 10.0, 10.0)):
     from gt_tracking_env import _batch_kernels
-    from gt_tracking_env.observations import OMEGA_MAX
+    from gt_tracking_env.batched import physics_constants
     from gt_tracking_env.params import Params
-    from gt_tracking_env.physics import WALL_RADIUS
 
-    p = Params()
-    scalars = np.array([p.vg, p.vmax, p.Dr, p.kf, p.kp * p.vmax / (p.km * p.Dr), p.T0, p.dt, OMEGA_MAX,
-                        p.obstacle_radius, WALL_RADIUS])
     return _batch_kernels.no_contact_possible(np.array(pos, dtype=float), np.array(tgt, dtype=float),
                                               np.array(obstacles, dtype=float).reshape(-1, 2),
-                                              np.array(arena, dtype=float), scalars)
+                                              np.array(arena, dtype=float), physics_constants(Params()))
 
 
 def test_free_space_check_per_margin():

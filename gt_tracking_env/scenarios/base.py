@@ -20,7 +20,7 @@ ARENA_MARGIN = 2.0
 
 
 class Route:
-    """The target's polyline route and its geometry, computed once: legs, lengths, headings.
+    """The target's polyline route and its geometry, computed once: legs, lengths, leg headings.
 
     Args:
         waypoints: shape (P, 2), P >= 2, consecutive points distinct [m].
@@ -39,14 +39,14 @@ class Route:
         self.cumulative = np.concatenate([[0.0], np.cumsum(self.segment_lengths)])
         self.length = float(self.cumulative[-1])
         #: Direction of each leg [rad].
-        self.headings = np.arctan2(legs[:, 1], legs[:, 0])
+        self.leg_headings = np.arctan2(legs[:, 1], legs[:, 0])
         #: Unit vector along each leg, shape (P − 1, 2).
         self.units = legs / self.segment_lengths[:, None]
 
     @property
     def start_heading(self) -> float:
         """Direction of the first leg [rad]."""
-        return float(self.headings[0])
+        return float(self.leg_headings[0])
 
     def segment(self, s: float) -> int:
         """Index of the leg holding arc length s (clamped to the route)."""
