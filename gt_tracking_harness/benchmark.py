@@ -417,7 +417,7 @@ def batched_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> 
     rows: list[dict[str, Any]] = []
     for phase in ([cores[:1], cores] if len(cores) > 1 else [cores]):
         code = ("import json, os, sys; os.sched_setaffinity(0, set(json.loads(sys.argv[1])));"
-                "from gt_tracking_harness import benchmark as bm; print(json.dumps(bm._batched_phase(*json.loads(sys.argv[2]))))")
+                "from gt_tracking_harness import benchmark as bm; print(json.dumps(bm.batched_phase(*json.loads(sys.argv[2]))))")
         out = subprocess.run([sys.executable, "-c", code, json.dumps(phase),
                               json.dumps([len(phase), list(sizes), budget.__dict__])],
                              capture_output=True, text=True, check=True, cwd=Path(__file__).resolve().parents[1])
@@ -436,7 +436,7 @@ def batched_throughput(budget: Budget, sizes: tuple[int, ...] | None = None) -> 
     return rows
 
 
-def _batched_phase(n_cores: int, sizes: list[int], budget_fields: dict[str, Any]) -> dict[str, Any]:
+def batched_phase(n_cores: int, sizes: list[int], budget_fields: dict[str, Any]) -> dict[str, Any]:
     """One phase of `batched_throughput`, in a process limited to `n_cores` cores."""
     budget = Budget(**budget_fields)
     single = _stepper(lambda: gt_tracking_env.parallel_env(max_cycles=10**9), budget.steps)
@@ -830,4 +830,57 @@ def torchrl_throughput(budget: Budget) -> list[dict[str, Any]]:
     for name, env in envs.items():
         worlds = int(env.batch_size[0]) if len(env.batch_size) else 1
         rows.append({"route": name, "world_steps_per_s": round(worlds * steps / float(np.median(times[name])))})
+    return rows
+
+
+# --- RLlib env runners: worlds per runner ---------------------------------------------------
+
+
+def rllib_throughput(budget: Budget) -> list[dict[str, Any]]:
+    """Env-steps/s of RLlib's PPO sampling (`train_rllib.py`'s config, random scenarios, N = 3,
+    a local Ray of two CPUs) against worlds per env runner (`num_envs_per_env_runner`), with the
+    driver sampling (0 remote runners) and with one remote runner, timed around the runners'
+    `sample`; the time of a whole training iteration (sampling and learning) beside it. After
+    one warm-up iteration (numba compiles in each runner), medians over `budget.repeats` samples
+    and iterations of `budget.steps` env-steps each."""
+    try:
+        import ray
+    except ImportError:
+        MISSING["ray[rllib]"] = "make test-rllib builds .venv-rllib (gymnasium 1.2.2): run the section there"
+        return []
+    from gt_tracking_harness import rllib
+    from gt_tracking_harness.commands.train_rllib import parse
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    rllib.register()
+    rows = []
+    try:
+        for runners, worlds in ((0, 1), (0, 4), (0, 8), (0, 16), (1, 1), (1, 8)):
+            args = parse(["--num-env-runners", str(runners), "--num-envs-per-env-runner", str(worlds),
+                          "--train-batch-size", str(budget.steps), "--batch-size", str(budget.steps), "--n-epochs", "1"])
+            algo = rllib.ppo_config(args).build_algo()
+
+            def sample(runner: Any, n: int = budget.steps) -> int:  # env-steps sampled
+                return sum(episode.env_steps() for episode in runner.sample(num_timesteps=n))
+
+            try:
+                algo.train()  # warm-up: numba compiles in each runner
+                sampling, iteration = [], []
+                for _ in range(budget.repeats):
+                    start = time.perf_counter()
+                    if runners:
+                        steps = sum(algo.env_runner_group.foreach_env_runner(sample, local_env_runner=False))
+                    else:
+                        steps = sample(algo.env_runner)
+                    sampling.append(steps / (time.perf_counter() - start))
+                    start = time.perf_counter()
+                    algo.train()
+                    iteration.append(time.perf_counter() - start)
+            finally:
+                algo.stop()
+            rows.append({"num_env_runners": runners, "num_envs_per_env_runner": worlds,
+                         "sampled_env_steps_per_s": round(float(np.median(sampling))),
+                         "iteration_s": round(float(np.median(iteration)), 2)})
+    finally:
+        ray.shutdown()
     return rows

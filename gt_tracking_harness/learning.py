@@ -24,9 +24,8 @@ from gt_tracking_env.validation import first_line
 
 from . import figures
 from .cli import OneLineParser, add_env_arguments, env_config, env_overrides, sigterm_as_ctrl_c
-from .episodes import EpisodeSpec, run_batched
 from .files import atomic_write
-from .run_records import CURVE, EVALUATIONS, mean_metrics, read_evaluations, write_evaluations
+from .run_records import CURVE, EVALUATIONS, TensorBoardScalars, read_evaluations, write_evaluations
 
 #: Training worlds are seeded from here up (seed s of a run: TRAIN_SEED_BASE + s * TRAIN_SEED_STRIDE).
 TRAIN_SEED_BASE = 1_000_000
@@ -51,7 +50,12 @@ def dataclass_parser(cls: type, description: str, env_defaults: EnvConfig,
                      types: dict[str, Callable[[str], Any]] | None = None) -> OneLineParser:
     """Flags for every field of the dataclass `cls` (bool as --x/--no-x; `types` overrides a
     field's argparse type) and the env's keys; absent flags stay absent (so a resumed run keeps
-    its stored values)."""
+    its stored values).
+
+    Not tyro (CleanRL's): on --resume the defaults are the run's args.json, known only once
+    --out is parsed, and the env's keys are the flat flags the evaluation script shares
+    (`cli.add_env_arguments`: --scenario, --params K1=2) where tyro nests them (--env.scenario);
+    tyro would need a second parse and per-field settings for the same flags and messages."""
     ap = OneLineParser(description=description, argument_default=argparse.SUPPRESS)
     add_env_arguments(ap, env_defaults)
     kinds = {"int": int, "float": float, "str": str}
@@ -68,34 +72,52 @@ def dataclass_parser(cls: type, description: str, env_defaults: EnvConfig,
     return ap
 
 
-def parse_run_args(cls: type, ap: OneLineParser, argv: Sequence[str] | None, fixed_on_resume: Sequence[str]) -> Any:
-    """The defaults of `cls`, or with --resume the run's args.json, updated by the flags given;
-    a change to `fixed_on_resume` (or to the env's N or obs_obstacles) on resume is refused."""
+def parse_run_args(cls: type, ap: OneLineParser, argv: Sequence[str] | None, fixed_on_resume: Sequence[str],
+                   fixed_env: Sequence[str] | None = None) -> tuple[Any, dict[str, tuple]]:
+    """Every trainer's arguments: the defaults of `cls`, or with --resume the run's args.json,
+    updated by the flags given. Returns them and, on resume, what the flags change ({name: (old,
+    new)}, env keys as "env.<key>"); a change to `fixed_on_resume` (and `RESUME_FIXED_EVERYWHERE`)
+    or to the env keys `fixed_env` (None: the whole env) is refused in one line naming it."""
     given = vars(ap.parse_args(argv))
     env_given = env_overrides(given)
     given = {k: v for k, v in given.items() if not k.startswith("env_")}
-    base = cls()
+    base, changes = cls(), {}
     try:
         if given.get("resume"):
             base = read_run_args(cls, Path(given.get("out", base.out)) / "args.json")
         args = dataclasses.replace(base, **given, env=env_config(base.env, env_given))
         if given.get("resume"):
+            changes = changed_arguments(base, args)
             fixed = (*fixed_on_resume, *RESUME_FIXED_EVERYWHERE)
-            changed = [k for k in fixed if hasattr(base, k) and getattr(args, k) != getattr(base, k)]
-            old_env, new_env = base.env.to_dict(), args.env.to_dict()
-            changed += [f"env.{k}" for k in sorted(old_env.keys() | new_env.keys()) if old_env.get(k) != new_env.get(k)]
-            if changed:
-                raise ValueError(f"cannot resume with another {', '.join(changed)}: it fixes the run's network, "
-                                 f"data or the scale its validations compare on; start a new run in another --out")
+            refused = [k for k in changes if k in fixed or k.startswith("env.") and (
+                fixed_env is None or k.removeprefix("env.") in fixed_env)]
+            if refused:
+                detail = ", ".join(f"{k} {changes[k][1]!r} (the run's: {changes[k][0]!r})" for k in refused)
+                raise ValueError(f"cannot resume with another {detail}: it fixes the run's network, data, spaces "
+                                 f"or the scale its evaluations compare on; start a new run in another --out")
         args.check()
     except ValueError as err:
         ap.error(str(err))
-    return args
+    return args, changes
+
+
+def changed_arguments(old: Any, new: Any) -> dict[str, tuple]:
+    """{name: (old, new)} for every argument (env keys as "env.<key>") that differs, --resume aside."""
+    out = {}
+    for f in dataclasses.fields(old):
+        a, b = getattr(old, f.name), getattr(new, f.name)
+        if f.name == "env":
+            a_env, b_env = a.to_dict(), b.to_dict()
+            out.update({f"env.{k}": (a_env.get(k), b_env.get(k)) for k in sorted(a_env.keys() | b_env.keys())
+                        if a_env.get(k) != b_env.get(k)})
+        elif a != b and f.name != "resume":
+            out[f.name] = (a, b)
+    return out
 
 
 #: What no resume may change, in every actor trainer: what validations are measured on (so the
 #: best-actor choice compares like with like). The env is fixed whole, too (`parse_run_args`).
-RESUME_FIXED_EVERYWHERE = ("val_episodes", "val_max_cycles", "reward")
+RESUME_FIXED_EVERYWHERE = ("eval_episodes", "eval_max_cycles", "reward")
 #: A run folder's lock file: held (flock) by the process writing the folder.
 LOCK = ".lock"
 _HELD_LOCKS: list[Any] = []
@@ -177,15 +199,14 @@ def interrupts_deferred() -> Iterator[None]:
         raise KeyboardInterrupt
 
 
-def start_run_folder(ap: OneLineParser, args: Any) -> Path:
-    """The run folder `args.out` for a run that trains an actor, locked against a second
-    writer: a new run is refused where one has a checkpoint.pt, a resumed one needs it
-    (one-line errors). A folder whose run was killed before its first checkpoint (records but
-    no checkpoint.pt) can start afresh: those records move to `killed-before-checkpoint-<n>/`.
-    Returns the checkpoint's path; args.json is written by `accept_run_args` once the
-    scripts' own checks pass."""
+def start_run_folder(ap: OneLineParser, args: Any, checkpoints: Sequence[str] = ("checkpoint.pt",)) -> Path:
+    """The run folder `args.out` of every trainer, locked against a second writer: a new run is
+    refused where a file of `checkpoints` (glob patterns: the trainer's checkpoints) exists, a
+    resumed one needs one (one-line errors). A folder whose run was killed before its first
+    checkpoint (records but no checkpoint) can start afresh: those records move to
+    `killed-before-checkpoint-<n>/`, nothing is deleted. Returns the folder; args.json is
+    written by `accept_run_args` once the script's own checks pass."""
     out = Path(args.out)
-    checkpoint = out / "checkpoint.pt"
     if out.exists() and not out.is_dir():
         ap.error(f"--out {str(out)!r} is a file, not a folder")
     try:
@@ -194,12 +215,13 @@ def start_run_folder(ap: OneLineParser, args: Any) -> Path:
         ap.error(f"--out {str(out)!r} cannot be written: {err.strerror or err}")
     if holder is not None:
         ap.error(f"{str(out)!r} is being written by another run ({holder}); wait for it or choose another --out")
-    if not args.resume and checkpoint.exists():
+    found = any(any(out.glob(pattern)) for pattern in checkpoints)
+    if not args.resume and found:
         ap.error(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
-    if args.resume and not checkpoint.is_file():
+    if args.resume and not found:
         hint = " (its run was killed before its first checkpoint: start it again without --resume)" \
             if (out / "args.json").exists() else ""
-        ap.error(f"--resume: no checkpoint.pt in {str(out)!r}{hint}")
+        ap.error(f"--resume: no {' or '.join(checkpoints)} in {str(out)!r}{hint}")
     if not args.resume:
         stale = [p for p in out.iterdir() if p.name != LOCK and not p.name.startswith("killed-before-checkpoint-")]
         if stale:
@@ -210,7 +232,7 @@ def start_run_folder(ap: OneLineParser, args: Any) -> Path:
             keep.mkdir()
             for p in stale:
                 p.rename(keep / p.name)
-    return checkpoint
+    return out
 
 
 def read_checkpoint(path: Path, keys: Sequence[str]) -> dict[str, Any]:
@@ -253,10 +275,15 @@ def read_run_args(cls: type, path: Path) -> Any:
         raise ValueError(f"--resume: {str(path)!r} does not exist (no run to resume in --out)")
     try:
         stored = json.loads(path.read_text())
-        known = {f.name for f in dataclasses.fields(cls)}
-        if set(stored) != known:
-            raise ValueError(f"keys differ from this script's: {sorted(set(stored) ^ known)}")
-        return cls(**{**stored, "env": EnvConfig.from_dict(stored["env"])})
+        if isinstance(stored, dict):  # an older run's names, and the values it had of newer fields
+            renamed = getattr(cls, "RENAMED_FIELDS", {})
+            stored = {**getattr(cls, "ADDED_FIELDS", {}), **{renamed.get(k, k): v for k, v in stored.items()}}
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown, missing = sorted(set(stored) - set(fields)), sorted(set(fields) - set(stored))
+        if unknown or missing:
+            raise ValueError(f"unknown keys {unknown}" if unknown else f"missing keys {missing}")
+        tuples = {k: tuple(v) for k, v in stored.items() if isinstance(fields[k].default, tuple)}  # JSON has lists
+        return cls(**{**stored, **tuples, "env": EnvConfig.from_dict(stored["env"])})
     except (ValueError, TypeError, AttributeError) as err:
         raise ValueError(f"--resume: {str(path)!r} is not a readable args.json of this script: {err}") from None
 
@@ -275,26 +302,26 @@ def validation_env(train_env: EnvConfig, max_cycles: int) -> EnvConfig:
     return train_env.replace(scenario="random", max_cycles=max_cycles)
 
 
-def validate(policy: str, env: EnvConfig, n_episodes: int, init_noise: float = 0.05) -> dict[str, float]:
-    """The training metrics of `policy` (a name for `make_policy`, e.g. "actor:<path>") averaged
-    over `n_episodes` validation episodes, all run as the worlds of one batched env."""
-    specs = [EpisodeSpec(policy, f"seed-{VALIDATION_SEED_BASE + k}", VALIDATION_SEED_BASE + k, init_noise, env)
-             for k in range(n_episodes)]
-    return mean_metrics([r.metrics for r in run_batched(specs)])
+def validation_seeds(n_episodes: int) -> range:
+    """The seeds of `n_episodes` validation episodes (from `VALIDATION_SEED_BASE`)."""
+    return range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + n_episodes)
 
 
 class RunRecords:
     """evaluations.csv and learning_curve.png of a run folder: one row per validation."""
 
-    def __init__(self, out: Path, title: str, references: dict[str, dict[str, float]], resume: bool, upto: float) -> None:
+    def __init__(self, out: Path, title: str, references: dict[str, dict[str, float]], resume: bool, upto: float,
+                 tensorboard: bool = False) -> None:
         self.out, self.title, self.references = Path(out), title, references
         rows = read_evaluations(self.out / EVALUATIONS) if resume else []
         self.rows = [r for r in rows if r["timesteps"] <= upto]
+        self.scalars = TensorBoardScalars(self.out, tensorboard)
 
     def add(self, row: dict[str, float]) -> None:
         self.rows.append(row)
         write_evaluations(self.out / EVALUATIONS, self.rows)
         figures.learning_curve(self.rows, self.out / CURVE, self.references, title=self.title, label="actor")
+        self.scalars.add(row)
 
     def best(self, key: str = "i_max_mean") -> dict[str, float] | None:
         """The row with the smallest `key` among those with no contact and no lost step (any

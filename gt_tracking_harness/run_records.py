@@ -15,7 +15,7 @@ import numpy as np
 
 from gt_tracking_env import EnvConfig
 
-from .episodes import CANONICAL, EpisodeSpec, run_episode
+from .episodes import CANONICAL, EpisodeSpec, run_batched, run_episode
 from .files import atomic_write
 from .metrics import TRAINING_METRICS, value
 
@@ -25,11 +25,17 @@ CURVE = "learning_curve.png"
 RUN_RECORDS = (EVALUATIONS, CURVE, "run.json")
 
 
-def evaluate_policy(policy: Any, env: EnvConfig, seeds: Sequence[int] = (), init_noise: float = 0.05) -> dict[str, float]:
-    """The evaluation script's training metrics for a policy on the env `env`, averaged over
-    the canonical episode and one jittered episode per seed."""
-    specs = [EpisodeSpec(policy.name, CANONICAL, 0, 0.0, env)]
-    specs += [EpisodeSpec(policy.name, f"seed-{k}", int(k), init_noise, env) for k in seeds]
+def evaluate_policy(policy: Any, env: EnvConfig, seeds: Sequence[int] = (), init_noise: float = 0.05,
+                    canonical: bool = True) -> dict[str, float]:
+    """The evaluation script's training metrics of `policy` on `env`, averaged over the canonical
+    (noise-free) episode if `canonical` and one jittered episode per seed: every trainer's
+    evaluation during training. `policy` is a policy object (its episodes run one by one in
+    single envs) or a name for `make_policy` (they run as the worlds of one batched env)."""
+    name = policy if isinstance(policy, str) else policy.name
+    specs = [EpisodeSpec(name, CANONICAL, 0, 0.0, env)] if canonical else []
+    specs += [EpisodeSpec(name, f"seed-{k}", int(k), init_noise, env) for k in seeds]
+    if isinstance(policy, str):
+        return mean_metrics([r.metrics for r in run_batched(specs)])
     return mean_metrics([run_episode(spec, policy=policy).metrics for spec in specs])
 
 
@@ -61,3 +67,36 @@ def references_from_summary(path: Path, policies: Sequence[str] = ("nash", "swit
         return {}
     summary = json.loads(path.read_text())["policies"]
     return {name: {k: v["mean"] for k, v in summary[name].items()} for name in policies if name in summary}
+
+
+class TensorBoardScalars:
+    """A run's evaluation rows as TensorBoard scalars under `out/tensorboard` (tag `eval/<key>`,
+    step = the row's timesteps), beside evaluations.csv; does nothing when not `enabled` or
+    when tensorboard is not installed (said once on stderr), as `train_ppo.py`'s SB3 logs."""
+
+    def __init__(self, out: Path, enabled: bool) -> None:
+        self.writer = None
+        if not enabled:
+            return
+        try:
+            import tensorboard  # noqa: F401 - torch's writer needs it
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            import sys
+
+            print("tensorboard is not installed: no TensorBoard logs", file=sys.stderr)
+            return
+        self.writer = SummaryWriter(str(Path(out) / "tensorboard"))
+
+    def add(self, row: dict[str, float]) -> None:
+        if self.writer is None:
+            return
+        step = int(row["timesteps"])
+        for key, v in row.items():
+            if key != "timesteps" and isinstance(v, (int, float)) and np.isfinite(v):
+                self.writer.add_scalar(f"eval/{key}", float(v), step)
+        self.writer.flush()
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()

@@ -26,7 +26,8 @@ from gt_tracking_env import EnvConfig
 from . import figures
 from .files import atomic_write
 from .metrics import TRAINING_METRICS
-from .run_records import CURVE, EVALUATIONS, RUN_RECORDS, evaluate_policy, read_evaluations, write_evaluations
+from . import run_records
+from .run_records import CURVE, EVALUATIONS, read_evaluations, write_evaluations
 from .vector import BatchedVecEnv, ParallelEnvVec, SubprocParallelEnvVec
 
 CHECKPOINTS = "checkpoints"
@@ -84,16 +85,6 @@ def intact_checkpoint(out: Path) -> tuple[Path, SavedModel, list[tuple[Path, str
     return None
 
 
-def prepare_run_folder(out: Path, fresh: bool) -> None:
-    """Create the run folder; for a new run, clear records a run killed before its first
-    checkpoint left behind (they describe no model that exists)."""
-    out = Path(out)
-    (out / CHECKPOINTS).mkdir(parents=True, exist_ok=True)
-    if fresh:
-        for name in RUN_RECORDS:
-            (out / name).unlink(missing_ok=True)
-
-
 def save_model(model: Any, path: Path) -> Path:
     """Save atomically (an interrupted save never leaves a half-written zip)."""
     buffer = io.BytesIO()
@@ -139,13 +130,6 @@ class CheckpointEvery(BaseCallback):
 # --- evaluation during training --------------------------------------------------------------
 
 
-def evaluate_model(
-    model: Any, env: EnvConfig, seeds: Sequence[int] = (), init_noise: float = 0.05
-) -> dict[str, float]:
-    """`evaluate_policy` for an SB3 model (deterministic actions)."""
-    return evaluate_policy(LearnedPolicy(model, deterministic=True), env, seeds, init_noise)
-
-
 class PaperEvaluation(BaseCallback):
     """Every `every` timesteps (and at the start and end of training) evaluates the model on
     the paper scenario, appends a row to `evaluations.csv`, logs `eval/*` to SB3's logger
@@ -189,7 +173,8 @@ class PaperEvaluation(BaseCallback):
 
     def evaluate(self) -> dict[str, float]:
         start = time.perf_counter()
-        row = {"timesteps": float(self.model.num_timesteps), **evaluate_model(self.model, **self.kwargs)}
+        policy = LearnedPolicy(self.model, deterministic=True)
+        row = {"timesteps": float(self.model.num_timesteps), **run_records.evaluate_policy(policy, **self.kwargs)}
         row["eval_seconds"] = time.perf_counter() - start
         self.rows.append(row)
         self.last = self.model.num_timesteps

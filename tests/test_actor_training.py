@@ -1,6 +1,7 @@
 """The actor file, scripts/train_imitation.py and scripts/train_mappo.py at tiny budgets."""
 
 import csv
+import dataclasses
 import importlib.util
 import json
 import subprocess
@@ -26,10 +27,10 @@ def load_script(name: str):
 imitation = load_script("train_imitation")
 mappo = load_script("train_mappo")
 
-TINY_IMITATION = ["--n-worlds", "4", "--round-steps", "60", "--epochs", "2", "--batch-size", "256",
-                  "--val-episodes", "2", "--val-max-cycles", "40", "--hidden", "32,32", "--no-progress"]
-TINY_MAPPO = ["--n-worlds", "4", "--n-steps", "32", "--batch-size", "128", "--n-epochs", "2", "--val-every", "300",
-              "--val-episodes", "2", "--val-max-cycles", "40", "--critic-warmup", "200", "--hidden", "32,32",
+TINY_IMITATION = ["--n-envs", "4", "--round-steps", "60", "--n-epochs", "2", "--batch-size", "256",
+                  "--eval-episodes", "2", "--eval-max-cycles", "40", "--net-arch", "32,32", "--no-progress"]
+TINY_MAPPO = ["--n-envs", "4", "--n-steps", "32", "--batch-size", "128", "--n-epochs", "2", "--eval-every", "300",
+              "--eval-episodes", "2", "--eval-max-cycles", "40", "--critic-warmup", "200", "--net-arch", "32,32",
               "--max-cycles", "50", "--no-progress"]
 
 
@@ -134,6 +135,17 @@ def test_imitation_run_is_reproducible_and_resumes(tmp_path):
     assert data["observations"].dtype == np.float32 and set(np.unique(data["labels"])) <= {0, 1, 2}
     run = json.loads((a / "run.json").read_text())
     assert run["best_round"] in (0, 1) and run["teacher_validation"]["i_max_mean"] > 0
+    assert tensorboard_scalars(a, "eval/i_max_mean") == [(4 * 60 * 3, float(rows[0]["i_max_mean"])),
+                                                         (2 * 4 * 60 * 3, float(rows[1]["i_max_mean"]))]
+
+
+def tensorboard_scalars(out, tag):
+    """(step, value) of `tag` in a run folder's TensorBoard logs, in step order."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(out / "tensorboard"))
+    events.Reload()
+    return sorted((e.step, pytest.approx(e.value, rel=1e-6)) for e in events.Scalars(tag))
 
 
 @pytest.mark.slow
@@ -159,7 +171,7 @@ def test_imitation_labels_are_the_teachers_decisions(tmp_path):
     (["--perturb", "1.5"], "--perturb must be in [0, 1]"),
     (["--teacher", "ppo:baselines/models/ppo_n3.zip"], "--teacher must be a controller"),
     (["--teacher", "fancy"], "unknown policy 'fancy'"),
-    (["--hidden", "8,x"], "hidden layer sizes"),
+    (["--net-arch", "8,x"], "hidden layer sizes"),
     (["--rounds", "0"], "--rounds must be >= 1"),
     (["--resume"], "no run to resume"),
 ])
@@ -172,7 +184,7 @@ def test_imitation_resume_refuses_another_teacher_and_a_finished_run(tmp_path, c
     out = tmp_path / "r"
     assert imitation.main(["--out", str(out), "--rounds", "1", *TINY_IMITATION]) == 0
     for argv, message in ((["--teacher", "nash"], "cannot resume with another teacher"),
-                          (["--n-worlds", "8"], "cannot resume with another n_worlds"),
+                          (["--n-envs", "8"], "cannot resume with another n_envs"),
                           ([], "the run already has 1 rounds"), ):
         with pytest.raises(SystemExit):
             imitation.main(["--out", str(out), "--resume", *argv])
@@ -229,7 +241,7 @@ def _interrupt_at_call(monkeypatch, module, name, k):
 
 def _evaluations(path):
     rows = list(csv.DictReader(open(path)))
-    return [{k: v for k, v in r.items() if k not in ("wall_time_s", "val_seconds")} for r in rows]
+    return [{k: v for k, v in r.items() if k not in ("wall_time_s", "eval_seconds")} for r in rows]
 
 
 @pytest.mark.slow
@@ -237,13 +249,13 @@ def _evaluations(path):
 def test_an_interrupted_mappo_run_resumed_is_the_uninterrupted_run(tmp_path, start_actor, critic, monkeypatch, capsys):
     """Ctrl-C, then --resume: the same weights and validations, bit for bit, as a run never
     interrupted (the checkpoint holds the worlds and the action sampler's state)."""
-    import gt_tracking_harness.learning
+    import gt_tracking_harness.run_records
 
     a, b = tmp_path / "a", tmp_path / "b"
     common = ["--init", str(start_actor), "--critic", critic, "--kl-coef", "0.5", "--total-timesteps", "1600", *TINY_MAPPO]
     assert mappo.main(["--out", str(a), *common]) == 0
     # validations: 2 references, then after 0, 384, 768 steps; the 6th (after 1,152) is interrupted
-    _interrupt_at_call(monkeypatch, gt_tracking_harness.learning, "validate", 6)
+    _interrupt_at_call(monkeypatch, gt_tracking_harness.run_records, "evaluate_policy", 6)
     assert mappo.main(["--out", str(b), *common]) == 130
     assert "interrupted; rerun with --resume" in capsys.readouterr().err
     monkeypatch.undo()
@@ -501,7 +513,7 @@ def test_imitation_labels_stay_the_teachers_under_perturbation_and_rounds_use_ne
         def update(self, n):
             pass
 
-    args = imitation.Args(n_worlds=3, round_steps=25, perturb=0.5)
+    args = imitation.Args(n_envs=3, round_steps=25, perturb=0.5)
     log: list = []
     batch = _Recording(gt_tracking_env.batched_env(3, **imitation.TRAIN_ENV.kwargs()), "batch", log)
     teacher = _Recording(BatchPolicy(args.teacher, 3), "teacher", log)
@@ -515,16 +527,16 @@ def test_imitation_labels_stay_the_teachers_under_perturbation_and_rounds_use_ne
         assert np.array_equal(labels, decided.astype(np.int8))
         assert (executed != labels).mean() > 0.2  # the perturbation (and, from round 1, the actor) drove
         (seed,) = [kw.get("seed", a[0] if a else None) for name, attr, a, kw, _ in log if (name, attr) == ("batch", "reset")]
-        assert seed == train_seed(args.seed, round_, args.n_worlds)
-        seeds.append(set(range(seed, seed + args.n_worlds)))  # world k of the batch is seeded seed + k
+        assert seed == train_seed(args.seed, round_, args.n_envs)
+        seeds.append(set(range(seed, seed + args.n_envs)))  # world k of the batch is seeded seed + k
     assert not (seeds[0] & seeds[1] or seeds[1] & seeds[2] or seeds[0] & seeds[2]), seeds
     other_run = set(range(train_seed(1, 0, 3), train_seed(1, 0, 3) + 3))
     assert not other_run & set().union(*seeds)
 
 
 def test_validation_runs_on_its_own_seeds(monkeypatch):
-    """`validate` asks for episodes seeded from VALIDATION_SEED_BASE, none an evaluation seed."""
-    from gt_tracking_harness import learning
+    """The validations ask for episodes seeded from VALIDATION_SEED_BASE, none an evaluation seed."""
+    from gt_tracking_harness import learning, run_records
 
     asked = []
 
@@ -532,9 +544,10 @@ def test_validation_runs_on_its_own_seeds(monkeypatch):
         asked.extend(specs)
         return []
 
-    monkeypatch.setattr(learning, "run_batched", fake_run)
-    monkeypatch.setattr(learning, "mean_metrics", lambda rows: {})
-    learning.validate("straight", gt_tracking_env.EnvConfig(scenario="random"), 4)
+    monkeypatch.setattr(run_records, "run_batched", fake_run)
+    monkeypatch.setattr(run_records, "mean_metrics", lambda rows: {})
+    run_records.evaluate_policy("straight", gt_tracking_env.EnvConfig(scenario="random"), learning.validation_seeds(4),
+                                canonical=False)
     assert [s.seed for s in asked] == [learning.VALIDATION_SEED_BASE + k for k in range(4)]
     assert not {s.seed for s in asked} & set(range(100))  # the evaluation script's seeds are small
 
@@ -607,11 +620,11 @@ def test_a_refused_resume_changes_nothing_and_meaning_changes_are_refused(tmp_pa
     out = tmp_path / "r"
     assert imitation.main(["--out", str(out), "--rounds", "1", *TINY_IMITATION]) == 0
     before = (out / "args.json").read_bytes()
-    assert_one_line_error("train_imitation.py", ["--out", str(out), "--resume", "--rounds", "1", "--epochs", "7"],
+    assert_one_line_error("train_imitation.py", ["--out", str(out), "--resume", "--rounds", "1", "--n-epochs", "7"],
                           "already has 1 rounds")
     assert (out / "args.json").read_bytes() == before
     for flags, what in ((["--params", "K1=2"], "env.params"), (["--formation", "0.9"], "env.formation"),
-                        (["--scenario", "paper"], "env.scenario"), (["--val-episodes", "3"], "val_episodes")):
+                        (["--scenario", "paper"], "env.scenario"), (["--eval-episodes", "3"], "eval_episodes")):
         assert_one_line_error("train_imitation.py", ["--out", str(out), "--resume", "--rounds", "2", *flags],
                               f"cannot resume with another {what}")
     assert (out / "args.json").read_bytes() == before
@@ -635,3 +648,38 @@ def test_an_out_that_cannot_be_written_is_one_line(script):
         pytest.skip("no /sys/kernel here")
     extra = {"train_mappo.py": ["--kl-coef", "0"], "evaluate_baselines.py": ["--policies", "straight", "--seeds", "0"]}
     assert_one_line_error(script, ["--out", str(out), *extra.get(script, [])], str(out))
+
+
+@pytest.mark.parametrize("trainer", ["train_imitation", "train_mappo", "train_rllib"])
+def test_an_args_json_with_the_old_names_resumes_under_the_new(trainer, tmp_path):
+    """Run folders made before one vocabulary across the trainers (`hidden`, `n_worlds`,
+    `val_every`, `lr`, `minibatch`, ...) and before the newer fields resume: each old name read
+    as its new one, each newer field at the value those runs had."""
+    import importlib
+
+    from gt_tracking_harness.learning import args_json
+
+    module = importlib.import_module(f"gt_tracking_harness.commands.{trainer}")
+    new = module.parse(["--out", str(tmp_path), *(["--kl-coef", "0"] if trainer == "train_mappo" else [])])
+    old_names = {v: k for k, v in module.Args.RENAMED_FIELDS.items()}
+    stored = {old_names.get(k, k): v for k, v in json.loads(args_json(new)).items()
+              if k not in module.Args.ADDED_FIELDS}
+    assert set(old_names.values()) <= set(stored)
+    (tmp_path / "args.json").write_text(json.dumps(stored))
+    resumed = module.parse(["--out", str(tmp_path), "--resume"])
+    assert resumed == dataclasses.replace(new, resume=True, **module.Args.ADDED_FIELDS)
+
+
+def test_an_args_json_older_than_a_field_resumes_with_the_value_its_run_had(tmp_path):
+    from gt_tracking_harness.commands import train_rllib
+    from gt_tracking_harness.learning import args_json
+
+    stored = json.loads(args_json(train_rllib.parse(["--out", str(tmp_path)])))
+    del stored["num_envs_per_env_runner"]  # a run made before worlds per env runner existed
+    (tmp_path / "args.json").write_text(json.dumps(stored))
+    assert train_rllib.parse(["--out", str(tmp_path), "--resume"]).num_envs_per_env_runner == 1
+    assert train_rllib.parse(["--out", str(tmp_path)]).num_envs_per_env_runner == 8  # a new run: the default
+    stored["stray"] = 1  # an unknown key is still refused by name
+    (tmp_path / "args.json").write_text(json.dumps(stored))
+    with pytest.raises(SystemExit):
+        train_rllib.parse(["--out", str(tmp_path), "--resume"])

@@ -19,7 +19,7 @@ from baselines.learned import RLLIB_MODULE_STATE, RLlibPolicy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow  # Ray starts in subprocesses
-TINY = ["--train-batch", "200", "--minibatch", "200", "--num-epochs", "1", "--eval-every", "1",
+TINY = ["--train-batch-size", "200", "--batch-size", "200", "--n-epochs", "1", "--eval-every", "1",
         "--checkpoint-every", "1", "--eval-max-cycles", "40", "--max-cycles", "100", "--no-progress",
         "--num-cpus", "2"]
 
@@ -32,7 +32,8 @@ def script(name, *args, check=True):
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("rllib") / "run"
-    res = script("train_rllib.py", "--out", str(out), "--iterations", "2", "--num-env-runners", "1", *TINY)
+    res = script("train_rllib.py", "--out", str(out), "--iterations", "2", "--num-env-runners", "1",
+                 "--num-envs-per-env-runner", "2", *TINY)
     assert "trained" in res.stdout, res.stderr[-2000:]
     return out
 
@@ -41,6 +42,7 @@ def test_training_writes_checkpoints_and_records(run):
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["iter_000001", "iter_000002"]
     info = json.loads((run / "run.json").read_text())
     assert info["timesteps"] == 2 * 200 * 3 and info["num_env_runners"] == 1 and info["agent_steps_per_s"] > 0
+    assert info["num_envs_per_env_runner"] == 2
     rows = list(csv.DictReader(open(run / "evaluations.csv")))
     assert [float(r["iteration"]) for r in rows] == [0, 1, 2] and all(np.isfinite(float(r["i_max_mean"])) for r in rows)
 
@@ -107,3 +109,58 @@ def test_a_module_state_with_code_is_refused(run, tmp_path):
     with pytest.raises(ValueError, match="refused to load builtins.exec"):
         RLlibPolicy.load(checkpoint)
     assert not marker.exists()
+
+
+def test_the_worlds_of_an_env_runner_differ_and_repeat_per_seed():
+    """`--num-envs-per-env-runner 3`: RLlib seeds each copy of the env apart (no two worlds
+    alike), and the same seed samples the same episodes again (the same observations and
+    actions), another seed others."""
+    import ray
+
+    from gt_tracking_harness import rllib
+    from gt_tracking_harness.commands.train_rllib import parse
+
+    def sample(seed):
+        args = parse(["--seed", str(seed), "--num-envs-per-env-runner", "3", "--max-cycles", "20",
+                      "--train-batch-size", "60", "--batch-size", "60"])
+        algo = rllib.ppo_config(args).build_algo()
+        try:
+            episodes = algo.env_runner.sample(num_timesteps=60)
+        finally:
+            algo.stop()
+        return [(np.asarray(e.agent_episodes["robot_0"].get_observations()),
+                 np.asarray(e.agent_episodes["robot_0"].get_actions())) for e in episodes]
+
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        rllib.register()
+        first, again, other = sample(3), sample(3), sample(4)
+    finally:
+        ray.shutdown()
+    assert len(first) >= 3
+    starts = [obs[0] for obs, _ in first[:3]]
+    assert not any(np.array_equal(starts[a], starts[b]) for a in range(3) for b in range(a + 1, 3)), \
+        "two worlds of one env runner start alike"
+    assert len(again) == len(first)
+    for (obs, act), (obs2, act2) in zip(first, again):
+        np.testing.assert_array_equal(obs, obs2)
+        np.testing.assert_array_equal(act, act2)
+    assert not np.array_equal(first[0][0][0], other[0][0][0]), "another seed starts the same world"
+
+
+def test_neighbouring_env_runners_draw_different_worlds():
+    """RLlib resets copy k of env runner r with seed + r + k: runner 1's second copy and runner
+    2's first get the same seed. Our env creator mixes the runner in, so they differ; the same
+    runner and seed repeat."""
+    from ray.rllib.env.env_context import EnvContext
+
+    from gt_tracking_harness import rllib
+
+    config = gt_tracking_env.EnvConfig(scenario="random").to_dict()
+
+    def start(runner, seed):
+        obs, _ = rllib.make_env(EnvContext(config, worker_index=runner)).reset(seed=seed)
+        return obs["robot_0"]
+
+    assert not np.array_equal(start(1, 7 + 1 + 1), start(2, 7 + 2 + 0))
+    np.testing.assert_array_equal(start(1, 9), start(1, 9))

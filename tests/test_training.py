@@ -195,13 +195,15 @@ def test_resume_applies_what_can_change_and_refuses_what_cannot(tmp_path, capsys
     assert json.loads((out / "args.json").read_text())["learning_rate"] == 1e-4
 
 
-def test_new_run_drops_stale_records_of_a_run_killed_before_its_first_checkpoint(tmp_path):
+def test_new_run_moves_the_records_of_a_run_killed_before_its_first_checkpoint_aside(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     (out / "evaluations.csv").write_text("timesteps,i_max_mean\n0,999.0\n")
     train(out, "--total-timesteps", "300")
     rows = list(csv.DictReader(open(out / "evaluations.csv")))
     assert all(float(r["i_max_mean"]) != 999.0 for r in rows) and "formation_error_mean" in rows[0]
+    kept = out / "killed-before-checkpoint-0" / "evaluations.csv"
+    assert kept.read_text() == "timesteps,i_max_mean\n0,999.0\n"  # nothing a user made is lost
 
 
 def test_resume_falls_back_from_a_damaged_checkpoint(tmp_path, capsys):
@@ -238,7 +240,8 @@ def test_out_that_is_a_file_or_unwritable_is_a_one_line_error(tmp_path, kind):
         out.write_text("keep me")
     res = subprocess.run([sys.executable, str(SCRIPT), "--out", str(out), *TINY, "--total-timesteps", "200"],
                          capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2 and "cannot write the run folder" in res.stderr, res.stderr
+    message = "is a file, not a folder" if kind == "file" else "cannot be written"
+    assert res.returncode == 2 and message in res.stderr, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
     if kind == "file":
         assert out.read_text() == "keep me"
@@ -247,7 +250,9 @@ def test_out_that_is_a_file_or_unwritable_is_a_one_line_error(tmp_path, kind):
 def test_ctrl_c_ends_training_in_one_line_and_it_resumes(tmp_path, monkeypatch, capsys):
     """KeyboardInterrupt (Ctrl-C) at the second paper-scenario evaluation: exit 130, one line
     naming the checkpoint to resume from, and --resume goes on from it."""
-    original, calls = training.evaluate_model, []
+    from gt_tracking_harness import run_records
+
+    original, calls = run_records.evaluate_policy, []
 
     def interrupted(*args, **kwargs):
         calls.append(1)
@@ -255,7 +260,7 @@ def test_ctrl_c_ends_training_in_one_line_and_it_resumes(tmp_path, monkeypatch, 
             raise KeyboardInterrupt
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(training, "evaluate_model", interrupted)
+    monkeypatch.setattr(run_records, "evaluate_policy", interrupted)
     out = tmp_path / "run"
     assert train_ppo.main(["--out", str(out), *TINY, "--total-timesteps", "3000"]) == 130
     err = capsys.readouterr().err.strip().splitlines()

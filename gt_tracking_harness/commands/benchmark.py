@@ -21,7 +21,7 @@ from pathlib import Path
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 SECTIONS = ("env", "decisions", "large_teams", "episodes", "ppo", "batched", "batched_decisions", "batched_scaling",
-            "snapshots", "render", "torchrl")
+            "snapshots", "render", "torchrl", "rllib")
 
 
 def table(rows: list[dict], title: str) -> str:
@@ -85,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         "snapshots": ("World snapshots: snapshot() + restore() against deepcopy, N = 3 [µs]", bm.snapshots),
         "render": ("Rendering, rgb_array frames/s", bm.render_throughput),
         "torchrl": ("TorchRL rollouts: native batched env, PettingZooWrapper, VMAS, world-steps/s", bm.torchrl_throughput),
+        "rllib": ("RLlib PPO sampling against worlds per env runner, env-steps/s", bm.rllib_throughput),
     }
     for key in sections:
         title, fn = steps[key]

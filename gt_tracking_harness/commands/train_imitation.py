@@ -27,7 +27,9 @@ import io
 import os
 import sys
 import time
+import functools
 from dataclasses import dataclass
+from typing import ClassVar
 from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -35,7 +37,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import numpy as np  # noqa: E402
 
-from gt_tracking_harness.learning import arg  # noqa: E402
+from gt_tracking_harness.learning import arg, dataclass_parser, parse_run_args  # noqa: E402
 from gt_tracking_env import EnvConfig  # noqa: E402
 
 #: Random scenarios, episodes longer than a round (a round's worlds start afresh), jittered starts.
@@ -50,23 +52,29 @@ class Args:
     env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --n-robots, --params, ...)")
     teacher: str = arg("switching", "the controller imitated: a policy name, e.g. switching, nash")
     rounds: int = arg(6, "rounds: round 0 behaviour cloning, rounds 1.. DAgger")
-    n_worlds: int = arg(32, "worlds of the batched env per round")
+    n_envs: int = arg(32, "worlds of the batched env per round")
     round_steps: int = arg(3000, "control periods per round (each world's episode starts afresh each round)")
     perturb: float = arg(0.2, "share of the executed actions replaced by random ones (the label stays the teacher's)")
-    hidden: str = arg("256,256", "hidden layer sizes of the actor")
-    epochs: int = arg(8, "passes over all the data after each round")
+    net_arch: str = arg("256,256", "hidden layer sizes of the actor")
+    n_epochs: int = arg(8, "passes over all the data after each round")
     batch_size: int = arg(2048, "minibatch size")
     learning_rate: float = arg(1e-3, "Adam step size")
-    val_episodes: int = arg(8, "validation episodes (random scenario) after each round")
-    val_max_cycles: int = arg(3000, "step limit of a validation episode")
+    eval_episodes: int = arg(8, "validation episodes (random scenario) after each round")
+    eval_max_cycles: int = arg(3000, "step limit of a validation episode")
     torch_threads: int = arg(1, "torch CPU threads (1 keeps runs bit-identical)")
+    tensorboard: bool = arg(True, "log the validations to --out/tensorboard when tensorboard is installed")
     progress: bool = arg(True, "show a progress bar")
+    #: Fields added after runs were made, with the value those runs had: their args.json resume.
+    ADDED_FIELDS: ClassVar[dict[str, bool]] = {"tensorboard": False}
+    #: Names older run folders' args.json use (before one vocabulary across the trainers).
+    RENAMED_FIELDS: ClassVar[dict[str, str]] = {"hidden": "net_arch", "epochs": "n_epochs", "n_worlds": "n_envs",
+                                                       "val_episodes": "eval_episodes", "val_max_cycles": "eval_max_cycles"}
 
     def check(self) -> None:
         from baselines.actor import parse_hidden
         from gt_tracking_harness.episodes import check_policy_name
 
-        for name in ("rounds", "n_worlds", "round_steps", "epochs", "batch_size", "val_episodes", "val_max_cycles",
+        for name in ("rounds", "n_envs", "round_steps", "n_epochs", "batch_size", "eval_episodes", "eval_max_cycles",
                      "torch_threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
@@ -76,14 +84,19 @@ class Args:
             raise ValueError(f"--perturb must be in [0, 1], got {self.perturb}")
         if not self.learning_rate > 0:
             raise ValueError(f"--learning-rate must be > 0, got {self.learning_rate}")
-        parse_hidden(self.hidden)
+        parse_hidden(self.net_arch)
         if self.teacher.partition(":")[0] in ("ppo", "rllib", "actor"):
             raise ValueError(f"--teacher must be a controller (e.g. nash, switching), got {self.teacher!r}")
         check_policy_name(self.teacher, self.env)
 
 
 #: Arguments a resumed run cannot change (they fix the network, the data's meaning or a round's size).
-FIXED_ON_RESUME = ("hidden", "teacher", "seed", "n_worlds", "round_steps")
+FIXED_ON_RESUME = ("net_arch", "teacher", "seed", "n_envs", "round_steps")
+parser = functools.partial(dataclass_parser, Args, __doc__.split("\n\n")[0], TRAIN_ENV)
+
+
+def parse(argv: list[str] | None) -> Args:  # `parse_run_args`: on resume, FIXED_ON_RESUME may not change
+    return parse_run_args(Args, parser(), argv, FIXED_ON_RESUME)[0]
 
 
 def collect(batch, teacher, actor, round_: int, args: Args, rng: np.random.Generator, bar) -> tuple[np.ndarray, np.ndarray]:
@@ -92,7 +105,7 @@ def collect(batch, teacher, actor, round_: int, args: Args, rng: np.random.Gener
 
     from gt_tracking_harness.learning import train_seed
 
-    seed = train_seed(args.seed, round_, args.n_worlds)
+    seed = train_seed(args.seed, round_, args.n_envs)
     obs, _ = batch.reset(seed=seed)
     teacher.reset(seed=seed)
     observations, labels = [], []
@@ -162,12 +175,12 @@ def read_rounds(data_dir: Path, n_rounds: int, observation_size: int) -> list[tu
 
 
 def fit(actor, optimizer, observations: np.ndarray, labels: np.ndarray, args: Args, generator) -> tuple[float, float]:
-    """`args.epochs` passes of cross-entropy over the data: (last epoch's loss, accuracy)."""
+    """`args.n_epochs` passes of cross-entropy over the data: (last epoch's loss, accuracy)."""
     import torch
 
     x, y = torch.from_numpy(observations), torch.from_numpy(labels.astype(np.int64))
     actor.train()
-    for _ in range(args.epochs):
+    for _ in range(args.n_epochs):
         order = torch.randperm(len(x), generator=generator)
         total, correct = 0.0, 0
         for start in range(0, len(x), args.batch_size):
@@ -190,10 +203,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None = None) -> int:
-    from gt_tracking_harness.learning import dataclass_parser, parse_run_args
-
-    ap = dataclass_parser(Args, __doc__.split("\n\n")[0], TRAIN_ENV)
-    args = parse_run_args(Args, ap, argv, FIXED_ON_RESUME)
+    ap = parser()
+    args = parse(argv)
     import torch
     from tqdm.auto import tqdm
 
@@ -201,18 +212,19 @@ def _main(argv: list[str] | None = None) -> int:
     from baselines.actor import make_actor, parse_hidden, save_actor
     from baselines.batch import BatchPolicy
     from gt_tracking_harness.files import atomic_write
+    from gt_tracking_harness import run_records
     from gt_tracking_harness.learning import (RunRecords, accept_run_args, interrupts_deferred, read_checkpoint, restore_state,
-                                     start_run_folder, validate, validation_env, write_json)
+                                     start_run_folder, validation_env, validation_seeds, write_json)
 
     out = Path(args.out)
-    checkpoint = start_run_folder(ap, args)
+    checkpoint = start_run_folder(ap, args) / "checkpoint.pt"
     data_dir = out / "data"
     data_dir.mkdir(exist_ok=True)
 
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
-    batch = gt_tracking_env.batched_env(args.n_worlds, **args.env.kwargs())
-    hidden = parse_hidden(args.hidden)
+    batch = gt_tracking_env.batched_env(args.n_envs, **args.env.kwargs())
+    hidden = parse_hidden(args.net_arch)
     actor = make_actor(batch.observations.shape[-1], hidden)
     optimizer = torch.optim.Adam(actor.parameters(), lr=args.learning_rate)
     start_round, wall_before, finished = 0, 0.0, []
@@ -231,12 +243,16 @@ def _main(argv: list[str] | None = None) -> int:
     accept_run_args(out, args)
     for g in optimizer.param_groups:
         g["lr"] = args.learning_rate
-    teacher = BatchPolicy(args.teacher, args.n_worlds)
-    val_env = validation_env(args.env, args.val_max_cycles)
-    references = {args.teacher: validate(args.teacher, val_env, args.val_episodes)}
-    per_round = args.round_steps * args.n_worlds * args.env.n_robots
+    teacher = BatchPolicy(args.teacher, args.n_envs)
+    val_env = validation_env(args.env, args.eval_max_cycles)
+
+    def validate(policy: str) -> dict[str, float]:  # the validation episodes, as the worlds of one batched env
+        return run_records.evaluate_policy(policy, val_env, validation_seeds(args.eval_episodes), canonical=False)
+
+    references = {args.teacher: validate(args.teacher)}
+    per_round = args.round_steps * args.n_envs * args.env.n_robots
     records = RunRecords(out, f"imitation of {args.teacher} (validation: random scenario)", references,
-                         args.resume, upto=start_round * per_round)
+                         args.resume, upto=start_round * per_round, tensorboard=args.tensorboard)
     # all data so far: the finished rounds read once (checked on resume), each new round kept as it comes
     observations, labels = [obs for obs, _ in finished], [label for _, label in finished]
     bar = tqdm(total=args.rounds * per_round, initial=start_round * per_round, unit="step", dynamic_ncols=True,
@@ -259,7 +275,7 @@ def _main(argv: list[str] | None = None) -> int:
             "script": "train_imitation.py", "round": round_, "teacher": args.teacher, "n_robots": args.env.n_robots,
             "timesteps": (round_ + 1) * per_round, "wall_time_s": wall})
         row = {"timesteps": float((round_ + 1) * per_round), "round": float(round_), "samples": float(len(all_obs)),
-               "loss": loss, "accuracy": accuracy, **validate(f"actor:{out / 'actor_last.pt'}", val_env, args.val_episodes),
+               "loss": loss, "accuracy": accuracy, **validate(f"actor:{out / 'actor_last.pt'}"),
                "collect_seconds": t1 - t0, "fit_seconds": t2 - t1, "wall_time_s": wall}
         with interrupts_deferred():  # the round's records and its checkpoint are written together
             records.add(row)
@@ -275,6 +291,7 @@ def _main(argv: list[str] | None = None) -> int:
                    f"{row['i_max_mean']:.2f} ({args.teacher} {references[args.teacher]['i_max_mean']:.2f}), "
                    f"contacts {row['collisions_total']:.2f}, lost steps {row['lost_steps']:.0f}")
     bar.close()
+    records.scalars.close()
     best = records.best()
     write_json(out / "run.json", {"timesteps": args.rounds * per_round, "wall_time_s": wall_before + time.perf_counter() - start,
                                   "best_round": int(best["round"]), "best_validation": best,

@@ -31,7 +31,9 @@ import io
 import os
 import sys
 import time
+import functools
 from dataclasses import dataclass
+from typing import ClassVar
 from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -39,7 +41,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import numpy as np  # noqa: E402
 
-from gt_tracking_harness.learning import arg  # noqa: E402
+from gt_tracking_harness.learning import arg, dataclass_parser, parse_run_args  # noqa: E402
 from gt_tracking_env import EnvConfig  # noqa: E402
 
 TRAIN_ENV = EnvConfig(scenario="random", max_cycles=3000, init_noise=0.05)
@@ -52,12 +54,12 @@ class Args:
     resume: bool = arg(False, "continue from checkpoint.pt in --out where the run stood (networks, worlds, sampler)")
     env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --n-robots, --params, ...)")
     init: str = arg("", "an actor file to start from (from train_imitation.py); empty: from scratch")
-    hidden: str = arg("256,256", "hidden layer sizes of a fresh actor and of the critic (--init fixes the actor's)")
+    net_arch: str = arg("256,256", "hidden layer sizes of a fresh actor and of the critic (--init fixes the actor's)")
     critic: str = arg("central", "central: env.state() + own observation; local: own observation",
                       choices=("central", "local"))
     reward: str = arg("own", "own: -I_i (the env's reward); team: -max_j I_j for every robot", choices=("own", "team"))
     total_timesteps: int = arg(1_000_000, "agent-steps to train for")
-    n_worlds: int = arg(32, "worlds of the batched env")
+    n_envs: int = arg(32, "worlds of the batched env")
     n_steps: int = arg(256, "control periods per world per rollout")
     reward_scale: float = arg(0.1, "factor on rewards")
     gamma: float = arg(0.99, "discount (horizon about 10 s)")
@@ -65,30 +67,37 @@ class Args:
     clip_range: float = arg(0.1, "PPO clip range")
     n_epochs: int = arg(5, "passes over each rollout")
     batch_size: int = arg(1024, "minibatch size (agent-steps)")
-    actor_lr: float = arg(1e-4, "actor Adam step size")
-    critic_lr: float = arg(1e-3, "critic Adam step size")
+    learning_rate: float = arg(1e-4, "actor Adam step size")
+    critic_learning_rate: float = arg(1e-3, "critic Adam step size")
     ent_coef: float = arg(0.0, "entropy bonus")
     kl_coef: float = arg(0.1, "weight of KL(starting actor || actor) at the start (fades linearly to 0; "
                               "needs --init, 0 from scratch)")
     kl_steps: int = arg(1_000_000, "timesteps over which the KL weight fades to 0")
     critic_warmup: int = arg(250_000, "first timesteps in which only the critic learns")
     max_grad_norm: float = arg(0.5, "gradient clipping")
-    val_every: int = arg(250_000, "timesteps between validations (and checkpoints)")
-    val_episodes: int = arg(8, "validation episodes (random scenario)")
-    val_max_cycles: int = arg(3000, "step limit of a validation episode")
+    eval_every: int = arg(250_000, "timesteps between validations (and checkpoints)")
+    eval_episodes: int = arg(8, "validation episodes (random scenario)")
+    eval_max_cycles: int = arg(3000, "step limit of a validation episode")
     torch_threads: int = arg(1, "torch CPU threads (1 keeps runs bit-identical)")
+    tensorboard: bool = arg(True, "log the validations to --out/tensorboard when tensorboard is installed")
     progress: bool = arg(True, "show a progress bar")
+    #: Fields added after runs were made, with the value those runs had: their args.json resume.
+    ADDED_FIELDS: ClassVar[dict[str, bool]] = {"tensorboard": False}
+    #: Names older run folders' args.json use (before one vocabulary across the trainers).
+    RENAMED_FIELDS: ClassVar[dict[str, str]] = {"hidden": "net_arch", "n_worlds": "n_envs", "actor_lr": "learning_rate",
+                                                       "critic_lr": "critic_learning_rate", "val_every": "eval_every",
+                                                       "val_episodes": "eval_episodes", "val_max_cycles": "eval_max_cycles"}
 
     def check(self) -> None:
         from baselines.actor import parse_hidden
 
-        for name in ("total_timesteps", "n_worlds", "n_steps", "n_epochs", "batch_size", "kl_steps", "val_every",
-                     "val_episodes", "val_max_cycles", "torch_threads"):
+        for name in ("total_timesteps", "n_envs", "n_steps", "n_epochs", "batch_size", "kl_steps", "eval_every",
+                     "eval_episodes", "eval_max_cycles", "torch_threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if self.seed < 0 or self.critic_warmup < 0:
             raise ValueError(f"--seed and --critic-warmup must be >= 0, got {self.seed}, {self.critic_warmup}")
-        for name in ("reward_scale", "actor_lr", "critic_lr", "clip_range", "max_grad_norm"):
+        for name in ("reward_scale", "learning_rate", "critic_learning_rate", "clip_range", "max_grad_norm"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
         for name in ("gamma", "gae_lambda"):
@@ -99,15 +108,22 @@ class Args:
         if self.kl_coef > 0 and not self.init:
             raise ValueError(f"--kl-coef {self.kl_coef} needs --init (the actor the penalty pulls toward); "
                              f"pass --kl-coef 0 to train from scratch")
-        rollout = self.n_worlds * self.n_steps * self.env.n_robots
+        rollout = self.n_envs * self.n_steps * self.env.n_robots
         if self.batch_size > rollout:
-            raise ValueError(f"--batch-size {self.batch_size} exceeds a rollout (n_worlds x n_steps x n_robots = {rollout})")
-        parse_hidden(self.hidden)
+            raise ValueError(f"--batch-size {self.batch_size} exceeds a rollout (n_envs x n_steps x n_robots = {rollout})")
+        parse_hidden(self.net_arch)
         if self.init and not Path(self.init).is_file():
             raise ValueError(f"--init {self.init!r} does not exist")
 
 
-FIXED_ON_RESUME = ("hidden", "critic", "init", "n_worlds", "n_steps")
+FIXED_ON_RESUME = ("net_arch", "critic", "init", "n_envs", "n_steps")
+parser = functools.partial(dataclass_parser, Args, __doc__.split("\n\n")[0], TRAIN_ENV)
+
+
+def parse(argv: list[str] | None) -> Args:  # `parse_run_args`: on resume, FIXED_ON_RESUME may not change
+    return parse_run_args(Args, parser(), argv, FIXED_ON_RESUME)[0]
+
+
 #: What a checkpoint.pt of this script holds.
 CHECKPOINT_KEYS = ("actor", "critic", "optimizer", "input_norm", "value_norm", "timesteps", "updates", "wall_time_s")
 
@@ -165,28 +181,27 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None = None) -> int:
-    from gt_tracking_harness.learning import dataclass_parser, parse_run_args
-
-    ap = dataclass_parser(Args, __doc__.split("\n\n")[0], TRAIN_ENV)
-    args = parse_run_args(Args, ap, argv, FIXED_ON_RESUME)
+    ap = parser()
+    args = parse(argv)
     import torch
     from tqdm.auto import tqdm
 
     import gt_tracking_env
     from baselines.actor import load_actor, make_actor, mlp, parse_hidden, save_actor
     from gt_tracking_harness.files import atomic_write
+    from gt_tracking_harness import run_records
     from gt_tracking_harness.learning import (RunRecords, accept_run_args, interrupts_deferred, read_checkpoint, restore_state,
-                                     start_run_folder, train_seed, validate, validation_env, write_json)
+                                     start_run_folder, train_seed, validation_env, validation_seeds, write_json)
     from gt_tracking_env.batched import snapshots_from_bytes, snapshots_to_bytes
     from gt_tracking_env.observations import build_state
 
     out = Path(args.out)
-    checkpoint = start_run_folder(ap, args)
+    checkpoint = start_run_folder(ap, args) / "checkpoint.pt"
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
 
-    batch = gt_tracking_env.batched_env(args.n_worlds, **args.env.kwargs())
-    obs, _ = batch.reset(seed=train_seed(args.seed, 0, args.n_worlds))
+    batch = gt_tracking_env.batched_env(args.n_envs, **args.env.kwargs())
+    obs, _ = batch.reset(seed=train_seed(args.seed, 0, args.n_envs))
     central = args.critic == "central"
     n_obs = obs.shape[-1]
     n_in = n_obs + (batch.state().shape[-1] if central else 0)
@@ -202,12 +217,12 @@ def _main(argv: list[str] | None = None) -> int:
         # the start's own training counts toward this actor's cost
         init_cost = (float(meta["meta"].get("timesteps", 0)), float(meta["meta"].get("wall_time_s", 0.0)))
     else:
-        actor_hidden = parse_hidden(args.hidden)
+        actor_hidden = parse_hidden(args.net_arch)
         actor, reference = make_actor(n_obs, actor_hidden), None
         init_cost = (0.0, 0.0)
-    critic = mlp([n_in, *parse_hidden(args.hidden), 1])
-    optimizer = torch.optim.Adam([{"params": actor.parameters(), "lr": args.actor_lr},
-                                  {"params": critic.parameters(), "lr": args.critic_lr}], eps=1e-5)
+    critic = mlp([n_in, *parse_hidden(args.net_arch), 1])
+    optimizer = torch.optim.Adam([{"params": actor.parameters(), "lr": args.learning_rate},
+                                  {"params": critic.parameters(), "lr": args.critic_learning_rate}], eps=1e-5)
     input_norm, value_norm = RunningNorm(n_in), RunningNorm(1)
     timesteps, updates, wall_before = 0, 0, 0.0
     if args.resume:
@@ -225,8 +240,8 @@ def _main(argv: list[str] | None = None) -> int:
         if "worlds" in saved:  # the worlds and the sampler as they were: the uninterrupted run, bit for bit
             try:
                 snapshots = snapshots_from_bytes(saved["worlds"].numpy().tobytes())
-                if len(snapshots) != args.n_worlds:
-                    raise ValueError(f"it holds {len(snapshots)} worlds, not {args.n_worlds}")
+                if len(snapshots) != args.n_envs:
+                    raise ValueError(f"it holds {len(snapshots)} worlds, not {args.n_envs}")
                 for w, snapshot in enumerate(snapshots):
                     batch.restore(snapshot, w)
                 torch.set_rng_state(saved["torch_rng"])
@@ -236,16 +251,20 @@ def _main(argv: list[str] | None = None) -> int:
             print(f"resuming at {timesteps:,} timesteps")
         else:  # a checkpoint of an earlier version holds no worlds
             torch.manual_seed(args.seed + updates)
-            obs, _ = batch.reset(seed=train_seed(args.seed, updates, args.n_worlds))
+            obs, _ = batch.reset(seed=train_seed(args.seed, updates, args.n_envs))
             print(f"resuming at {timesteps:,} timesteps (the worlds restart: the checkpoint holds none)")
     accept_run_args(out, args)
-    for group, lr in zip(optimizer.param_groups, (args.actor_lr, args.critic_lr)):
+    for group, lr in zip(optimizer.param_groups, (args.learning_rate, args.critic_learning_rate)):
         group["lr"] = lr
 
-    val_env = validation_env(args.env, args.val_max_cycles)
-    references = {name: validate(name, val_env, args.val_episodes) for name in ("nash", "switching")}
+    val_env = validation_env(args.env, args.eval_max_cycles)
+
+    def validate(policy: str) -> dict[str, float]:  # the validation episodes, as the worlds of one batched env
+        return run_records.evaluate_policy(policy, val_env, validation_seeds(args.eval_episodes), canonical=False)
+
+    references = {name: validate(name) for name in ("nash", "switching")}
     records = RunRecords(out, f"PPO ({args.critic} critic, {args.reward} reward; validation: random scenario)",
-                         references, args.resume, upto=timesteps)
+                         references, args.resume, upto=timesteps, tensorboard=args.tensorboard)
 
     def validate_now() -> None:
         wall = wall_before + time.perf_counter() - start
@@ -254,8 +273,8 @@ def _main(argv: list[str] | None = None) -> int:
             "n_robots": args.env.n_robots, "init_timesteps": init_cost[0], "timesteps": init_cost[0] + timesteps,
             "wall_time_s": init_cost[1] + wall})
         t0 = time.perf_counter()
-        row = {"timesteps": float(timesteps), **last_update, **validate(f"actor:{out / 'actor_last.pt'}", val_env, args.val_episodes),
-               "val_seconds": time.perf_counter() - t0, "wall_time_s": wall}
+        row = {"timesteps": float(timesteps), **last_update, **validate(f"actor:{out / 'actor_last.pt'}"),
+               "eval_seconds": time.perf_counter() - t0, "wall_time_s": wall}
         with interrupts_deferred():  # the row, the best actor and the checkpoint are written together
             records.add(row)
             if records.best() is row:
@@ -277,7 +296,7 @@ def _main(argv: list[str] | None = None) -> int:
     if not records.rows:
         validate_now()
     last_val = timesteps
-    B, N, T = args.n_worlds, args.env.n_robots, args.n_steps
+    B, N, T = args.n_envs, args.env.n_robots, args.n_steps
     bar = tqdm(total=args.total_timesteps, initial=timesteps, unit="step", dynamic_ncols=True, disable=not args.progress)
 
     def values(inputs: np.ndarray) -> np.ndarray:
@@ -367,10 +386,11 @@ def _main(argv: list[str] | None = None) -> int:
                 optimizer.step()
         updates += 1
         last_update = {k: stats[k] / max(1, stats["n"]) for k in last_update}
-        if timesteps - last_val >= args.val_every or timesteps >= args.total_timesteps:
+        if timesteps - last_val >= args.eval_every or timesteps >= args.total_timesteps:
             validate_now()
             last_val = timesteps
     bar.close()
+    records.scalars.close()
     best = records.best()
     write_json(out / "run.json", {"timesteps": timesteps, "wall_time_s": wall_before + time.perf_counter() - start,
                                   "best_timesteps": int(best["timesteps"]), "best_validation": best,

@@ -28,8 +28,8 @@ from pathlib import Path
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from gt_tracking_harness.cli import OneLineParser, env_config, env_overrides, positive_int, seed_list  # noqa: E402
-from gt_tracking_harness.learning import arg, args_json, dataclass_parser  # noqa: E402
+from gt_tracking_harness.cli import OneLineParser, positive_int, seed_list  # noqa: E402
+from gt_tracking_harness.learning import arg, args_json, dataclass_parser, parse_run_args  # noqa: E402
 from gt_tracking_env import EnvConfig  # noqa: E402
 
 #: The training env's defaults: random scenarios, shorter episodes, jittered starts.
@@ -69,6 +69,9 @@ class Args:
     tensorboard: bool = arg(True, "log to --out/tensorboard when tensorboard is installed")
     progress: bool = arg(True, "show a progress bar")
 
+    def check(self) -> None:
+        check(self)
+
 
 def parser() -> OneLineParser:
     ints = {f.name: positive_int for f in dataclasses.fields(Args) if f.type == "int" and f.name not in ("seed", "n_workers")}
@@ -81,65 +84,11 @@ FIXED_ENV_ON_RESUME = ("n_robots", "obs_obstacles", "obs_robots", "obs_robot_sta
 
 
 def parse(argv: list[str] | None) -> tuple[Args, dict[str, tuple]]:
-    """Defaults, or the run's saved args.json with --resume, updated by the arguments given.
-
-    Returns the arguments and, when resuming, what the given ones change ({name: (old, new)});
-    a change to `FIXED_ON_RESUME` or `FIXED_ENV_ON_RESUME` is refused, naming it."""
-    ap = parser()
-    given = vars(ap.parse_args(argv))
-    env_given = env_overrides(given)
-    given = {k: v for k, v in given.items() if not k.startswith("env_")}
-    args = Args()
-    changes: dict[str, tuple] = {}
-    try:
-        if given.get("resume"):
-            stored = read_args_json(Path(given.get("out", args.out)) / "args.json")
-            new = dataclasses.replace(stored, **given, env=env_config(stored.env, env_given))
-            changes = changed_arguments(stored, new)
-            fixed = [k for k in changes if k in FIXED_ON_RESUME or k.removeprefix("env.") in FIXED_ENV_ON_RESUME
-                     and k.startswith("env.")]
-            if fixed:
-                detail = ", ".join(f"{k} {changes[k][1]!r} (the run's: {changes[k][0]!r})" for k in fixed)
-                raise ValueError(f"cannot resume with another {detail}: it fixes the run's rollout buffer, "
-                                 f"network or spaces; start a new run in another --out")
-            args = new
-        else:
-            args = dataclasses.replace(args, **given, env=env_config(args.env, env_given))
-        check(args)
-    except ValueError as err:
-        ap.error(str(err))
-    return args, changes
-
-
-def read_args_json(path: Path) -> Args:
-    """A run's saved arguments; ValueError (one line) when the file is missing or damaged."""
-    if not path.is_file():
-        raise ValueError(f"--resume: {str(path)!r} does not exist (no run to resume in --out)")
-    try:
-        stored = json.loads(path.read_text())
-        known = {f.name for f in dataclasses.fields(Args)}
-        unknown = sorted(set(stored) - known)
-        if unknown:
-            raise ValueError(f"unknown keys {unknown}")
-        missing = sorted(known - set(stored))
-        if missing:
-            raise ValueError(f"missing keys {missing}")
-        return Args(**{**stored, "eval_seeds": tuple(stored["eval_seeds"]), "env": EnvConfig.from_dict(stored["env"])})
-    except (ValueError, TypeError, AttributeError) as err:
-        raise ValueError(f"--resume: {str(path)!r} is not a readable args.json of this script: {err}") from None
-
-
-def changed_arguments(old: Args, new: Args) -> dict[str, tuple]:
-    """{name: (old, new)} for every argument (env keys as "env.<key>") that differs."""
-    out = {}
-    for f in dataclasses.fields(Args):
-        a, b = getattr(old, f.name), getattr(new, f.name)
-        if f.name == "env":
-            a_env, b_env = a.to_dict(), b.to_dict()
-            out.update({f"env.{k}": (a_env[k], b_env[k]) for k in a_env if a_env[k] != b_env[k]})
-        elif a != b and f.name != "resume":
-            out[f.name] = (a, b)
-    return out
+    """Defaults, or the run's saved args.json with --resume, updated by the arguments given
+    (`learning.parse_run_args`, as every trainer). Returns the arguments and, when resuming,
+    what the given ones change ({name: (old, new)}); a change to `FIXED_ON_RESUME` or
+    `FIXED_ENV_ON_RESUME` is refused, naming it."""
+    return parse_run_args(Args, parser(), argv, FIXED_ON_RESUME, FIXED_ENV_ON_RESUME)
 
 
 def check(a: Args) -> None:
@@ -170,9 +119,13 @@ def check(a: Args) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     from gt_tracking_harness.cli import sigterm_as_ctrl_c
+    from gt_tracking_harness.learning import release_run_folders
 
-    with sigterm_as_ctrl_c():
-        return _main(argv)
+    try:
+        with sigterm_as_ctrl_c():
+            return _main(argv)
+    finally:
+        release_run_folders()  # the run folder's lock (`start_run_folder`), however the run ends
 
 
 def _main(argv: list[str] | None = None) -> int:
@@ -185,8 +138,10 @@ def _main(argv: list[str] | None = None) -> int:
     from gt_tracking_harness import run_records, training
     from gt_tracking_harness.files import atomic_write
 
-    out = Path(args.out)
+    from gt_tracking_harness.learning import start_run_folder
+
     fail = parser().error
+    out = start_run_folder(parser(), args, (f"{training.CHECKPOINTS}/*.zip", "model.zip"))
     checkpoint, saved = None, None
     if args.resume:
         found = training.intact_checkpoint(out)
@@ -197,10 +152,8 @@ def _main(argv: list[str] | None = None) -> int:
             print(f"checkpoint {path} is damaged ({reason}); resuming from the older {checkpoint.name}", file=sys.stderr)
         if saved.num_timesteps >= args.total_timesteps:
             fail(f"the run already has {saved.num_timesteps} timesteps >= --total-timesteps {args.total_timesteps}")
-    elif training.latest_checkpoint(out) or (out / "model.zip").exists():
-        fail(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
     try:
-        training.prepare_run_folder(out, fresh=not args.resume)
+        (out / training.CHECKPOINTS).mkdir(exist_ok=True)
         atomic_write(out / "args.json", args_json(args))
     except OSError as err:
         fail(f"cannot write the run folder {str(out)!r}: {err}")

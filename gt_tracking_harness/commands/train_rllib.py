@@ -27,6 +27,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, ClassVar
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -42,7 +43,7 @@ TRAIN_ENV = EnvConfig(scenario="random", max_cycles=1000, init_noise=0.05)
 @dataclass
 class Args:
     out: str = arg("runs/rllib", "run folder")
-    iterations: int = arg(50, "training iterations (each samples --train-batch env steps)")
+    iterations: int = arg(50, "training iterations (each samples --train-batch-size env steps)")
     seed: int = arg(0, "seeds RLlib (env runners, module initialisation)")
     resume: bool = arg(False, "continue from the newest checkpoint in --out with its args.json")
     env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --scenario, --n-robots, --params, ...)")
@@ -50,21 +51,29 @@ class Args:
     address: str = arg("", "join this Ray cluster (e.g. 'auto' or 'ray://head:10001'); empty: start Ray here")
     num_cpus: int = arg(0, "CPUs of a local Ray (0: all)")
     num_env_runners: int = arg(0, "remote rollout workers (0: sample in the driver)")
+    num_envs_per_env_runner: int = arg(8, "worlds each env runner steps together (one module forward for all)")
     # PPO
-    train_batch: int = arg(4000, "env steps per iteration (x N robots agent-steps)")
-    minibatch: int = arg(1000, "minibatch size (agent-steps)")
-    num_epochs: int = arg(5, "passes over each batch")
-    lr: float = arg(3e-4, "Adam step size")
+    train_batch_size: int = arg(4000, "env steps per iteration (x N robots agent-steps)")
+    batch_size: int = arg(1000, "minibatch size (agent-steps)")
+    n_epochs: int = arg(5, "passes over each batch")
+    learning_rate: float = arg(3e-4, "Adam step size")
     gamma: float = arg(0.98, "discount")
     gae_lambda: float = arg(0.95, "GAE lambda")
-    clip: float = arg(0.2, "PPO clip parameter")
-    entropy: float = arg(0.0, "entropy coefficient")
+    clip_range: float = arg(0.2, "PPO clip range")
+    ent_coef: float = arg(0.0, "entropy bonus")
     net_arch: str = arg("64,64", "hidden layer sizes of the policy and value networks")
     # bookkeeping
     checkpoint_every: int = arg(5, "iterations between checkpoints")
     eval_every: int = arg(10, "iterations between evaluations on the paper scenario")
     eval_max_cycles: int = arg(6000, "step limit of evaluation episodes (the paper route takes 5,502)")
+    tensorboard: bool = arg(True, "log the evaluations to --out/tensorboard when tensorboard is installed")
     progress: bool = arg(True, "show a progress bar")
+    #: Fields added after runs were made, with the value those runs had: their args.json resume.
+    ADDED_FIELDS: ClassVar[dict[str, Any]] = {"num_envs_per_env_runner": 1, "tensorboard": False}
+    #: Names older run folders' args.json use (before one vocabulary across the trainers).
+    RENAMED_FIELDS: ClassVar[dict[str, str]] = {"train_batch": "train_batch_size", "minibatch": "batch_size",
+                                                "num_epochs": "n_epochs", "lr": "learning_rate", "clip": "clip_range",
+                                                "entropy": "ent_coef"}
 
     def check(self) -> None:
         check_args(self)
@@ -77,17 +86,19 @@ def parser() -> OneLineParser:
 def parse(argv: list[str] | None) -> Args:
     """The defaults, or with --resume the run's args.json, updated by the flags given; another
     --net-arch, N or obs_obstacles on resume is refused (they fix the network or spaces)."""
-    return parse_run_args(Args, parser(), argv, ("net_arch",))
+    return parse_run_args(Args, parser(), argv, ("net_arch",))[0]
 
 
 def check_args(a: Args) -> None:
-    for name in ("iterations", "train_batch", "minibatch", "num_epochs", "checkpoint_every", "eval_every"):
+    for name in ("iterations", "num_envs_per_env_runner", "train_batch_size", "batch_size", "n_epochs",
+                 "checkpoint_every", "eval_every"):
         if getattr(a, name) <= 0:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(a, name)}")
     if a.seed < 0 or a.num_env_runners < 0 or a.num_cpus < 0:
         raise ValueError("--seed, --num-env-runners and --num-cpus must be >= 0")
-    if not (a.lr > 0 and a.clip > 0 and a.entropy >= 0 and 0 < a.gamma <= 1 and 0 < a.gae_lambda <= 1):
-        raise ValueError("expected --lr > 0, --clip > 0, --entropy >= 0, --gamma and --gae-lambda in (0, 1]")
+    if not (a.learning_rate > 0 and a.clip_range > 0 and a.ent_coef >= 0 and 0 < a.gamma <= 1 and 0 < a.gae_lambda <= 1):
+        raise ValueError("expected --learning-rate > 0, --clip-range > 0, --ent-coef >= 0, --gamma and --gae-lambda "
+                         "in (0, 1]")
     try:
         layers = [int(x) for x in a.net_arch.split(",")]
     except ValueError:
@@ -96,61 +107,32 @@ def check_args(a: Args) -> None:
         raise ValueError(f"--net-arch must be comma-separated positive integers, got {a.net_arch!r}")
 
 
-def make_env(config: dict):
-    """RLlib's env creator: our ParallelEnv in RLlib's PettingZoo wrapper."""
-    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
-
-    import gt_tracking_env
-
-    return ParallelPettingZooEnv(gt_tracking_env.parallel_env(**EnvConfig.from_dict(config).kwargs()))
-
-
-def ppo_config(args: Args):
-    from ray.rllib.algorithms.ppo import PPOConfig
-    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
-    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
-    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
-
-    return (
-        PPOConfig()
-        .environment("gt_tracking", env_config=args.env.to_dict())
-        .env_runners(num_env_runners=args.num_env_runners)
-        .multi_agent(policies={"shared"}, policy_mapping_fn=lambda agent_id, *_, **__: "shared")
-        .rl_module(
-            rl_module_spec=MultiRLModuleSpec(rl_module_specs={"shared": RLModuleSpec()}),
-            model_config=DefaultModelConfig(fcnet_hiddens=[int(x) for x in args.net_arch.split(",")]),
-        )
-        .training(
-            train_batch_size_per_learner=args.train_batch, minibatch_size=args.minibatch,
-            num_epochs=args.num_epochs, lr=args.lr, gamma=args.gamma, lambda_=args.gae_lambda,
-            clip_param=args.clip, entropy_coeff=args.entropy,
-        )
-        .debugging(seed=args.seed)
-    )
-
-
 def main(argv: list[str] | None = None) -> int:
+    from gt_tracking_harness.learning import release_run_folders
+
+    try:
+        return _main(argv)
+    finally:
+        release_run_folders()  # the run folder's lock (`start_run_folder`), however the run ends
+
+
+def _main(argv: list[str] | None = None) -> int:
     args = parse(argv)
     import ray
-    from ray.tune.registry import register_env
     from tqdm.auto import tqdm
 
     from baselines.learned import RLlibPolicy
-    from gt_tracking_harness import figures, run_records
+    from gt_tracking_harness import figures, rllib, run_records
     from gt_tracking_harness.files import atomic_write
 
-    out, fail = Path(args.out), parser().error
+    from gt_tracking_harness.learning import start_run_folder
+
+    fail = parser().error
+    out = start_run_folder(parser(), args, ("checkpoints/iter_*",))
     checkpoints = out / "checkpoints"
-    found = sorted(checkpoints.glob("iter_*")) if checkpoints.is_dir() else []
-    if args.resume and not found:
-        fail(f"--resume: no checkpoint in {str(checkpoints)!r}")
-    if not args.resume and found:
-        fail(f"{str(out)!r} already holds a run: pass --resume to continue it or choose another --out")
+    found = sorted(checkpoints.glob("iter_*"))
     try:
-        checkpoints.mkdir(parents=True, exist_ok=True)
-        if not args.resume:
-            for name in run_records.RUN_RECORDS:
-                (out / name).unlink(missing_ok=True)
+        checkpoints.mkdir(exist_ok=True)
         atomic_write(out / "args.json", args_json(args))
     except OSError as err:
         fail(f"cannot write the run folder {str(out)!r}: {err}")
@@ -159,8 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         ray.init(address=args.address, log_to_driver=False)
     else:
         ray.init(num_cpus=args.num_cpus or None, include_dashboard=False, log_to_driver=False)
-    register_env("gt_tracking", make_env)
-    algo = ppo_config(args).build_algo()
+    rllib.register()
+    algo = rllib.ppo_config(args).build_algo()
     start_iteration = 0
     if args.resume:
         algo.restore(str(found[-1].resolve()))  # an RLlib checkpoint (pickles): resume your own runs only
@@ -174,13 +156,16 @@ def main(argv: list[str] | None = None) -> int:
             if r["iteration"] <= start_iteration] if args.resume else []
     timesteps = int(rows[-1]["timesteps"]) if rows else 0
 
+    scalars = run_records.TensorBoardScalars(out, args.tensorboard)
+
     def evaluate(iteration: int) -> None:
         t0 = time.perf_counter()
-        policy = RLlibPolicy(algo.get_module("shared"))
+        policy = RLlibPolicy(algo.get_module(rllib.MODULE))
         metrics = run_records.evaluate_policy(policy, paper)
         rows.append({"iteration": float(iteration), "timesteps": float(timesteps), **metrics,
                      "eval_seconds": time.perf_counter() - t0})
         run_records.write_evaluations(out / run_records.EVALUATIONS, rows)
+        scalars.add(rows[-1])
         figures.learning_curve(rows, out / run_records.CURVE, title="RLlib PPO on the paper scenario")
         tqdm.write(f"eval @ {timesteps:,} agent-steps: I_MAX {metrics['i_max_mean']:.2f}, "
                    f"formation err {metrics['formation_error_mean']:.3f} m, collisions {metrics['collisions_total']:.0f}")
@@ -209,9 +194,11 @@ def main(argv: list[str] | None = None) -> int:
     bar.close()
     wall = time.perf_counter() - wall
     algo.stop()
+    scalars.close()
     ray.shutdown()
     run = {"iterations": args.iterations, "timesteps": timesteps, "resumed_from_iteration": start_iteration,
            "wall_time_s": wall, "agent_steps_per_s": sampled / wall, "num_env_runners": args.num_env_runners,
+           "num_envs_per_env_runner": args.num_envs_per_env_runner,
            "final_evaluation": rows[-1], "ray": ray.__version__}
     atomic_write(out / "run.json", json.dumps(run, indent=2) + "\n")
     final = rows[-1]
