@@ -328,27 +328,26 @@ def integrate(w: int, e: Engine, work: Work, end_x: float, end_y: float) -> None
         s.tgt[w, 0], s.tgt[w, 1] = end_x, end_y  # pinned on the route, as in pymunk
         s.has_last_tv[w] = False  # the target body's velocity goes stale
         return
-    robots, target = ch.robot_bodies[w], ch.target_bodies[w]
+    robots, target, tv, pos = ch.robot_bodies, ch.target_bodies[w], work.tv, s.pos
     if was_free:  # the bodies have stood still while the world ran in free space
         for i in range(n):
-            call_set_vector(ch.set_position, robots[i], s.pos[w, i, 0], s.pos[w, i, 1])
+            call_set_vector(ch.set_position, robots[w, i], pos[w, i, 0], pos[w, i, 1])
         call_set_vector(ch.set_position, target, s.tgt[w, 0], s.tgt[w, 1])
     k = 0
     for phase in range(2):
         for i in range(n):
-            call_set_vector(ch.set_velocity, robots[i], work.phase_v[phase, i, 0], work.phase_v[phase, i, 1])
+            call_set_vector(ch.set_velocity, robots[w, i], work.phase_v[phase, i, 0], work.phase_v[phase, i, 1])
         for _ in range(sub.phase_steps[phase]):
-            tv = work.tv[k]
-            if not s.has_last_tv[w] or tv[0] != s.last_tv[w, 0] or tv[1] != s.last_tv[w, 1]:
-                s.last_tv[w, 0], s.last_tv[w, 1] = tv[0], tv[1]
+            if not s.has_last_tv[w] or tv[k, 0] != s.last_tv[w, 0] or tv[k, 1] != s.last_tv[w, 1]:
+                s.last_tv[w, 0], s.last_tv[w, 1] = tv[k, 0], tv[k, 1]
                 s.has_last_tv[w] = True
-                call_set_vector(ch.set_velocity, target, tv[0], tv[1])
+                call_set_vector(ch.set_velocity, target, tv[k, 0], tv[k, 1])
             call_space_step(ch.space_step, ch.spaces[w], sub.durations[k])
             k += 1
     call_set_vector(ch.set_position, target, end_x, end_y)  # pin exactly on the route
     for i in range(n):
-        s.pos[w, i, 0] = read_double(robots[i] + _POSITION)
-        s.pos[w, i, 1] = read_double(robots[i] + _POSITION + 8)
+        pos[w, i, 0] = read_double(robots[w, i] + _POSITION)
+        pos[w, i, 1] = read_double(robots[w, i] + _POSITION + 8)
     s.tgt[w, 0] = read_double(target + _POSITION)
     s.tgt[w, 1] = read_double(target + _POSITION + 8)
 

@@ -119,6 +119,8 @@ def compiled_entry(kernel: Any, *args: Any) -> Any:
     (`BatchedEnv` keeps one entry per kernel: its groups' types are fixed by its config)."""
     import numba
 
+    if not hasattr(kernel, "compile"):  # NUMBA_DISABLE_JIT: the plain Python function
+        return kernel
     return kernel.compile(tuple(numba.typeof(a) for a in args))
 
 

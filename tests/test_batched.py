@@ -311,7 +311,9 @@ def test_other_configs_follow_the_single_env(cfg):
 
 def test_threads_give_the_same_worlds_bit_for_bit():
     """Two threads (the worlds split in two ranges) against one: same observations, rewards,
-    contacts and auto-resets, in a crowded config where pymunk resolves contacts every step."""
+    contacts and auto-resets, in a crowded config where pymunk resolves contacts every step;
+    and the same periods run in free space (the engine's own flags, whose mix-up would move
+    nothing a step reports in most periods)."""
     cfg = dict(CONFIGS["random-3-crowded"], max_cycles=120)
     runs = []
     for threads in (1, 2):
@@ -322,10 +324,11 @@ def test_threads_give_the_same_worlds_bit_for_bit():
         for _ in range(300):
             obs, rewards, terminated, truncated, infos = batch.step(rng.integers(0, 3, (70, 3)))
             contacts = sum(infos[f"collisions_{kind}"] for kind in ("robot", "target", "obstacle", "wall"))
-            out += [obs, rewards, terminated, truncated, contacts, batch.game_arrays().positions.copy()]
+            out += [obs, rewards, terminated, truncated, contacts, batch.game_arrays().positions.copy(),
+                    np.array(batch.free_share)]
         assert batch.free_share < 1.0
         runs.append(out)
-    assert sum(int(a.sum()) for a in runs[0][5::6]) > 0, "the worlds should meet each other and the obstacles"
+    assert sum(int(a.sum()) for a in runs[0][5::7]) > 0, "the worlds should meet each other and the obstacles"
     for a, b in zip(*runs):
         assert np.array_equal(a, b)
 
