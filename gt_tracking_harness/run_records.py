@@ -69,6 +69,19 @@ def references_from_summary(path: Path, policies: Sequence[str] = ("nash", "swit
     return {name: {k: v["mean"] for k, v in summary[name].items()} for name in policies if name in summary}
 
 
+def tensorboard_available() -> bool:
+    """Whether tensorboard is installed; if not, says once on stderr that no TensorBoard logs
+    are written (every trainer's `--tensorboard` falls back to this)."""
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        import sys
+
+        print("tensorboard is not installed: no TensorBoard logs", file=sys.stderr)
+        return False
+    return True
+
+
 class TensorBoardScalars:
     """A run's evaluation rows as TensorBoard scalars under `out/tensorboard` (tag `eval/<key>`,
     step = the row's timesteps), beside evaluations.csv; does nothing when not `enabled` or
@@ -76,17 +89,10 @@ class TensorBoardScalars:
 
     def __init__(self, out: Path, enabled: bool) -> None:
         self.writer = None
-        if not enabled:
-            return
-        try:
-            import tensorboard  # noqa: F401 - torch's writer needs it
+        if enabled and tensorboard_available():
             from torch.utils.tensorboard import SummaryWriter
-        except ImportError:
-            import sys
 
-            print("tensorboard is not installed: no TensorBoard logs", file=sys.stderr)
-            return
-        self.writer = SummaryWriter(str(Path(out) / "tensorboard"))
+            self.writer = SummaryWriter(str(Path(out) / "tensorboard"))
 
     def add(self, row: dict[str, float]) -> None:
         if self.writer is None:

@@ -140,8 +140,9 @@ def _main(argv: list[str] | None = None) -> int:
 
     from gt_tracking_harness.learning import start_run_folder
 
-    fail = parser().error
-    out = start_run_folder(parser(), args, (f"{training.CHECKPOINTS}/*.zip", "model.zip"))
+    ap = parser()
+    fail = ap.error
+    out = start_run_folder(ap, args, (f"{training.CHECKPOINTS}/*.zip", "model.zip"))
     checkpoint, saved = None, None
     if args.resume:
         found = training.intact_checkpoint(out)
@@ -160,14 +161,7 @@ def _main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(args.torch_threads)
     venv = training.make_vec_env(args.env, args.n_envs, args.n_workers, args.reward_scale, args.batched)
-    tensorboard_log = None
-    if args.tensorboard:
-        try:
-            import tensorboard  # noqa: F401
-
-            tensorboard_log = str(out / "tensorboard")
-        except ImportError:
-            print("tensorboard is not installed: no TensorBoard logs", file=sys.stderr)
+    tensorboard_log = str(out / "tensorboard") if args.tensorboard and run_records.tensorboard_available() else None
     model = PPO(
         "MlpPolicy", venv, learning_rate=args.learning_rate, n_steps=args.n_steps, batch_size=args.batch_size,
         n_epochs=args.n_epochs, gamma=args.gamma, gae_lambda=args.gae_lambda, clip_range=args.clip_range,

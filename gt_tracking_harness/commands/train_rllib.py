@@ -127,8 +127,9 @@ def _main(argv: list[str] | None = None) -> int:
 
     from gt_tracking_harness.learning import start_run_folder
 
-    fail = parser().error
-    out = start_run_folder(parser(), args, ("checkpoints/iter_*",))
+    ap = parser()
+    fail = ap.error
+    out = start_run_folder(ap, args, ("checkpoints/iter_*",))
     checkpoints = out / "checkpoints"
     found = sorted(checkpoints.glob("iter_*"))
     try:
