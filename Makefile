@@ -46,7 +46,8 @@ $(FLOOR_STAMP): pyproject.toml Makefile
 test-floor: $(FLOOR_STAMP)
 	$(FLOOR)/bin/python -m pytest -q -m "not slow" -p no:cacheprovider
 
-# RLlib in its own venv (ray[rllib] installs gymnasium 1.2.2): training, resume, evaluation
+# RLlib in its own venv (ray[rllib] installs gymnasium 1.2.2): training, resume, evaluation; the
+# evaluation and the studies on a Ray head started by the tests (--ray-address)
 RLLIB       := .venv-rllib
 RLLIB_STAMP := $(RLLIB)/.installed
 RLLIB_EXTRAS := dev,rllib
@@ -54,7 +55,7 @@ $(RLLIB_STAMP): pyproject.toml Makefile
 	$(call torch_venv,$(RLLIB),$(RLLIB_EXTRAS))
 
 test-rllib: $(RLLIB_STAMP)
-	$(RLLIB)/bin/python -m pytest -q -p no:cacheprovider tests/test_rllib.py tests/test_pettingzoo_suite.py
+	$(RLLIB)/bin/python -m pytest -q -p no:cacheprovider tests/test_rllib.py tests/test_ray_backend.py tests/test_pettingzoo_suite.py
 
 # BenchMARL in its own venv (it pins torchrl < 0.12): the native TorchRL env and the BenchMARL task
 BENCHMARL       := .venv-benchmarl

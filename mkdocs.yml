@@ -31,6 +31,7 @@ nav:
   - Batched engine: batched_engine.md
   - Learned policies: learned_policies.md
   - Use with your library: libraries.md
+  - On a Ray cluster: cluster.md
   - Large teams: large_teams.md
   - Reproduction report: reproduction.md
   - Headroom (rollout planner): headroom.md

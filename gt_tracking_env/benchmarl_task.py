@@ -58,18 +58,10 @@ class TrackingClass(TaskClass):
         return {GROUP: list(env.engine.possible_agents)}
 
     def observation_spec(self, env: EnvBase) -> Composite:
-        spec = env.full_observation_spec_unbatched.clone()
-        del spec[(GROUP, "info")]
-        if "state" in spec.keys():
-            del spec["state"]
-        return spec
+        return _group_spec_without(env, "info")
 
     def info_spec(self, env: EnvBase) -> Composite | None:
-        spec = env.full_observation_spec_unbatched.clone()
-        del spec[(GROUP, "observation")]
-        if "state" in spec.keys():
-            del spec["state"]
-        return spec
+        return _group_spec_without(env, "observation")
 
     def state_spec(self, env: EnvBase) -> Composite | None:
         return Composite({"state": env.full_observation_spec_unbatched["state"].clone()})
@@ -93,6 +85,16 @@ class TrackingClass(TaskClass):
     @staticmethod
     def env_name() -> str:
         return "gt_tracking"
+
+
+def _group_spec_without(env: EnvBase, key: str) -> Composite:
+    """The env's observation spec with the group's `key` entry and the state left out (BenchMARL
+    asks for the observations, the infos and the state separately)."""
+    spec = env.full_observation_spec_unbatched.clone()
+    del spec[(GROUP, key)]
+    if "state" in spec.keys():
+        del spec["state"]
+    return spec
 
 
 class TrackingTask(Task):

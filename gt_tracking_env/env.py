@@ -16,10 +16,11 @@ from pettingzoo.utils import parallel_to_aec
 
 from . import model
 from .batched import COST_TERM_NAMES, BatchedEnv, WorldSnapshot
-from .config import ENV_METADATA, RENDER_MODES, EnvConfig, agent_names, check_init_noise, coordinate_bound
+from .config import ENV_METADATA, EnvConfig, agent_names, check_init_noise, coordinate_bound
 from .validation import check_int
 from .model import GameState
 from .observations import ObservationLayout, StateLayout, build_state
+from .params import Params
 from .physics import CONTACT_KINDS
 from .scenarios import Scenario, scenario_family
 

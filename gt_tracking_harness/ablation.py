@@ -22,6 +22,7 @@ from gt_tracking_env import EnvConfig
 
 from . import figures
 from .episodes import episode_specs, run_batched
+from .execution import Runner
 from .run_records import EVALUATIONS, mean_metrics, read_evaluations
 
 #: The table's metrics: per-episode means over the 11 episodes, then mean ± std over seeds.
@@ -92,13 +93,13 @@ def actor_run_cost(path: Path) -> tuple[float, float]:
 
 
 def evaluate_methods(methods: Sequence[Method], env: EnvConfig, seeds: Sequence[int] = tuple(range(10)),
-                     init_noise: float = 0.05, workers: int = 2) -> list[dict[str, Any]]:
+                     init_noise: float = 0.05, runner: Runner = Runner(workers=2)) -> list[dict[str, Any]]:
     """One dict per method: its per-policy metric means over the episodes, their mean and std
     over the method's policies, and the training cost."""
     costs_of = {p: training_cost(p) for m in methods for p in m.policies}  # before the episodes: fail fast
     names = [p for m in methods for p in m.policies]
     specs = episode_specs(list(dict.fromkeys(names)), seeds, init_noise, True, env)
-    results = run_batched(specs, workers=workers)
+    results = run_batched(specs, runner=runner)
     by_policy: dict[str, list[dict[str, Any]]] = {}
     for spec, result in zip(specs, results):
         by_policy.setdefault(spec.policy, []).append(result.metrics)

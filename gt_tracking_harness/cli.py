@@ -166,3 +166,64 @@ def env_config(base, overrides: dict):
             if message.startswith(key + " ") and key in changes:
                 message = "--" + key.replace("_", "-") + message[len(key):]
         raise ValueError(message) from None
+
+
+def add_runner_arguments(ap: argparse.ArgumentParser, study: bool = False) -> None:
+    """Where the episodes run (`--workers`, `--ray-address`, `--ray-ship-code`); with `study`,
+    also `--resume`, `--overwrite` and `--quiet` for a study's kept episodes (`runner_from`)."""
+    import os
+
+    ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1),
+                    help="local worker processes running the episodes")
+    ap.add_argument("--ray-address", metavar="ADDRESS",
+                    help="run each episode (with --batched, each batch) as a task on this Ray cluster instead: "
+                         "'auto' (the head started on this machine by 'ray start --head'), HOST:PORT or "
+                         "ray://HOST:10001 (needs the ray extra; --workers then unused)")
+    ap.add_argument("--ray-ship-code", action="store_true",
+                    help="with --ray-address: send this project's packages to the cluster's workers (runtime_env "
+                         "py_modules), for nodes that have its dependencies but not the project installed")
+    if study:
+        ap.add_argument("--resume", action="store_true",
+                        help="reuse the episodes an earlier run of this study in --out finished (kept in "
+                             "--out/episodes/STUDY; any other arguments' episodes run)")
+        ap.add_argument("--overwrite", action="store_true", help="replace this study's files and kept episodes in --out")
+        ap.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def runner_from(args: argparse.Namespace, log: Any = None, progress: bool = True) -> Any:
+    """The `execution.Runner` the flags of `add_runner_arguments` ask for, with `log` (a folder
+    keeping finished episodes) and a progress bar unless --quiet; joins the Ray cluster first,
+    so a wrong address fails before anything runs (ValueError, one line)."""
+    from .execution import Runner, connect_ray
+
+    if args.ray_ship_code and args.ray_address is None:
+        raise ValueError("--ray-ship-code goes with --ray-address")
+    if args.ray_address is not None:
+        if not args.ray_address.strip():
+            raise ValueError("--ray-address is empty: give 'auto', HOST:PORT or ray://HOST:10001")
+        connect_ray(args.ray_address, ship_code=args.ray_ship_code)
+    return Runner(workers=args.workers, ray_address=args.ray_address, log=log,
+                  progress=progress and not getattr(args, "quiet", False))
+
+
+@contextlib.contextmanager
+def study_interruptions(prog: str, log: Any) -> Iterator[None]:
+    """Inside the block SIGTERM is Ctrl-C; an interruption ends the command with status 130 and
+    a failed episode with 1, each in one line saying what is kept (the finished episodes in
+    `log`, a folder) and how to go on (--resume)."""
+    import sys
+    from pathlib import Path
+
+    from .execution import EpisodesFailed
+
+    try:
+        with sigterm_as_ctrl_c():
+            yield
+    except KeyboardInterrupt:
+        kept = len(list(Path(log).glob("*.npz")))
+        print(f"{prog}: interrupted; {kept} finished episodes kept in {log}; rerun with --resume to finish",
+              file=sys.stderr)
+        raise SystemExit(130) from None
+    except EpisodesFailed as err:
+        print(f"{prog}: error: {err}; rerun with --resume once mended", file=sys.stderr)
+        raise SystemExit(1) from None

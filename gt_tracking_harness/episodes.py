@@ -1,16 +1,18 @@
 """Closed-loop episodes: what to run (`EpisodeSpec`), running one (`run_episode`) and many
-(`run_many`, in a process pool)."""
+(`run_many`, `run_batched`: where, as a `Runner` says), and keeping finished ones
+(`EpisodeLog`)."""
 
 from __future__ import annotations
 
 
-import multiprocessing
-import os
-import threading
-import time
+import contextlib
+import hashlib
+import io
+import json
+import sys
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,11 +20,14 @@ import numpy as np
 import gt_tracking_env
 from baselines.batch import BatchPolicy
 from baselines.contract import check_env
-from baselines.policies import POLICIES, make_policy
+from baselines.policies import make_policy
 from gt_tracking_env import EnvConfig, model
 from gt_tracking_env.physics import CONTACT_KINDS
+from gt_tracking_env.validation import first_line
 
 from . import metrics
+from .execution import Runner, run_tasks
+from .files import atomic_write, load_traces
 
 #: Label of the noise-free episode.
 CANONICAL = "canonical"
@@ -33,7 +38,7 @@ class EpisodeSpec:
     """One evaluation episode.
 
     Attributes:
-        policy: a name in `POLICIES`, or "ppo:<path>" for a saved Stable-Baselines3 model.
+        policy: a name `baselines.policies.make_policy` takes (a baseline, "ppo:<path>", ...).
         episode: "canonical" (noise-free) or "seed-<k>" (jittered start, seed k).
         seed: the env seed (0 for the canonical episode).
         init_noise: start jitter [m] (0 for the canonical episode); overrides `env`'s.
@@ -232,18 +237,20 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
 def run_batched(
     specs: Sequence[EpisodeSpec],
     on_done: Callable[[EpisodeSpec, EpisodeResult], None] | None = None,
-    workers: int = 1,
+    runner: Runner = Runner(),
 ) -> list[EpisodeResult]:
     """`run_episode` for many specs on the batched engine: the specs of one policy, start
     jitter and env config whose seeds are consecutive run as the worlds of one `batched_env`
     (its seeding rule makes world k the episode of seed s + k), decided by one `BatchPolicy`,
-    each world until its first episode ends; with workers > 1 the batches are spread over a
-    process pool. The rows equal `run_episode`'s, the decision time aside (tested). Results
-    in the order of `specs`."""
+    each world until its first episode ends; each batch is one task of `runner` (so batches
+    spread over its workers or Ray cluster). The rows equal `run_episode`'s, the decision time
+    aside (tested). Results in the order of `specs`."""
     results: list[EpisodeResult | None] = [None] * len(specs)
+    finish_one, todo, close = _collect(specs, results, on_done, runner)
     groups: dict[tuple, list[int]] = {}
     batches: list[tuple[str, float, EnvConfig, list[int]]] = []
-    for k, spec in enumerate(specs):
+    for k in todo:
+        spec = specs[k]
         groups.setdefault((spec.policy, spec.init_noise, spec.env), []).append(k)
     for (name, init_noise, env), members in groups.items():
         members.sort(key=lambda k: specs[k].seed)
@@ -257,13 +264,13 @@ def run_batched(
 
     def finish(run: list[int], batch_results: list[EpisodeResult]) -> None:
         for k, result in zip(run, batch_results):
-            results[k] = result
-            if on_done:
-                on_done(specs[k], result)
+            finish_one(k, result)
 
-    batches.sort(key=lambda batch: -len(batch[3]))  # the largest first: the pool's workers finish together
+    batches.sort(key=lambda batch: -len(batch[3]))  # the largest first: the workers finish together
     tasks = [((name, init_noise, env, [specs[k] for k in run]), run) for name, init_noise, env, run in batches]
-    run_tasks(_run_batch, tasks, finish, workers, lambda run: (specs[run[0]].policy, [specs[k].seed for k in run]))
+    with close:
+        run_tasks(_run_batch, tasks, finish, runner,
+                  lambda run: (specs[run[0]].policy, [specs[k].seed for k in run]))
     return [r for r in results if r is not None]
 
 
@@ -299,117 +306,117 @@ def _run_batch(name: str, init_noise: float, env: EnvConfig, run: list[EpisodeSp
     return [r for r in out if r is not None]
 
 
-def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:
-    """Pool-worker initializer: a daemon thread ends this process within `interval` seconds
-    of its parent's death (SIGKILL included, which no cleanup in the parent can catch); the
-    resource tracker then sees its last writer go and exits too."""
-
-    def watch() -> None:
-        while os.getppid() == parent_pid:
-            time.sleep(interval)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
-
-
 def run_many(
     specs: Sequence[EpisodeSpec],
-    workers: int = 1,
+    runner: Runner = Runner(),
     on_done: Callable[[EpisodeSpec, EpisodeResult], None] | None = None,
 ) -> list[EpisodeResult]:
-    """Run episodes (in a process pool when workers > 1); results in the order of `specs`.
+    """Run episodes, each one task of `runner` (this process, a local pool or a Ray cluster);
+    results in the order of `specs`.
 
-    Each episode is seeded by its spec alone, so the results do not depend on `workers`.
-    """
+    Each episode is seeded by its spec alone, so the results do not depend on the runner."""
     results: list[EpisodeResult | None] = [None] * len(specs)
-
-    def finish(k: int, result: EpisodeResult) -> None:
-        results[k] = result
-        if on_done:
-            on_done(specs[k], result)
-
-    run_tasks(run_episode, [((spec,), k) for k, spec in enumerate(specs)], finish, workers,
-              lambda k: (specs[k].policy, [specs[k].seed]))
+    finish, todo, close = _collect(specs, results, on_done, runner)
+    with close:
+        run_tasks(run_episode, [((specs[k],), k) for k in todo], finish, runner,
+                  lambda k: (specs[k].policy, [specs[k].seed]))
     return [r for r in results if r is not None]
 
 
-class EpisodesFailed(RuntimeError):
-    """Some episodes raised; every other episode ran and was reported (`on_done`)."""
+def _collect(specs: Sequence[EpisodeSpec], results: list[EpisodeResult | None],
+             on_done: Callable[[EpisodeSpec, EpisodeResult], None] | None,
+             runner: Runner) -> tuple[Callable[[int, EpisodeResult], None], list[int], Any]:
+    """What `run_many` and `run_batched` share: `finish(k, result)` (stores result k, keeps it
+    in the runner's log, reports it, advances the bar), the indexes still to run (those the
+    log does not hold: the others are finished from it) and the bar to close after."""
+    from tqdm import tqdm
+
+    log = EpisodeLog(runner.log) if runner.log is not None else None
+    kept = {k: log.get(spec) for k, spec in enumerate(specs)} if log else {}
+    bar = tqdm(total=len(specs), desc="episodes", unit="episode", disable=not runner.progress, file=sys.stderr)
+
+    def finish(k: int, result: EpisodeResult, new: bool = True) -> None:
+        if log and new:
+            log.put(specs[k], result)
+        results[k] = result
+        if on_done:
+            on_done(specs[k], result)
+        bar.update(1)
+
+    for k, result in kept.items():
+        if result is not None:
+            finish(k, result, new=False)
+    if kept and bar.n:
+        bar.set_postfix_str(f"{bar.n} from {runner.log}", refresh=False)
+    return finish, [k for k in range(len(specs)) if results[k] is None], contextlib.closing(bar)
 
 
-def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple[tuple, Any]], finish: Callable[[Any, Any], None],
-              workers: int, describe: Callable[[Any], tuple[str, list[int]]]) -> None:
-    """`finish(key, fn(*args))` for every (args, key) of `tasks`, in a spawned process pool when
-    workers > 1 (as the tasks complete) or in this process. A task that raises loses only its
-    own results: the others run on, then `EpisodesFailed` names each failed policy and its
-    seeds (`describe(key)`). A KeyboardInterrupt (or any other BaseException) stops at once:
-    the tasks not yet finished are cancelled and the workers ended (they ignore SIGINT, so
-    Ctrl-C in a terminal reaches only this process); what finished has been reported."""
-    failures: list[str] = []
+class EpisodeLog:
+    """A study's finished episodes, one file each in `folder` (`<digest of the spec>.npz`: the
+    metrics row as JSON and the traces), each written as its episode finishes: a run that finds
+    an episode there reads it back instead of running it (an episode is seeded by its spec
+    alone, so the row is the one it would make again), so an interrupted study resumes and
+    loses only the episodes that were running."""
 
-    def failed(key: Any, err: BaseException) -> None:
-        policy, seeds = describe(key)
-        first = (str(err).splitlines() or [""])[0]
-        failures.append(f"policy {policy!r}, seeds {seeds}: {type(err).__name__}: {first}")
+    def __init__(self, folder: Path) -> None:
+        self.folder = Path(folder)
 
-    if workers <= 1:
-        for args, key in tasks:
-            try:
-                result = fn(*args)
-            except Exception as err:  # noqa: BLE001 - reported with its policy and seeds below
-                failed(key, err)
-                continue
-            finish(key, result)
-    else:
-        # spawn, not fork: a forked child of a process that has loaded torch (PPO) can hang
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_pool_worker, initargs=(os.getpid(),))
+    @staticmethod
+    def key(spec: EpisodeSpec) -> str:
+        """A digest of everything that makes the episode: policy, episode, seed, jitter, record, env."""
+        fields = {"policy": spec.policy, "episode": spec.episode, "seed": spec.seed, "init_noise": spec.init_noise,
+                  "record": spec.record, "env": spec.env.to_dict()}
+        return hashlib.sha1(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:24]
+
+    def path(self, spec: EpisodeSpec) -> Path:
+        return self.folder / f"{self.key(spec)}.npz"
+
+    def get(self, spec: EpisodeSpec) -> EpisodeResult | None:
+        """The episode's result if the log holds it intact; a damaged or foreign file is removed
+        (the episode runs again), said in one line."""
+        path = self.path(spec)
+        if not path.exists():
+            return None
         try:
-            futures = {pool.submit(fn, *args): key for args, key in tasks}
-            for fut in as_completed(futures):
-                try:
-                    result = fut.result()
-                except Exception as err:  # noqa: BLE001 - a worker's exception, reported below
-                    failed(futures[fut], err)
-                    continue
-                finish(futures[fut], result)
-        except BaseException:
-            _stop_pool(pool)
-            raise
-        pool.shutdown(wait=True)
-    if failures:
-        raise EpisodesFailed(f"{len(failures)} of {len(tasks)} runs failed (the others' rows are kept): "
-                             + "; ".join(failures))
+            arrays = load_traces(path)
+            row = json.loads(str(arrays.pop("metrics_json")))
+            if not isinstance(row, dict) or (row.get("policy"), row.get("episode"), row.get("seed")) != (
+                    spec.policy, spec.episode, spec.seed):
+                raise ValueError(f"it holds another episode's row than {spec.policy!r}, {spec.episode}")
+        except (ValueError, KeyError) as err:  # JSONDecodeError is a ValueError
+            print(f"{str(path)!r} is not a finished episode ({first_line(err)}): it runs again", file=sys.stderr)
+            path.unlink(missing_ok=True)
+            return None
+        return EpisodeResult(row, arrays)
+
+    def put(self, spec: EpisodeSpec, result: EpisodeResult) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, metrics_json=np.array(json.dumps(result.metrics)), **result.traces)
+        atomic_write(self.path(spec), buf.getvalue())
+
+    def clear(self) -> None:
+        """Remove every kept episode (a study started anew)."""
+        for path in self.folder.glob("*.npz"):
+            path.unlink()
 
 
-def _pool_worker(parent_pid: int) -> None:
-    """Pool-worker initializer: Ctrl-C is the parent's to handle (it ends the workers), and the
-    worker ends itself when the parent dies (`exit_with_parent`)."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    exit_with_parent(parent_pid)
-
-
-def _stop_pool(pool: ProcessPoolExecutor) -> None:
-    """Cancel what has not started and end the workers now (shutdown alone would wait for the
-    running tasks).
-
-    A worker ended while it sends a result leaves the executor's manager thread waiting for
-    the rest of that message (this process holds the pipe's other end, so no end-of-file
-    comes), and the interpreter joins that thread at exit: it would never exit. Closing that
-    end once the workers are gone gives the thread its end-of-file."""
-    processes = list((getattr(pool, "_processes", None) or {}).values())  # the executor keeps no public list
-    results = getattr(pool, "_result_queue", None)  # shutdown() forgets it
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        if process.is_alive():
-            process.terminate()
-    for process in processes:
-        process.join(timeout=5)
-        if process.is_alive():
-            process.kill()
-            process.join(timeout=5)
-    writer = getattr(results, "_writer", None)
-    if writer is not None:
-        writer.close()
+def study_log(target: Path, resume: bool, overwrite: bool) -> Path:
+    """The folder keeping the finished episodes of the study whose results go to `target`
+    (`<its folder>/episodes/<its stem>`, an `EpisodeLog`), checked against the study's flags:
+    with neither, a study already there (its results, or an interrupted run's episodes) is
+    refused, so nothing finished is lost; `overwrite` empties the log; `resume` keeps it.
+    ValueError (one line) otherwise."""
+    log = target.parent / "episodes" / target.stem
+    if resume and overwrite:
+        raise ValueError("--resume and --overwrite exclude each other")
+    if not (resume or overwrite):
+        if target.exists():
+            raise ValueError(f"{str(target)!r} exists: pass --resume to reuse its finished episodes, --overwrite to "
+                             f"replace it, or choose another --out")
+        if any(log.glob("*.npz")):
+            raise ValueError(f"{str(log)!r} holds the episodes of an interrupted run: pass --resume to finish it, "
+                             f"--overwrite to start anew, or choose another --out")
+    if overwrite and log.is_dir():
+        EpisodeLog(log).clear()
+    return log

@@ -18,6 +18,7 @@ from gt_tracking_env import EnvConfig
 from gt_tracking_env.validation import first_line
 
 from .episodes import CANONICAL, EpisodeResult, EpisodeSpec, episode_specs, run_batched, run_episode, run_many
+from .execution import Runner
 from .files import atomic_write, load_traces, read_metrics_csv, save_traces, trace_file, write_metrics_csv
 from .metrics import LOST_DISTANCE
 from .summaries import paper_claims, summarise, summary_json, summary_markdown
@@ -35,6 +36,7 @@ class EvaluationConfig:
     init_noise: float = 0.05
     canonical: bool = True
     workers: int = 2
+    ray_address: str | None = None
     batched: bool = False
     figures: bool = True
     gif: bool = False
@@ -172,10 +174,11 @@ def run_evaluation(cfg: EvaluationConfig) -> dict[str, Any]:
         write_metrics_csv(metrics_path, list(rows.values()))
         bar.update(1)
 
+    runner = Runner(workers=cfg.workers, ray_address=cfg.ray_address)
     if cfg.batched:  # each policy's seeded episodes as the worlds of one batched env
-        run_batched(todo, on_done=on_done, workers=cfg.workers)
+        run_batched(todo, on_done=on_done, runner=runner)
     else:
-        run_many(todo, workers=cfg.workers, on_done=on_done)
+        run_many(todo, runner, on_done=on_done)
     bar.close()
     # episodes finish in any order across workers: the file lists the rows this run did not ask
     # for first (as the result set held them), then this run's in spec order

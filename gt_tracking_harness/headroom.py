@@ -23,6 +23,7 @@ import numpy as np
 from gt_tracking_env import EnvConfig
 
 from .episodes import CANONICAL, EpisodeSpec, run_many
+from .execution import Runner
 from .metrics import value
 from .reproduction import ci95
 
@@ -41,14 +42,14 @@ def planner(horizon: int, formation_weight: float = 0.0, candidates: str = "devi
             + (f",base={base})" if base != "switching" else ")"))
 
 
-def sweep(horizons: Sequence[int], weights: Sequence[float], workers: int, max_cycles: int = 6000,
+def sweep(horizons: Sequence[int], weights: Sequence[float], runner: Runner, max_cycles: int = 6000,
           candidates: str = "deviations") -> tuple[list[dict[str, Any]], dict[str, dict[str, np.ndarray]]]:
     """Rows (one per policy: the base, then each weight × horizon) and traces of the canonical
     episode."""
     env = EnvConfig(max_cycles=max_cycles)
     names = ["switching"] + [planner(h, w, candidates) for w in weights for h in horizons if h > 0]
     specs = [EpisodeSpec(name, CANONICAL, 0, 0.0, env, record=True) for name in names]
-    results = run_many(specs, workers=workers)
+    results = run_many(specs, runner)
     rows, traces = [], {}
     for spec, result, name in zip(specs, results, names):
         row = {"policy": name, **{m: value(result.metrics, m) for m in METRICS}}
@@ -65,7 +66,7 @@ def _settings(name: str) -> dict[str, Any]:
     return parse_settings(name)[1]
 
 
-def evaluate(policies: Sequence[str], workers: int, seeds: Sequence[int] = tuple(range(10)),
+def evaluate(policies: Sequence[str], runner: Runner, seeds: Sequence[int] = tuple(range(10)),
              init_noise: float = 0.05, env: EnvConfig | None = None) -> tuple[list[dict[str, Any]], float]:
     """Per-policy mean ± 95 % interval over the canonical episode (seed 0, no jitter) and the
     seeded ones (the evaluation script's episodes) of `env` (default: the paper scenario), and
@@ -76,7 +77,7 @@ def evaluate(policies: Sequence[str], workers: int, seeds: Sequence[int] = tuple
         specs.append(EpisodeSpec(name, CANONICAL, 0, 0.0, env))
         specs += [EpisodeSpec(name, f"seed-{k}", int(k), init_noise, env) for k in seeds]
     start = time.perf_counter()
-    results = run_many(specs, workers=workers)
+    results = run_many(specs, runner)
     wall = time.perf_counter() - start
     rows = []
     for name in policies:
@@ -85,7 +86,7 @@ def evaluate(policies: Sequence[str], workers: int, seeds: Sequence[int] = tuple
         for m in METRICS:
             mean, half = ci95([float(value(x, m)) for x in mine])
             row[m], row[f"{m}_ci95"] = mean, half
-        row["episode_wall_s"] = wall  # the whole evaluation, every policy, `workers` processes
+        row["episode_wall_s"] = wall  # the whole evaluation, every policy, on `runner`
         rows.append(row)
     return rows, wall
 

@@ -22,6 +22,7 @@ from baselines.policies import SwitchingPolicy
 from gt_tracking_env import EnvConfig, Params, model
 
 from .episodes import EpisodeSpec, run_many
+from .execution import Runner
 from .metrics import value
 from .reproduction import ci95
 
@@ -69,14 +70,14 @@ def agreement(n: int, scenario: str, seeds: Sequence[int], steps: int) -> dict[s
 
 
 def method_pairs(n: int, scenario: str, policies: Sequence[str], seeds: Sequence[int], max_cycles: int,
-                 init_noise: float = 0.05, workers: int = 2) -> list[dict[str, Any]]:
+                 init_noise: float = 0.05, runner: Runner = Runner(workers=2)) -> list[dict[str, Any]]:
     """Each policy run with method=exhaustive and method=best_response on the same seeds:
     per policy, the paired difference (search − exhaustive) of I_MAX and formation error,
     mean with its 95 % half-width, and the share of identical episodes."""
     env = EnvConfig(scenario=scenario, n_robots=n, max_cycles=max_cycles)
     specs = [EpisodeSpec(f"{name}(method={m})", f"seed-{k}", int(k), init_noise, env)
              for name in policies for m in ("exhaustive", "best_response") for k in seeds]
-    rows = [r.metrics for r in run_many(specs, workers)]
+    rows = [r.metrics for r in run_many(specs, runner)]
     by = {(r["policy"], r["seed"]): r for r in rows}
     out = []
     for name in policies:
@@ -92,7 +93,7 @@ def method_pairs(n: int, scenario: str, policies: Sequence[str], seeds: Sequence
 
 
 def scaling(sizes: Sequence[int], policies: Sequence[str], seeds: Sequence[int], max_cycles: int,
-            init_noise: float = 0.05, n_obstacles: int | None = None, workers: int = 2,
+            init_noise: float = 0.05, n_obstacles: int | None = None, runner: Runner = Runner(workers=2),
             extra: dict[int, Sequence[str]] | None = None) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Episodes on the random scenario for each N and policy (plus `extra[N]`, e.g. a learned
     policy made for that N), the same seeds everywhere. Returns (episode rows, summary rows:
@@ -102,7 +103,7 @@ def scaling(sizes: Sequence[int], policies: Sequence[str], seeds: Sequence[int],
         env = EnvConfig(scenario="random", n_robots=n, max_cycles=max_cycles, n_obstacles=n_obstacles)
         for name in [*policies, *(extra or {}).get(n, ())]:
             specs += [EpisodeSpec(name, f"seed-{k}", int(k), init_noise, env) for k in seeds]
-    results = run_many(specs, workers)
+    results = run_many(specs, runner)
     rows = [{"n_robots": spec.env.n_robots, **r.metrics} for spec, r in zip(specs, results)]
     return rows, summarise_scaling(rows)
 

@@ -23,6 +23,7 @@ from gt_tracking_env import EnvConfig
 from gt_tracking_env.model import cost_tensor
 
 from .episodes import EpisodeSpec, run_many
+from .execution import Runner
 from .metrics import value
 from .summaries import PAPER_COMM_SHARE as PAPER_SHARE
 
@@ -63,11 +64,11 @@ def sweep_specs(thresholds: Sequence[float], seeds: Sequence[int], init_noise: f
 
 
 def sweep(thresholds: Sequence[float], seeds: Sequence[int], init_noise: float, env: EnvConfig,
-          workers: int = 2) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+          runner: Runner = Runner(workers=2)) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Per-episode rows and per-threshold summaries (mean, CI) of both communication readings,
     the share of Stackelberg steps, I_MAX, formation error and both reversal measures."""
     specs = sweep_specs(thresholds, seeds, init_noise, env)
-    results = run_many(specs, workers=workers)
+    results = run_many(specs, runner)
     rows = []
     for spec, result in zip(specs, results):
         r = dict(result.metrics)
@@ -160,7 +161,7 @@ READINGS: list[tuple[str, str, dict[str, str], dict[str, Any]]] = [
 ]
 
 
-def readings(seeds: Sequence[int], init_noise: float, env: EnvConfig, workers: int = 2) -> list[dict[str, Any]]:
+def readings(seeds: Sequence[int], init_noise: float, env: EnvConfig, runner: Runner = Runner(workers=2)) -> list[dict[str, Any]]:
     """Per-episode rows of every reading's policies on the same seeded episodes, each row
     tagged with its reading and the plain policy it stands for."""
     specs, tags = [], []
@@ -171,7 +172,7 @@ def readings(seeds: Sequence[int], init_noise: float, env: EnvConfig, workers: i
                 specs.append(EpisodeSpec(policy, f"seed-{k}", int(k), init_noise, config))
                 tags.append((name, plain))
     rows = []
-    for (reading, plain), result in zip(tags, run_many(specs, workers=workers)):
+    for (reading, plain), result in zip(tags, run_many(specs, runner)):
         r = dict(result.metrics)
         r["reading"], r["as"] = reading, plain
         r["comm_strict"] = strict_comm_ratio(r, env.n_robots) if plain == "switching" else (

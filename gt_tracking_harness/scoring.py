@@ -16,6 +16,7 @@ from baselines.policies import as_policy
 from gt_tracking_env import EnvConfig
 
 from .episodes import episode_specs, run_episode, run_many
+from .execution import Runner
 from .summaries import summarise, summary_markdown
 
 
@@ -32,7 +33,7 @@ class Scores:
 
 def score_policy(policy: Any, baselines: Sequence[str] = ("nash", "switching"),
                  env: EnvConfig | Mapping[str, Any] | None = None, seeds: Sequence[int] = tuple(range(10)),
-                 init_noise: float = 0.05, canonical: bool = True, workers: int = 1,
+                 init_noise: float = 0.05, canonical: bool = True, runner: Runner = Runner(),
                  name: str | None = None) -> Scores:
     """The policy's rows and summary beside the baselines', on the same episodes.
 
@@ -47,8 +48,9 @@ def score_policy(policy: Any, baselines: Sequence[str] = ("nash", "switching"),
             the paper scenario at N = 3.
         seeds: one episode jittered by `init_noise` [m] per seed, as the evaluation script's.
         canonical: also run the noise-free canonical episode.
-        workers: processes for the baselines' episodes (and a named policy's); an object or
-            function runs in this process.
+        runner: where the baselines' episodes run (and a named policy's): `Runner(workers=2)`
+            for a local pool, `Runner(ray_address=...)` for a Ray cluster; an object or function
+            runs in this process.
         name: the policy's name in the rows (default: its `name`, or the function's name).
     """
     if isinstance(env, Mapping):
@@ -59,7 +61,7 @@ def score_policy(policy: Any, baselines: Sequence[str] = ("nash", "switching"),
     seeds = tuple(int(k) for k in seeds)
     if isinstance(policy, str):
         names = (policy, *[b for b in baselines if b != policy])
-        rows = [r.metrics for r in run_many(episode_specs(names, seeds, init_noise, canonical, env), workers=workers)]
+        rows = [r.metrics for r in run_many(episode_specs(names, seeds, init_noise, canonical, env), runner)]
     else:
         policy = as_policy(policy, name)
         if policy.name in baselines:
@@ -67,7 +69,7 @@ def score_policy(policy: Any, baselines: Sequence[str] = ("nash", "switching"),
         rows = [run_episode(spec, policy=policy).metrics
                 for spec in episode_specs((policy.name,), seeds, init_noise, canonical, env)]
         rows += [r.metrics for r in run_many(episode_specs(tuple(baselines), seeds, init_noise, canonical, env),
-                                             workers=workers)]
+                                             runner)]
     summary = summarise(rows)
     header = (f"# Scores: {env.scenario} scenario, N = {env.n_robots}\n\n"
               f"Mean ± std over {'the canonical episode and ' if canonical else ''}seeds {list(seeds)} "

@@ -232,7 +232,7 @@ MUTANTS = [
            "tests/test_actor_training.py -k 'interrupted_mappo and local'", "a resumed MAPPO run restarts its worlds"),
     Mutant("gt_tracking_harness/commands/train_mappo.py", '                torch.set_rng_state(saved["torch_rng"])', "                pass",
            "tests/test_actor_training.py -k 'interrupted_mappo and local'", "a resumed MAPPO run samples afresh"),
-    Mutant("gt_tracking_harness/episodes.py", "        writer.close()", "        pass", "tests/test_evaluation.py -k mid_result",
+    Mutant("gt_tracking_harness/execution.py", "        writer.close()", "        pass", "tests/test_evaluation.py -k mid_result",
            "Ctrl-C while a worker sends a result: the exit waits for ever"),
     Mutant("gt_tracking_env/env.py", "            self._seed_spaces(seed)\n", "", DOCS_TESTS + " -k 'seeds_the_agents or same_total'",
            "reset(seed) leaves the action spaces unseeded: the README example is not reproducible"),
@@ -296,6 +296,22 @@ MUTANTS = [
            "        _unravel(flat, n, m.omegas.shape[0], profiles[w])\n        for i in range(n):\n"
            "            out.costs[w, i] = c[i, flat]", BATCH_TESTS,
            "a compiled decision writes its costs through the outputs' tuple, which numba's parallel loop drops"),
+    Mutant("gt_tracking_harness/episodes.py", '"record": spec.record, "env": spec.env.to_dict()}',
+           '"record": spec.record}', "tests/test_execution.py -k differ_only",
+           "a study's kept episodes are keyed without their env: another config reads back a wrong row"),
+    Mutant("gt_tracking_harness/episodes.py", "            if not isinstance(row, dict) or (row.get(\"policy\"), row.get(\"episode\"), row.get(\"seed\")) != (\n"
+           "                    spec.policy, spec.episode, spec.seed):",
+           "            if not isinstance(row, dict):", "tests/test_execution.py -k foreign",
+           "a kept episode's file is trusted without checking it holds that episode's row"),
+    Mutant("gt_tracking_harness/episodes.py", "    for k, result in kept.items():\n        if result is not None:",
+           "    for k, result in kept.items():\n        if False:", "tests/test_execution.py -k instead_of_running",
+           "a resumed study runs its finished episodes again"),
+    Mutant("gt_tracking_harness/execution.py", "        err = getattr(err, \"cause\", None) or err",
+           "", "tests/test_ray_backend.py -k failing_task",
+           "a failed Ray task is reported as Ray's wrapper, not the task's own error"),
+    Mutant("gt_tracking_harness/execution.py", "        for ref in pending:\n            ray.cancel(ref, force=True)\n",
+           "", "tests/test_ray_backend.py -k driver_lives_on",
+           "an interrupted Ray run leaves its outstanding tasks running on the cluster"),
 ]
 
 

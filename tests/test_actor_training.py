@@ -338,6 +338,7 @@ def test_parse_method_reads_actors_zips_and_controllers():
 def test_ablation_rows_are_the_evaluation_rows_averaged_over_seeds(tmp_path):
     from gt_tracking_harness.ablation import Method, evaluate_methods, table_markdown
     from gt_tracking_harness.episodes import EpisodeSpec, run_episode
+    from gt_tracking_harness.execution import Runner
     from gt_tracking_env import EnvConfig
 
     env = gt_tracking_env.parallel_env()
@@ -349,7 +350,7 @@ def test_ablation_rows_are_the_evaluation_rows_averaged_over_seeds(tmp_path):
                                 {"timesteps": 1000 * (k + 1), "wall_time_s": 60.0 * (k + 1)}))
     cfg = EnvConfig(max_cycles=60)
     rows = evaluate_methods([Method("nash", ("nash",)), Method("tiny", tuple(f"actor:{p}" for p in paths))], cfg,
-                            seeds=(0, 1), workers=1)
+                            seeds=(0, 1), runner=Runner())
     assert rows[0]["episodes"] == 3 and "agent_steps" not in rows[0]
     assert rows[1]["agent_steps"] == 1500 and rows[1]["wall_time_s"] == 90
     per_seed = []

@@ -309,10 +309,11 @@ def test_angular_order_reversal_by_hand():
 @pytest.mark.slow
 def test_reproduction_studies_run_and_measure(tmp_path):
     from gt_tracking_harness import reproduction as rp
+    from gt_tracking_harness.execution import Runner
     from gt_tracking_env import EnvConfig
 
     env = EnvConfig(max_cycles=120)
-    rows, summary = rp.sweep((-1e9, 8.0, 1e9), (0, 1), 0.05, env, workers=1)
+    rows, summary = rp.sweep((-1e9, 8.0, 1e9), (0, 1), 0.05, env, Runner())
     by = {(e["policy"], e["Ith"]): e for e in summary}
     assert by[("switching", -1e9)]["comm_ratio"] == 1.0 and by[("switching", 1e9)]["comm_ratio"] == 0.0
     assert by[("switching", 1e9)]["comm_strict"] == pytest.approx(3 / 4)  # costs exchanged every step
@@ -321,7 +322,7 @@ def test_reproduction_studies_run_and_measure(tmp_path):
     assert crossing is not None and -1e9 < crossing < 1e9
     t = rp.separability(0, 0.0, env)
     assert len(t["dominant"]) == 120 and t["dominant"].max() <= 3 and (t["trajectory_gap"] >= 0).all()
-    table = rp.readings_table(rp.readings((0,), 0.05, env, workers=1))
+    table = rp.readings_table(rp.readings((0,), 0.05, env, Runner()))
     assert [e["reading"] for e in table] == ["default", "leader_realised", "ties_eq23", "i1_surface"]
 
 
@@ -397,14 +398,14 @@ def test_ctrl_c_ends_a_batched_evaluation_at_once_keeping_the_finished_rows(tmp_
 
 _BIG_RESULTS = """
 import sys
-from gt_tracking_harness.episodes import run_tasks
+from gt_tracking_harness.execution import Runner, run_tasks
 
 def big(k):
     return bytes(200 << 20)  # sending it takes a while: a worker is often ended mid-message
 
 if __name__ == "__main__":
     try:
-        run_tasks(big, [((k,), k) for k in range(60)], lambda k, r: print("done", k, flush=True), 2,
+        run_tasks(big, [((k,), k) for k in range(60)], lambda k, r: print("done", k, flush=True), Runner(workers=2),
                   lambda k: ("big", [k]))
     except KeyboardInterrupt:
         print("interrupted", flush=True)
@@ -448,12 +449,12 @@ def _square_unless_two(x):
 def test_a_failing_run_loses_only_its_own_results(workers):
     """`run_tasks` (the evaluation's pool): the task that raises is reported with its policy and
     seeds, in one line each; every other task finishes and is reported first."""
-    from gt_tracking_harness.episodes import EpisodesFailed, run_tasks
+    from gt_tracking_harness.execution import EpisodesFailed, Runner, run_tasks
 
     done = {}
     tasks = [((x,), x) for x in range(5)]
     with pytest.raises(EpisodesFailed) as err:
-        run_tasks(_square_unless_two, tasks, done.__setitem__, workers, lambda key: (f"p{key}", [key]))
+        run_tasks(_square_unless_two, tasks, done.__setitem__, Runner(workers=workers), lambda key: (f"p{key}", [key]))
     assert done == {0: 0, 1: 1, 3: 9, 4: 16}
     assert str(err.value) == ("1 of 5 runs failed (the others' rows are kept): policy 'p2', seeds [2]: "
                               "ValueError: two is refused")

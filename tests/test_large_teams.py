@@ -270,7 +270,7 @@ def test_large_team_study_script(tmp_path):
         (3, "nash"), (3, "switching"), (3, "ppo:baselines/models/ppo_n3.zip"), (12, "nash"), (12, "switching")]
     assert (tmp_path / "s.png").stat().st_size > 10_000
     again = run("large_teams.py", "scaling", "--out", str(tmp_path), check=False)
-    assert again.returncode == 2 and "already holds a scaling study" in again.stderr
+    assert again.returncode == 2 and "scaling.json' exists: pass --resume" in again.stderr
     bad = run("large_teams.py", "episodes", "--sizes", "16", "--out", str(tmp_path / "x"), check=False)
     assert bad.returncode == 2 and "at most 10" in bad.stderr
 

@@ -17,6 +17,10 @@ import gt_tracking_env
 class TrackingClass(PettingZooClass):
     """gt_tracking_env as a BenchMARL task: discrete turn actions, a global state, flat infos."""
 
+    @staticmethod
+    def env_name() -> str:
+        return "gt_tracking"
+
     def get_env_fun(self, num_envs, continuous_actions, seed, device):
         config = dict(self.config)
         return lambda: PettingZooWrapper(
@@ -38,10 +42,6 @@ class TrackingClass(PettingZooClass):
 
     def max_steps(self, env) -> int:
         return self.config["max_cycles"]
-
-    @staticmethod
-    def env_name() -> str:
-        return "gt_tracking"
 
 
 class TrackingTask(Task):

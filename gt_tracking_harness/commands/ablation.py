@@ -13,18 +13,15 @@ the actors' run folders). All logic lives in `gt_tracking_harness.ablation`.
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
-
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 def main(argv: list[str] | None = None) -> int:
     from gt_tracking_harness.ablation import evaluate_methods, learning_curves, parse_method, table_markdown, training_cost
-    from gt_tracking_harness.cli import OneLineParser, add_env_arguments, env_config, env_overrides, positive_int
-    from gt_tracking_harness.episodes import check_policy_name
+    from gt_tracking_harness.cli import (OneLineParser, add_env_arguments, add_runner_arguments, env_config,
+                                         env_overrides, positive_int, runner_from, study_interruptions)
+    from gt_tracking_harness.episodes import check_policy_name, study_log
     from gt_tracking_harness.files import atomic_write, check_writable_folder
     from gt_tracking_env import EnvConfig
 
@@ -33,8 +30,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="a row: its actor files (.pt), SB3 zips or a controller name (repeatable)")
     add_env_arguments(ap, EnvConfig(), skip=("init_noise",))
     ap.add_argument("--episodes", type=positive_int, default=10, help="seeded episodes (0..N-1) besides the canonical one")
-    ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1), help="processes running episodes")
     ap.add_argument("--out", type=Path, required=True, help="folder of the table, rows and curves")
+    add_runner_arguments(ap, study=True)
     args = ap.parse_args(argv)
     try:
         if not args.method:
@@ -46,9 +43,12 @@ def main(argv: list[str] | None = None) -> int:
                 check_policy_name(name, env)
                 training_cost(name)
         check_writable_folder(args.out)
+        log = study_log(args.out / "ablation.json", args.resume, args.overwrite)
+        runner = runner_from(args, log)
     except (ValueError, OSError) as err:
         ap.error(str(err))
-    rows = evaluate_methods(methods, env, tuple(range(args.episodes)), workers=args.workers)
+    with study_interruptions(ap.prog, log):
+        rows = evaluate_methods(methods, env, tuple(range(args.episodes)), runner=runner)
     args.out.mkdir(parents=True, exist_ok=True)
     table = table_markdown(rows)
     header = (f"Evaluation: {env.scenario} scenario, N = {env.n_robots}, the canonical episode and seeds "

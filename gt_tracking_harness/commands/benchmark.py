@@ -10,15 +10,12 @@ tables; `--out` writes JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import sys
 import time
 from pathlib import Path
-
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 SECTIONS = ("env", "decisions", "large_teams", "episodes", "ppo", "batched", "batched_decisions", "batched_scaling",
             "snapshots", "render", "torchrl", "rllib")

@@ -12,19 +12,16 @@ the figures (trajectories, I_MAX over time, switching mode, communication). All 
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
-
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 def main(argv: list[str] | None = None) -> int:
     from baselines.policies import POLICIES
-    from gt_tracking_harness.cli import (OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list,
-                                 sigterm_as_ctrl_c)
-    from gt_tracking_harness.episodes import EpisodesFailed, check_policy_name, split_policy_names
+    from gt_tracking_harness.cli import (OneLineParser, add_env_arguments, add_runner_arguments, env_config,
+                                         env_overrides, positive_int, runner_from, seed_list, sigterm_as_ctrl_c)
+    from gt_tracking_harness.episodes import check_policy_name, split_policy_names
+    from gt_tracking_harness.execution import EpisodesFailed
     from gt_tracking_harness.files import check_writable_folder, read_metrics_csv
     from gt_tracking_harness.evaluation import EvaluationConfig, ResultSetError, run_evaluation
     from gt_tracking_harness.summaries import console_summary
@@ -51,11 +48,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=seed_list, help="explicit seeds, e.g. 0,1,2 (overrides --episodes)")
     ap.add_argument("--init-noise", type=float, default=defaults.init_noise, help="start jitter [m]")
     ap.add_argument("--no-canonical", action="store_true", help="skip the noise-free episode")
-    ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1),
-                    help="worker processes for the episodes")
+    add_runner_arguments(ap)
     ap.add_argument("--batched", action="store_true",
                     help="run each policy's seeded episodes as the worlds of one batched env (the same rows; "
-                         "the batches spread over --workers processes)")
+                         "the batches spread over --workers processes or the Ray cluster)")
     ap.add_argument("--out", type=Path, default=defaults.out,
                     help="the result set's folder: metrics.csv, summary.md, summary.json, traces/, figures")
     ap.add_argument("--no-figures", action="store_true", help="write the tables only")
@@ -94,11 +90,15 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(err))
     if args.seeds == ():
         ap.error("--seeds is empty")
+    try:
+        runner_from(args)  # joins the Ray cluster of --ray-address now: a wrong address fails before anything runs
+    except ValueError as err:
+        ap.error(str(err))
     seeds = args.seeds if args.seeds is not None else tuple(range(args.episodes))
     cfg = EvaluationConfig(
         out=args.out, policies=policies, env=env, seeds=seeds, init_noise=args.init_noise,
-        canonical=not args.no_canonical, workers=args.workers, batched=args.batched, figures=not args.no_figures,
-        gif=args.gif, mp4=args.mp4, resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
+        canonical=not args.no_canonical, workers=args.workers, ray_address=args.ray_address, batched=args.batched,
+        figures=not args.no_figures, gif=args.gif, mp4=args.mp4, resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
     )
     try:
         with sigterm_as_ctrl_c():  # SIGTERM as Ctrl-C: stop the workers, keep the finished rows

@@ -12,23 +12,17 @@ lives in `gt_tracking_harness.headroom`; this file parses arguments and writes t
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
-
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
 
 STUDIES = ("sweep", "evaluate")
 
 
 def main(argv: list[str] | None = None) -> int:
-    import numpy as np
-
     from gt_tracking_harness import headroom as hr
-    from gt_tracking_harness.summaries import markdown_table as markdown
-    from gt_tracking_harness.cli import OneLineParser, add_env_arguments, env_config, env_overrides, positive_int, seed_list
-    from gt_tracking_harness.episodes import check_policy_name, split_policy_names
+    from gt_tracking_harness.cli import (OneLineParser, add_env_arguments, add_runner_arguments, env_config,
+                                         env_overrides, runner_from, seed_list, study_interruptions)
+    from gt_tracking_harness.episodes import check_policy_name, split_policy_names, study_log
     from gt_tracking_harness.files import atomic_write, check_writable_folder
     from gt_tracking_env import EnvConfig
 
@@ -47,11 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=seed_list, default=tuple(range(10)), help="evaluate: jittered episodes' seeds "
                                                                               "(default: 0..9)")
     ap.add_argument("--canonical-only", action="store_true", help="evaluate: the canonical episode only (no seeds)")
-    ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1),
-                    help="processes running episodes (default: 2 or the core count)")
     ap.add_argument("--figure", type=Path, help="sweep: plot I_MAX against H here (PNG)")
     ap.add_argument("--mechanism-figure", type=Path, help="sweep: plot the robots' distances to the target here (PNG)")
-    ap.add_argument("--overwrite", action="store_true", help="replace this study's files in --out")
+    add_runner_arguments(ap, study=True)
     args = ap.parse_args(argv)
     try:
         weights = [float(w) for w in args.weights.split(",") if w.strip()]
@@ -67,14 +59,33 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(err))
     label = "" if env.scenario == "paper" and env.n_robots == 3 else f"-{env.scenario}-n{env.n_robots}"
     label += "-canonical" if args.study == "evaluate" and args.canonical_only else ""
+    if args.study == "sweep" and env.replace(max_cycles=EnvConfig().max_cycles) != EnvConfig():
+        ap.error("sweep runs the canonical paper episode: of the env keys only --max-cycles applies")
     target = args.out / f"{args.study}{label}.json"
-    if target.exists() and not args.overwrite:
-        ap.error(f"{target} exists; pass --overwrite to replace it")
+    try:
+        log = study_log(target, args.resume, args.overwrite)
+        runner = runner_from(args, log)
+    except ValueError as err:
+        ap.error(str(err))
     args.out.mkdir(parents=True, exist_ok=True)
+    with study_interruptions(ap.prog, log):
+        rows = run_study(args, env, weights, policies, runner)
+    atomic_write(target, json.dumps({"rows": rows} if isinstance(rows, list) else rows, indent=2) + "\n")
+    print(f"wrote {target}")
+    return 0
+
+
+def run_study(args, env, weights: list[float], policies: tuple[str, ...], runner) -> list | dict:
+    """The study's rows (the sweep with --mechanism-figure: also the robots' cost terms), its
+    tables printed and figures written."""
+    import numpy as np
+
+    from gt_tracking_harness import headroom as hr
+    from gt_tracking_harness.summaries import markdown_table as markdown
+    from gt_tracking_env import EnvConfig
+
     if args.study == "sweep":
-        if env.replace(max_cycles=EnvConfig().max_cycles) != EnvConfig():
-            ap.error("sweep runs the canonical paper episode: of the env keys only --max-cycles applies")
-        rows, traces = hr.sweep(args.horizons, weights, args.workers, env.max_cycles, args.candidates)
+        rows, traces = hr.sweep(args.horizons, weights, runner, env.max_cycles, args.candidates)
         columns = ["policy", "horizon", "formation_weight", *hr.METRICS]
         print(markdown(rows, columns))
         base = rows[0]["i_max_mean"]
@@ -101,13 +112,12 @@ def main(argv: list[str] | None = None) -> int:
             rows = {"sweep": rows, "max_robot_terms": terms}
     else:
         seeds = () if args.canonical_only else args.seeds
-        rows, wall = hr.evaluate(policies, args.workers, seeds, env=env)
+        rows, wall = hr.evaluate(policies, runner, seeds, env=env)
         columns = ["policy", "episodes", *(c for m in hr.METRICS for c in (m, f"{m}_ci95"))]
         print(markdown(rows, columns))
-        print(f"{len(policies)} policies x {len(seeds) + 1} episodes on {args.workers} workers: {wall:.0f} s")
-    atomic_write(target, json.dumps({"rows": rows} if isinstance(rows, list) else rows, indent=2) + "\n")
-    print(f"wrote {target}")
-    return 0
+        where = f"Ray at {runner.ray_address}" if runner.ray_address else f"{runner.workers} workers"
+        print(f"{len(policies)} policies x {len(seeds) + 1} episodes on {where}: {wall:.0f} s")
+    return rows
 
 
 if __name__ == "__main__":

@@ -11,30 +11,19 @@ rules, and the baselines at N = 3 … 64 on the random scenario. All logic lives
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
-
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
 
 STUDIES = ("agreement", "episodes", "scaling")
 
 
 def main(argv: list[str] | None = None) -> int:
-    from gt_tracking_harness import large_teams as lt
     from gt_tracking_harness.summaries import markdown_table as markdown
-    from gt_tracking_harness.cli import OneLineParser, positive_int, seed_list
-    from gt_tracking_harness.episodes import check_policy_name
+    from gt_tracking_harness.cli import (OneLineParser, add_runner_arguments, positive_int, runner_from, seed_list,
+                                         study_interruptions)
+    from gt_tracking_harness.episodes import study_log
     from gt_tracking_harness.files import atomic_write, check_writable_folder
-    from gt_tracking_env import MAX_ROBOTS, EnvConfig
-
-    def fits(name: str, n: int) -> bool:  # a learned policy applies where its observations fit
-        try:
-            check_policy_name(name, EnvConfig(scenario="random", n_robots=n))
-            return True
-        except ValueError:
-            return False
+    from gt_tracking_env import MAX_ROBOTS
 
     ap = OneLineParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("study", choices=STUDIES, help="which study to run (see the module docstring)")
@@ -45,16 +34,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-cycles", type=positive_int, default=3000, help="steps per episode")
     ap.add_argument("--policies", default="nash,switching,team_optimum", help="policy names, comma-separated")
     ap.add_argument("--ppo", type=Path, help="a saved PPO model evaluated beside the baselines at its own N")
-    ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1), help="processes running episodes")
     ap.add_argument("--figure", type=Path, help="scaling: plot the table against N here (PNG)")
-    ap.add_argument("--overwrite", action="store_true", help="replace this study's files in --out")
+    add_runner_arguments(ap, study=True)
     args = ap.parse_args(argv)
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
     seeds = list(range(args.episodes))
     try:
         check_writable_folder(args.out)
-        if (args.out / f"{args.study}.json").exists() and not args.overwrite:
-            raise ValueError(f"{str(args.out)!r} already holds a {args.study} study: pass --overwrite or choose another --out")
+        log = study_log(args.out / f"{args.study}.json", args.resume, args.overwrite)
         if args.ppo is not None and not args.ppo.is_file():
             raise ValueError(f"--ppo {str(args.ppo)!r} is not a file")
     except (ValueError, OSError) as err:
@@ -67,32 +54,59 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--sizes for {args.study} must be at most 10 (the exhaustive rule's limit), got {sizes}")
     meta = {"sizes": sizes, "seeds": seeds, "max_cycles": args.max_cycles, "policies": policies}
     out = args.out
-
-    if args.study == "agreement":
-        rows = [lt.agreement(n, scenario, seeds, args.max_cycles) for n in sizes for scenario in ("paper", "random")]
-        columns = ["n_robots", "scenario", "states", "exhaustive_pure", "search_verified_where_pure_share",
-                   "same_nash_share", "same_switching_share", "same_team_optimum_share",
-                   "team_total_excess_mean", "team_total_excess_max"]
-    elif args.study == "episodes":
-        rows = [r for n in sizes for r in lt.method_pairs(n, "random", policies, seeds, args.max_cycles,
-                                                          workers=args.workers)]
-        columns = ["n_robots", "policy", "episodes", "identical_episodes", "i_max_mean_exhaustive", "i_max_mean_diff",
-                   "i_max_mean_diff_ci95", "formation_error_mean_exhaustive", "formation_error_mean_diff",
-                   "formation_error_mean_diff_ci95", "collisions_total_diff"]
-    else:
-        extra = {n: [f"ppo:{args.ppo}"] for n in sizes if args.ppo is not None and fits(f"ppo:{args.ppo}", n)}
-        episodes, rows = lt.scaling(sizes, policies, seeds, args.max_cycles, workers=args.workers, extra=extra)
-        atomic_write(out / "scaling_episodes.json", json.dumps(episodes, indent=1))
-        columns = ["n_robots", "policy", "episodes", *(c for k in lt.SCALING_METRICS for c in (k, f"{k}_ci95")),
-                   "decision_time_ms_median"]
-        if args.figure:
-            print(f"wrote {lt.scaling_figure(rows, args.figure)}")
+    try:
+        runner = runner_from(args, log)
+    except ValueError as err:
+        ap.error(str(err))
+    with study_interruptions(ap.prog, log):
+        rows, columns = run_study(args, sizes, policies, seeds, runner)
     table = markdown(rows, columns)
     print(table)
     atomic_write(out / f"{args.study}.json", json.dumps({**meta, "rows": rows}, indent=1))
     atomic_write(out / f"{args.study}.md", table)
     print(f"wrote {out / args.study}.json and .md")
     return 0
+
+
+def run_study(args, sizes: list[int], policies: list[str], seeds: list[int], runner) -> tuple[list, list[str]]:
+    """The study's rows and the table's columns (files the study writes besides its table, too)."""
+    from gt_tracking_harness import large_teams as lt
+    from gt_tracking_harness.episodes import check_policy_name
+    from gt_tracking_harness.execution import run_tasks
+    from gt_tracking_harness.files import atomic_write
+    from gt_tracking_env import EnvConfig
+
+    def fits(name: str, n: int) -> bool:  # a learned policy applies where its observations fit
+        try:
+            check_policy_name(name, EnvConfig(scenario="random", n_robots=n))
+            return True
+        except ValueError:
+            return False
+
+    if args.study == "agreement":
+        cases = [(n, scenario) for n in sizes for scenario in ("paper", "random")]
+        found: dict = {}
+        run_tasks(lt.agreement, [((n, scenario, seeds, args.max_cycles), k) for k, (n, scenario) in enumerate(cases)],
+                  found.__setitem__, runner, lambda k: (f"switching at N = {cases[k][0]}, {cases[k][1]}", seeds))
+        rows = [found[k] for k in range(len(cases))]
+        columns = ["n_robots", "scenario", "states", "exhaustive_pure", "search_verified_where_pure_share",
+                   "same_nash_share", "same_switching_share", "same_team_optimum_share",
+                   "team_total_excess_mean", "team_total_excess_max"]
+    elif args.study == "episodes":
+        rows = [r for n in sizes for r in lt.method_pairs(n, "random", policies, seeds, args.max_cycles,
+                                                          runner=runner)]
+        columns = ["n_robots", "policy", "episodes", "identical_episodes", "i_max_mean_exhaustive", "i_max_mean_diff",
+                   "i_max_mean_diff_ci95", "formation_error_mean_exhaustive", "formation_error_mean_diff",
+                   "formation_error_mean_diff_ci95", "collisions_total_diff"]
+    else:
+        extra = {n: [f"ppo:{args.ppo}"] for n in sizes if args.ppo is not None and fits(f"ppo:{args.ppo}", n)}
+        episodes, rows = lt.scaling(sizes, policies, seeds, args.max_cycles, runner=runner, extra=extra)
+        atomic_write(args.out / "scaling_episodes.json", json.dumps(episodes, indent=1))
+        columns = ["n_robots", "policy", "episodes", *(c for k in lt.SCALING_METRICS for c in (k, f"{k}_ci95")),
+                   "decision_time_ms_median"]
+        if args.figure:
+            print(f"wrote {lt.scaling_figure(rows, args.figure)}")
+    return rows, columns
 
 
 if __name__ == "__main__":

@@ -13,20 +13,17 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 from pathlib import Path
-
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
 
 #: Ith values of the sweep: always-Stackelberg (below every I_MAX) ... always-Nash (above).
 THRESHOLDS = (-1e9, 7.0, 7.5, 7.8, 7.96, 8.1, 8.3, 8.5, 8.8, 9.2, 9.6, 10.0, 10.5, 11.0, 12.0, 1e9)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from gt_tracking_harness import reproduction as rp
-    from gt_tracking_harness.cli import OneLineParser, add_env_arguments, env_config, env_overrides, positive_int
+    from gt_tracking_harness.cli import (OneLineParser, add_env_arguments, add_runner_arguments, env_config,
+                                         env_overrides, positive_int, runner_from, study_interruptions)
+    from gt_tracking_harness.episodes import study_log
     from gt_tracking_harness.files import atomic_write, check_writable_folder
     from gt_tracking_env import EnvConfig
 
@@ -35,46 +32,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results/reproduction"), help="folder of the study's files")
     ap.add_argument("--episodes", type=positive_int, default=20, help="seeded episodes per variant (seeds 0..K-1)")
     ap.add_argument("--init-noise", type=float, default=0.05, help="start jitter of the seeded episodes [m]")
-    ap.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1), help="processes running episodes")
-    ap.add_argument("--overwrite", action="store_true", help="replace this study's files in --out")
     add_env_arguments(ap, EnvConfig(), skip=("init_noise",))
+    add_runner_arguments(ap, study=True)
     args = ap.parse_args(argv)
     try:
         env = env_config(EnvConfig(), env_overrides(vars(args)))
         check_writable_folder(args.out)
-        if (args.out / f"{args.study}.json").exists() and not args.overwrite:
-            raise ValueError(f"{str(args.out)!r} already holds a {args.study} study: pass --overwrite or choose another --out")
         if not 0 <= args.init_noise <= 1:
             raise ValueError(f"--init-noise must be in [0, 1] m, got {args.init_noise}")
+        log = study_log(args.out / f"{args.study}.json", args.resume, args.overwrite)
+        runner = runner_from(args, log)
     except (ValueError, OSError) as err:
         ap.error(str(err))
-    seeds = tuple(range(args.episodes))
-    meta = {"env": env.to_dict(), "seeds": list(seeds), "init_noise": args.init_noise}
     out = args.out
-
-    if args.study == "sweep":
-        rows, summary = rp.sweep(THRESHOLDS, seeds, args.init_noise, env, args.workers)
-        crossing = {key: rp.threshold_for_share(summary, key) for key in ("comm_ratio", "comm_strict")}
-        result = {**meta, "thresholds": list(THRESHOLDS), "summary": summary, "Ith_for_paper_share": crossing}
-        _plot_sweep(summary, out / "sweep_pareto.png")
-        print(f"Ith giving the paper's {rp.PAPER_SHARE:.1%}: default reading {crossing['comm_ratio']}, "
-              f"strict reading {crossing['comm_strict']}")
-    elif args.study == "separability":
-        per_seed = {k: rp.separability(k, args.init_noise if k else 0.0, env) for k in (0, 1, 2)}
-        table = {k: {"dominant_share": float(t["dominant"].mean() / env.n_robots),
-                     "nash_stackelberg_differ_share": float(t["differ"].mean()),
-                     "mean_pure_equilibria": float(t["equilibria"].mean()),
-                     "steps_with_one_equilibrium_share": float((t["equilibria"] == 1).mean()),
-                     "stackelberg_share": float(t["stackelberg"].mean()),
-                     "first_step_gap_over_1mm": int(next((i for i, g in enumerate(t["trajectory_gap"]) if g > 1e-3), -1)),
-                     "mean_trajectory_gap_m": float(t["trajectory_gap"].mean())} for k, t in per_seed.items()}
-        result = {**meta, "episodes": {("canonical" if k == 0 else f"seed-{k}"): v for k, v in table.items()}}
-        rows = []
-        _plot_separability(per_seed[0], env.params.dt, out / "separability.png")
-    else:
-        rows = rp.readings(seeds, args.init_noise, env, args.workers)
-        result = {**meta, "table": rp.readings_table(rows)}
-        atomic_write(out / "readings.md", _readings_markdown(result["table"]))
+    with study_interruptions(ap.prog, log):
+        result, rows = run_study(args, env, runner)
     atomic_write(out / f"{args.study}.json", json.dumps(result, indent=2, default=_json) + "\n")
     if rows:
         import csv
@@ -87,6 +59,44 @@ def main(argv: list[str] | None = None) -> int:
         atomic_write(out / f"{args.study}_episodes.csv", buf.getvalue())
     print(f"wrote {out}/{args.study}.json and its figures/tables")
     return 0
+
+
+def run_study(args, env, runner) -> tuple[dict, list[dict]]:
+    """The study's result (its JSON) and per-episode rows; its figures and tables written."""
+    from gt_tracking_harness import reproduction as rp
+    from gt_tracking_harness.execution import run_tasks
+    from gt_tracking_harness.files import atomic_write
+
+    seeds = tuple(range(args.episodes))
+    meta = {"env": env.to_dict(), "seeds": list(seeds), "init_noise": args.init_noise}
+    out = args.out
+    if args.study == "sweep":
+        rows, summary = rp.sweep(THRESHOLDS, seeds, args.init_noise, env, runner)
+        crossing = {key: rp.threshold_for_share(summary, key) for key in ("comm_ratio", "comm_strict")}
+        result = {**meta, "thresholds": list(THRESHOLDS), "summary": summary, "Ith_for_paper_share": crossing}
+        _plot_sweep(summary, out / "sweep_pareto.png")
+        print(f"Ith giving the paper's {rp.PAPER_SHARE:.1%}: default reading {crossing['comm_ratio']}, "
+              f"strict reading {crossing['comm_strict']}")
+    elif args.study == "separability":
+        per_seed: dict = {}
+        run_tasks(rp.separability, [((k, args.init_noise if k else 0.0, env), k) for k in (0, 1, 2)],
+                  per_seed.__setitem__, runner, lambda k: ("switching and nash", [k]))
+        per_seed = dict(sorted(per_seed.items()))
+        table = {k: {"dominant_share": float(t["dominant"].mean() / env.n_robots),
+                     "nash_stackelberg_differ_share": float(t["differ"].mean()),
+                     "mean_pure_equilibria": float(t["equilibria"].mean()),
+                     "steps_with_one_equilibrium_share": float((t["equilibria"] == 1).mean()),
+                     "stackelberg_share": float(t["stackelberg"].mean()),
+                     "first_step_gap_over_1mm": int(next((i for i, g in enumerate(t["trajectory_gap"]) if g > 1e-3), -1)),
+                     "mean_trajectory_gap_m": float(t["trajectory_gap"].mean())} for k, t in per_seed.items()}
+        result = {**meta, "episodes": {("canonical" if k == 0 else f"seed-{k}"): v for k, v in table.items()}}
+        rows = []
+        _plot_separability(per_seed[0], env.params.dt, out / "separability.png")
+    else:
+        rows = rp.readings(seeds, args.init_noise, env, runner)
+        result = {**meta, "table": rp.readings_table(rows)}
+        atomic_write(out / "readings.md", _readings_markdown(result["table"]))
+    return result, rows
 
 
 def _json(x):

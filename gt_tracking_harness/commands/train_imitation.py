@@ -24,7 +24,6 @@ evaluations.csv, learning_curve.png, run.json. Timesteps count agent-steps colle
 from __future__ import annotations
 
 import io
-import os
 import sys
 import time
 import functools
@@ -32,13 +31,10 @@ from dataclasses import dataclass
 from typing import ClassVar
 from pathlib import Path
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from gt_tracking_harness.learning import arg, dataclass_parser, parse_run_args  # noqa: E402
-from gt_tracking_env import EnvConfig  # noqa: E402
+from gt_tracking_harness.learning import arg, dataclass_parser, parse_run_args
+from gt_tracking_env import EnvConfig
 
 #: Random scenarios, episodes longer than a round (a round's worlds start afresh), jittered starts.
 TRAIN_ENV = EnvConfig(scenario="random", max_cycles=10_000, init_noise=0.05)

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import copy
 import io
-import os
 import sys
 import time
 import functools
@@ -36,13 +35,10 @@ from dataclasses import dataclass
 from typing import ClassVar
 from pathlib import Path
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from gt_tracking_harness.learning import arg, dataclass_parser, parse_run_args  # noqa: E402
-from gt_tracking_env import EnvConfig  # noqa: E402
+from gt_tracking_harness.learning import arg, dataclass_parser, parse_run_args
+from gt_tracking_env import EnvConfig
 
 TRAIN_ENV = EnvConfig(scenario="random", max_cycles=3000, init_noise=0.05)
 

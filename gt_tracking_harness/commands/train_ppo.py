@@ -19,18 +19,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
-
-from gt_tracking_harness.cli import OneLineParser, positive_int, seed_list  # noqa: E402
-from gt_tracking_harness.learning import arg, args_json, dataclass_parser, parse_run_args  # noqa: E402
-from gt_tracking_env import EnvConfig  # noqa: E402
+from gt_tracking_harness.cli import OneLineParser, positive_int, seed_list
+from gt_tracking_harness.learning import arg, args_json, dataclass_parser, parse_run_args
+from gt_tracking_env import EnvConfig
 
 #: The training env's defaults: random scenarios, shorter episodes, jittered starts.
 TRAIN_ENV = EnvConfig(scenario="random", max_cycles=1000, init_noise=0.05)

@@ -21,23 +21,16 @@ agent-steps (one robot for one control period), as in train_ppo.py.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, ClassVar
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
-
-from gt_tracking_harness.cli import OneLineParser  # noqa: E402
-from gt_tracking_harness.learning import arg, args_json, dataclass_parser, parse_run_args  # noqa: E402
-from gt_tracking_env import EnvConfig  # noqa: E402
-
-#: The training env's defaults, as train_ppo.py's: random scenarios, shorter episodes, jitter.
-TRAIN_ENV = EnvConfig(scenario="random", max_cycles=1000, init_noise=0.05)
+from gt_tracking_harness.cli import OneLineParser
+from gt_tracking_harness.commands.train_ppo import TRAIN_ENV  # the same training env as SB3's PPO
+from gt_tracking_harness.learning import arg, args_json, dataclass_parser, parse_run_args
+from gt_tracking_env import EnvConfig
 
 
 @dataclass
