@@ -491,6 +491,13 @@ class BatchedEnv:
         cache = _chipmunk.contact_cache(world.space, world.shapes) if self._holds_contacts(w) else ()
         return WorldSnapshot(self.config, self._scenarios[w], row, rng, cache, _chipmunk.time_step(world.space))
 
+    def copy_worlds(self, source: int, targets: Any) -> None:
+        """World `source`'s state into each of `targets` (an index, indices or a boolean mask of
+        B): `restore(snapshot(source), targets)`, e.g. to branch one world into candidate
+        futures. Each target then steps as `source` would (within 1e-9 m through contacts, see
+        `restore`)."""
+        self.restore(self.snapshot(source), targets)
+
     def restore(self, snapshot: Any, worlds: Any) -> None:
         """Put `snapshot` (of `snapshot(w)` or a single env's `snapshot()`) into `worlds` (an
         index, indices or a boolean mask of B): each continues as the world it was taken from.

@@ -141,6 +141,29 @@ def test_one_snapshot_into_many_worlds_and_again():
                 assert np.array_equal(batch.observations[w], obs) and batch.costs[w].tolist() == [-r for r in rewards]
 
 
+def test_copy_worlds_branches_one_world_into_others_through_contacts():
+    """`copy_worlds(source, targets)`: the targets step as the source does (the same actions),
+    contacts included; the source and the worlds not named go on as they were."""
+    batch = batched_env(4, n_threads=1, **CROWDED)
+    batch.reset(seed=3)
+    rng = np.random.default_rng(5)
+    for turns in rng.integers(0, 3, (40, 4, 6)):
+        batch.step(turns)
+    source, untouched = batch.observations[1].copy(), batch.observations[3].copy()
+    batch.copy_worlds(1, [0, 2])
+    for w, expected in ((0, source), (1, source), (2, source), (3, untouched)):
+        assert np.array_equal(batch.observations[w], expected), w
+    assert not np.array_equal(untouched, source)
+    contacts = 0
+    for turns in rng.integers(0, 3, (80, 6)):
+        _, rewards, _, _, infos = batch.step(np.repeat(turns[None], 4, axis=0))
+        contacts += int(_contacts(infos)[1].sum())
+        for w in (0, 2):
+            assert np.allclose(batch.game_arrays().positions[w], batch.game_arrays().positions[1], atol=1e-9)
+            assert np.array_equal(_contacts(infos)[w], _contacts(infos)[1]) and np.allclose(rewards[w], rewards[1])
+    assert contacts > 0  # the copies went through contacts
+
+
 def test_restore_into_a_world_caching_contacts_of_its_own():
     """A target whose space caches a contact of its own is rebuilt: the contact must not leak
     into the copy (it would be counted or warm-started there)."""
