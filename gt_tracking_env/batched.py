@@ -152,8 +152,8 @@ class WorldSnapshot(NamedTuple):
 #: The config keys that shape a world's state, which a snapshot's engine and the engine it is
 #: restored into must share (`max_cycles`, `init_noise`, `info_format`... shape episodes and
 #: reports only, and may differ).
-WORLD_KEYS = ("scenario", "n_robots", "n_obstacles", "params", "formation", "substeps", "obs_obstacles", "obs_robots",
-              "obs_robot_state")
+WORLD_KEYS = ("scenario", "n_robots", "n_obstacles", "params", "formation", "substeps", "obs_obstacles",
+              "observe_robots", "observation")
 
 
 #: The format tag of `snapshots_to_bytes`.
@@ -330,7 +330,7 @@ class BatchedEnv:
         self.n_robots, self.params = c.n_robots, c.params
         self.possible_agents = agent_names(c.n_robots)
         self.family = scenario_family(c.scenario)
-        self.observation_layout = ObservationLayout(c.n_robots, c.obs_obstacles, c.obs_robots, c.obs_robot_state)
+        self.observation_layout = ObservationLayout(c.n_robots, c.obs_obstacles, c.observe_robots, c.observation == "team")
         self._obs_fields = self.observation_layout.fields()
         self.state_layout = StateLayout(c.n_robots, c.n_obstacles)
         bound = coordinate_bound(c.formation_offsets, c.params)

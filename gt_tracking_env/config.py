@@ -20,7 +20,7 @@ from . import model
 from .params import Params
 from .physics import check_substep_travel
 from .scenarios import ARENA_MARGIN, SCENARIOS, scenario_family
-from .validation import check_bool, check_choice, check_int, check_real, is_real
+from .validation import check_choice, check_int, check_real, is_real
 
 #: Largest team the env accepts (the equilibrium baselines reach it by best-response search).
 MAX_ROBOTS = 64
@@ -29,6 +29,9 @@ MAX_OBS_OBSTACLES = 32
 RENDER_MODES = ("human", "rgb_array")
 INFO_FORMATS = ("nested", "flat")
 CAMERAS = ("auto", "arena", "follow")
+#: What an observation holds of the other robots: their positions ("local"), or also their
+#: headings and previous commands ("team").
+OBSERVATIONS = ("local", "team")
 #: The env's metadata (PettingZoo's keys); the batched engine adds its own to it.
 ENV_METADATA = {"render_modes": list(RENDER_MODES), "name": "target_tracking_v0", "is_parallelizable": True,
                 "render_fps": 30}
@@ -98,11 +101,12 @@ class EnvConfig:
             from the target.
         substeps: physics substeps per control period (>= 2 when T0 > 0).
         obs_obstacles: K, the nearest obstacles in each observation, 0 to `MAX_OBS_OBSTACLES`.
-        obs_robots: None (every other robot in each observation, in index order: the shipped
-            models' layout) or k, the k nearest other robots with a mask (0 to `MAX_ROBOTS`; the
-            observation's size then does not depend on N).
-        obs_robot_state: add each observed robot's heading and previous command (what the
-            controllers read: Eqs. 5-8 and the leader rule), egocentric (default False).
+        observe_robots: None (every other robot in each observation, in index order: the
+            shipped models' layout) or k, the k nearest other robots with a mask (0 to
+            `MAX_ROBOTS`; the observation's size then does not depend on N).
+        observation: "local" (default: each observed robot's position and distance) or "team"
+            (adds each observed robot's heading and previous command, egocentric: what the
+            controllers read, Eqs. 5-8 and the leader rule).
         info_format: "nested" (`cost_terms` and `collisions` as dicts) or "flat" (numbers only:
             `I1`..`I4`, `collisions_robot`, ...), which TorchRL and BenchMARL can carry.
         camera: the rendered view: "auto" (the whole arena when it is small, else follow the
@@ -119,8 +123,8 @@ class EnvConfig:
     formation: float | tuple[tuple[float, float], ...] | None = None
     substeps: int = 10
     obs_obstacles: int = 4
-    obs_robots: int | None = None
-    obs_robot_state: bool = False
+    observe_robots: int | None = None
+    observation: str = "local"
     info_format: str = "nested"
     camera: str = "auto"
 
@@ -138,6 +142,7 @@ class EnvConfig:
             check_choice("render_mode", self.render_mode, (None, *RENDER_MODES))
         check_choice("info_format", self.info_format, INFO_FORMATS)
         check_choice("camera", self.camera, CAMERAS)
+        check_choice("observation", self.observation, OBSERVATIONS)
         params = _as_params(self.params)
         params.check_robots(n)
         values = {
@@ -149,8 +154,8 @@ class EnvConfig:
             "formation": _as_formation(self.formation, n),
             "substeps": check_int("substeps", self.substeps, 2 if params.T0 > 0 else 1),
             "obs_obstacles": check_int("obs_obstacles", self.obs_obstacles, 0, MAX_OBS_OBSTACLES),
-            "obs_robots": None if self.obs_robots is None else check_int("obs_robots", self.obs_robots, 0, MAX_ROBOTS),
-            "obs_robot_state": check_bool("obs_robot_state", self.obs_robot_state),
+            "observe_robots": None if self.observe_robots is None else check_int("observe_robots", self.observe_robots,
+                                                                                  0, MAX_ROBOTS),
         }
         for name, value in values.items():
             object.__setattr__(self, name, value)
@@ -209,10 +214,25 @@ class EnvConfig:
     def from_dict(cls, data: Mapping[str, Any]) -> EnvConfig:
         """An `EnvConfig` from `to_dict`'s form (unknown keys are an error, naming them)."""
         names = {f.name for f in dataclasses.fields(cls)}
+        data = _current_keys(data)
         unknown = set(data) - names
         if unknown:
             raise ValueError(f"env config has unknown keys {sorted(unknown)}; expected some of {sorted(names)}")
         return cls(**data)
+
+
+def _current_keys(data: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored config with the observation keys of before 2026-12-18 (`obs_robots`, and
+    `obs_robot_state` True/False) in today's names, so older result sets and run folders load."""
+    out = dict(data)
+    if "obs_robots" in out and "observe_robots" not in out:
+        out["observe_robots"] = out.pop("obs_robots")
+    if "obs_robot_state" in out and "observation" not in out:
+        state = out.pop("obs_robot_state")
+        if not isinstance(state, bool):
+            raise ValueError(f"env config's obs_robot_state must be true or false, got {state!r}")
+        out["observation"] = "team" if state else "local"
+    return out
 
 
 def check_init_noise(value: Any) -> float:

@@ -71,8 +71,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     `env.observation_layout.slices`): heading (cos, sin), previous command (v/vmax, ω/(π/6)),
     this step's speed (v/vmax), target, predicted target, own formation slot, team centre,
     other robots, and the K nearest obstacles as (x, y, present) padded with zeros. Options:
-    `obs_robots=k` observes the k nearest other robots (R = k, nearest first, plus a mask of k);
-    `obs_robot_state=True` adds each observed robot's heading and previous command (4R). Bounds
+    `observe_robots=k` observes the k nearest other robots (R = k, nearest first, plus a mask of
+    k); `observation="team"` adds each observed robot's heading and previous command (4R). Bounds
     are finite: the arena is walled, so no relative position exceeds `distance_bound`.
     `state()` gives a world-frame vector for centralised critics (`StateLayout`).
 
@@ -105,9 +105,9 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     `params` (a `Params` or a dict of its fields; defaults are Table 1), `formation` (None:
     regular N-gon of radius 0.78 m, rings of robots above N = 27 (`model.default_formation`);
     a number: N-gon of that radius; or an (N, 2) array of offsets in the target's frame), `substeps` (physics substeps per dt, default 10),
-    `obs_obstacles` (K, default 4), `obs_robots` (None: every other robot, in index order;
-    k: the k nearest with a mask, so one policy fits any N), `obs_robot_state` (default
-    False: add the observed robots' headings and previous commands, what the controllers
+    `obs_obstacles` (K, default 4), `observe_robots` (None: every other robot, in index order;
+    k: the k nearest with a mask, so one policy fits any N), `observation` ("local" (default)
+    or "team": add the observed robots' headings and previous commands, what the controllers
     read), `info_format` ("nested" (default) or "flat": numbers
     only, `I1`.. and `collisions_<kind>` keys, for TorchRL and BenchMARL), `camera` ("auto":
     the whole arena when it is small, else follow the team; "arena"; "follow").
@@ -140,15 +140,15 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         formation: float | np.ndarray | None = None,
         substeps: int = 10,
         obs_obstacles: int = 4,
-        obs_robots: int | None = None,
-        obs_robot_state: bool = False,
+        observe_robots: int | None = None,
+        observation: str = "local",
         info_format: str = "nested",
         camera: str = "auto",
     ) -> None:
         keys = dict(
             scenario=scenario, n_robots=n_robots, n_obstacles=n_obstacles, max_cycles=max_cycles,
             render_mode=render_mode, init_noise=init_noise, params=params, formation=formation,
-            substeps=substeps, obs_obstacles=obs_obstacles, obs_robots=obs_robots, obs_robot_state=obs_robot_state,
+            substeps=substeps, obs_obstacles=obs_obstacles, observe_robots=observe_robots, observation=observation,
             info_format=info_format, camera=camera,
         )
         EzPickle.__init__(self, **keys)
@@ -175,8 +175,8 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         # Every point the env reports lies within this box, so the spaces' bounds are finite.
         self.coordinate_bound = coordinate_bound(self.formation_offsets, self.params)
         self.distance_bound = 2.0 * self.coordinate_bound
-        self.observation_layout = ObservationLayout(self.n_robots, self.obs_obstacles, config.obs_robots,
-                                                    config.obs_robot_state)
+        self.observation_layout = ObservationLayout(self.n_robots, self.obs_obstacles, config.observe_robots,
+                                                    config.observation == "team")
         self.state_layout = StateLayout(self.n_robots, self.n_obstacles)
         self.observation_spaces = {
             a: self.observation_layout.space(self.distance_bound) for a in self.possible_agents

@@ -82,13 +82,6 @@ def check_choice(name: str, value: Any, choices: tuple | list) -> Any:
     return value
 
 
-def check_bool(name: str, value: Any) -> bool:
-    """`value` as a bool: True or False (numpy's bool too), nothing else (1 or "yes" are refused)."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be True or False, got {value!r}")
-    return bool(value)
-
-
 def first_line(err: BaseException) -> str:
     """An exception's message for a one-line error: its first line, or its type's name when it
     has none (a bare KeyError, EOFError...)."""

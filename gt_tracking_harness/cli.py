@@ -110,37 +110,30 @@ ENV_FLAGS = {
     "formation": "formation radius [m]",
     "substeps": "physics substeps per control period",
     "obs_obstacles": "obstacles in each observation (K)",
-    "obs_robots": "the k nearest other robots in each observation, with a mask",
-    "obs_robot_state": "add the observed robots' headings and previous commands to each observation",
+    "observe_robots": "the k nearest other robots in each observation, with a mask",
+    "observation": "local: the other robots' positions; team: also their headings and previous commands",
 }
-
-
-def _bool_flag(text: str) -> bool:
-    if text.lower() in ("true", "1", "yes"):
-        return True
-    if text.lower() in ("false", "0", "no"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
 
 
 def add_env_arguments(ap: argparse.ArgumentParser, defaults, skip: tuple[str, ...] = ()) -> None:
     """Flags for the keys of `gt_tracking_env.EnvConfig` (`--n-robots`, `--params`, ...), with
     `defaults` (an EnvConfig) shown in the help; parsed values stay absent unless given, so
     `env_config` can apply them to any base config."""
+    from gt_tracking_env.config import OBSERVATIONS
     from gt_tracking_env.scenarios import SCENARIOS
 
     kinds = {"scenario": str, "n_robots": positive_int, "n_obstacles": int, "max_cycles": positive_int,
              "init_noise": float, "params": params_overrides, "formation": float, "substeps": positive_int,
-             "obs_obstacles": int, "obs_robots": int, "obs_robot_state": _bool_flag}
+             "obs_obstacles": int, "observe_robots": int, "observation": str}
     for key, help_ in ENV_FLAGS.items():
         if key in skip:
             continue
         default = getattr(defaults, key)
         shown = {"params": "Table 1", "formation": "the N-gon of radius 0.78 m; rings above 27 robots",
                  "n_obstacles": "the scenario family's" if default is None else default,
-                 "obs_robots": "every other robot" if default is None else default}.get(key, default)
+                 "observe_robots": "every other robot" if default is None else default}.get(key, default)
         ap.add_argument("--" + key.replace("_", "-"), dest=f"env_{key}", type=kinds[key], default=argparse.SUPPRESS,
-                        choices=list(SCENARIOS) if key == "scenario" else None, help=f"{help_} (default: {shown})")
+                        choices={"scenario": list(SCENARIOS), "observation": list(OBSERVATIONS)}.get(key), help=f"{help_} (default: {shown})")
 
 
 def env_overrides(namespace: dict) -> dict:

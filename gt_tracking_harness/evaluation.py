@@ -84,6 +84,8 @@ def open_result_set(cfg: EvaluationConfig) -> list[dict[str, Any]]:
         saved = json.loads(config_path.read_text())
         if not isinstance(saved, dict):
             raise ValueError(f"it holds a {type(saved).__name__}, not a result set's config")
+        if isinstance(saved.get("env"), dict):  # in today's key names (an older version's file too)
+            saved["env"] = json.loads(json.dumps(EnvConfig.from_dict(saved["env"]).to_dict()))
     except (ValueError, OSError) as err:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         raise ResultSetError(f"--resume: {str(config_path)!r} is not readable ({first_line(err)}), so "
                              f"the rows' config is unknown: pass --overwrite or choose another --out") from None

@@ -296,6 +296,9 @@ MUTANTS = [
            "        _unravel(flat, n, m.omegas.shape[0], profiles[w])\n        for i in range(n):\n"
            "            out.costs[w, i] = c[i, flat]", BATCH_TESTS,
            "a compiled decision writes its costs through the outputs' tuple, which numba's parallel loop drops"),
+    Mutant("gt_tracking_env/config.py", '        out["observation"] = "team" if state else "local"',
+           '        out["observation"] = "local"', OBSERVATION_TESTS + " -k old_observation_keys",
+           "a stored config of before the rename loses its team observation"),
     Mutant("gt_tracking_env/batched.py", "        self.restore(self.snapshot(source), targets)",
            "        self.restore(self.snapshot(0), targets)", SNAPSHOT_TESTS + " -k copy_worlds",
            "copy_worlds copies the first world, not the one named"),

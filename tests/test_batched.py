@@ -287,7 +287,7 @@ def test_batched_evaluation_rows_equal_the_sequential_ones():
     dict(scenario="random", params={"T0": 0.0}, substeps=4),
     dict(scenario="random", n_robots=64, n_obstacles=3, init_noise=0.02, max_cycles=60),
     dict(scenario="paper", params={"Ith": 8.0, "K1": 2.0}, formation=[[-0.6, 0.0], [0.0, 0.6], [0.0, -0.6]]),
-    dict(scenario="random", n_robots=5, obs_robots=3, obs_robot_state=True),
+    dict(scenario="random", n_robots=5, observe_robots=3, observation="team"),
 ], ids=["no-obstacles", "no-delay", "64-robots", "params-formation", "observation-options"])
 def test_other_configs_follow_the_single_env(cfg):
     batch = batched_env(2, **cfg)

@@ -38,8 +38,8 @@ def test_observation_layout_slices_and_values():
         assert o.dtype == np.float32
 
 
-OPTIONS = [{}, {"obs_robot_state": True}, {"obs_robots": 2}, {"obs_robots": 6, "obs_robot_state": True},
-           {"obs_robots": 0}]
+OPTIONS = [{}, {"observation": "team"}, {"observe_robots": 2}, {"observe_robots": 6, "observation": "team"},
+           {"observe_robots": 0}]
 
 
 @pytest.mark.parametrize("options", OPTIONS, ids=[str(o) for o in OPTIONS])
@@ -82,7 +82,7 @@ def test_nearest_robots_order_ties_and_mask():
 
 
 def test_robot_state_after_different_turns():
-    env = gt_tracking_env.parallel_env(obs_robot_state=True)
+    env = gt_tracking_env.parallel_env(observation="team")
     obs, _ = env.reset(seed=0)
     for _ in range(20):
         obs, *_ = env.step({"robot_0": 0, "robot_1": 2, "robot_2": 1})
@@ -96,13 +96,28 @@ def test_robot_state_after_different_turns():
 
 
 def test_nearest_robots_make_the_observation_size_independent_of_n():
-    sizes = {gt_tracking_env.parallel_env(scenario="random", n_robots=n, obs_robots=4).observation_space("robot_0").shape
+    sizes = {gt_tracking_env.parallel_env(scenario="random", n_robots=n, observe_robots=4).observation_space("robot_0").shape
              for n in (2, 3, 8, 16)}
     assert len(sizes) == 1
 
 
-@pytest.mark.parametrize("key,value", [("obs_robots", -1), ("obs_robots", 65), ("obs_robots", 1.5),
-                                       ("obs_robots", True), ("obs_robot_state", 1), ("obs_robot_state", "yes")])
+@pytest.mark.parametrize("key,value", [("observe_robots", -1), ("observe_robots", 65), ("observe_robots", 1.5),
+                                       ("observe_robots", True), ("observation", True), ("observation", "Team"),
+                                       ("observation", "global")])
 def test_bad_observation_options(key, value):
-    with pytest.raises(ValueError, match=key):
+    with pytest.raises(ValueError, match=rf"{key} must be .*got {value!r}"):
         gt_tracking_env.parallel_env(**{key: value})
+
+
+def test_a_stored_config_with_the_old_observation_keys_loads_in_todays_names():
+    """Result sets and run folders written before the rename (obs_robots, obs_robot_state)
+    still load; the old and the new name for one key at once keep the new."""
+    from gt_tracking_env import EnvConfig
+
+    old = {**EnvConfig().to_dict(), "obs_robots": 3, "obs_robot_state": True}
+    del old["observe_robots"], old["observation"]
+    config = EnvConfig.from_dict(old)
+    assert (config.observe_robots, config.observation) == (3, "team")
+    assert EnvConfig.from_dict({**old, "obs_robot_state": False}).observation == "local"
+    with pytest.raises(ValueError, match="obs_robot_state must be true or false, got 'yes'"):
+        EnvConfig.from_dict({**old, "obs_robot_state": "yes"})

@@ -24,9 +24,9 @@ CONFIGS = [
     {"scenario": "random", "n_robots": 8, "init_noise": 0.03},
     {"scenario": "random", "n_robots": 16, "n_obstacles": 3},
     # the observation options: what the controllers read, the k nearest robots
-    {"scenario": "paper", "obs_robot_state": True},
-    {"scenario": "random", "n_robots": 5, "obs_robots": 3},
-    {"scenario": "random", "n_robots": 2, "obs_robots": 4, "obs_robot_state": True},
+    {"scenario": "paper", "observation": "team"},
+    {"scenario": "random", "n_robots": 5, "observe_robots": 3},
+    {"scenario": "random", "n_robots": 2, "observe_robots": 4, "observation": "team"},
 ]
 IDS = [",".join(f"{k}={v}" for k, v in c.items()) for c in CONFIGS]
 

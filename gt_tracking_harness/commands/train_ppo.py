@@ -76,7 +76,7 @@ def parser() -> OneLineParser:
 
 #: Arguments a resumed run cannot change: they fix the rollout buffer, the network or the spaces.
 FIXED_ON_RESUME = ("n_steps", "n_envs", "net_arch")
-FIXED_ENV_ON_RESUME = ("n_robots", "obs_obstacles", "obs_robots", "obs_robot_state")
+FIXED_ENV_ON_RESUME = ("n_robots", "obs_obstacles", "observe_robots", "observation")
 
 
 def parse(argv: list[str] | None) -> tuple[Args, dict[str, tuple]]:
