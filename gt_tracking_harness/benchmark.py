@@ -322,6 +322,7 @@ def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
         import torch
         from stable_baselines3 import PPO
 
+        from .training import without_log_folder
         from .vector import BatchedVecEnv, ParallelEnvVec
     except ImportError:
         MISSING["PPO section"] = "pip install torch==2.13.0 && pip install -e '.[train]'"
@@ -343,7 +344,8 @@ def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
         def train() -> float:
             venv = make()
             venv.seed(0)
-            model = PPO("MlpPolicy", venv, n_steps=128, batch_size=256, n_epochs=4, verbose=0, device="cpu")
+            model = without_log_folder(PPO("MlpPolicy", venv, n_steps=128, batch_size=256, n_epochs=4, verbose=0,
+                                           device="cpu"))
             start = time.perf_counter()
             model.learn(total_timesteps=budget.ppo_steps)
             elapsed = time.perf_counter() - start

@@ -33,6 +33,15 @@ from .vector import BatchedVecEnv, ParallelEnvVec, SubprocParallelEnvVec
 CHECKPOINTS = "checkpoints"
 
 
+def without_log_folder(model: Any) -> Any:
+    """`model` (an SB3 algorithm) logging nowhere: without a logger of its own, SB3's `learn`
+    makes an empty `SB3-<date>` folder in the system's temp folder at every run."""
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
 def make_vec_env(env_config: EnvConfig, n_envs: int, n_workers: int = 0, reward_scale: float = 1.0,
                  batched: bool = False) -> VecEnv:
     """`n_envs` copies of the env, each robot one slot, wrapped in SB3's `VecMonitor`.

@@ -296,6 +296,8 @@ MUTANTS = [
            "        _unravel(flat, n, m.omegas.shape[0], profiles[w])\n        for i in range(n):\n"
            "            out.costs[w, i] = c[i, flat]", BATCH_TESTS,
            "a compiled decision writes its costs through the outputs' tuple, which numba's parallel loop drops"),
+    Mutant("gt_tracking_harness/commands/train_ppo.py", "    if tensorboard_log is None:\n        training.without_log_folder(model)\n",
+           "", "tests/test_training.py -k temp_folder", "every SB3 run without TensorBoard leaves an SB3-<date> folder in /tmp"),
     Mutant("gt_tracking_env/config.py", '        out["observation"] = "team" if state else "local"',
            '        out["observation"] = "local"', OBSERVATION_TESTS + " -k old_observation_keys",
            "a stored config of before the rename loses its team observation"),

@@ -128,13 +128,14 @@ def test_bad_arguments_one_line_exit_2(args, message):
 def test_evaluation_script_with_ppo_model(tmp_path):
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
+    from gt_tracking_harness.training import without_log_folder
 
     import gt_tracking_env
     from gt_tracking_harness.vector import ParallelEnvVec
 
     root = ROOT
     venv = ParallelEnvVec([lambda: gt_tracking_env.parallel_env(scenario="random", max_cycles=40)])
-    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=48, n_epochs=1, verbose=0, device="cpu")
+    model = without_log_folder(PPO("MlpPolicy", venv, n_steps=32, batch_size=48, n_epochs=1, verbose=0, device="cpu"))
     model.learn(total_timesteps=64)
     model.save(tmp_path / "m.zip")
     script = [sys.executable, str(root / "scripts" / "evaluate_baselines.py"), "--ppo", str(tmp_path / "m.zip")]

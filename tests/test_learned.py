@@ -14,11 +14,12 @@ def make(max_cycles=5):
 
 def test_ppo_runs_and_learned_policy_acts(tmp_path):
     from stable_baselines3 import PPO
+    from gt_tracking_harness.training import without_log_folder
 
     from baselines.learned import LearnedPolicy
 
     venv = ParallelEnvVec([make(50)])
-    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=48, n_epochs=1, verbose=0, device="cpu")
+    model = without_log_folder(PPO("MlpPolicy", venv, n_steps=32, batch_size=48, n_epochs=1, verbose=0, device="cpu"))
     model.learn(total_timesteps=96)
     path = tmp_path / "m.zip"
     model.save(path)
@@ -54,8 +55,9 @@ def _zip_with(path, data: dict, files: dict[str, bytes]):
 
 def _trained_zip(tmp_path):
     from stable_baselines3 import PPO
+    from gt_tracking_harness.training import without_log_folder
 
-    model = PPO("MlpPolicy", ParallelEnvVec([make(20)]), n_steps=16, batch_size=48, n_epochs=1, device="cpu")
+    model = without_log_folder(PPO("MlpPolicy", ParallelEnvVec([make(20)]), n_steps=16, batch_size=48, n_epochs=1, device="cpu"))
     model.save(tmp_path / "good.zip")
     return tmp_path / "good.zip"
 

@@ -97,6 +97,7 @@ def test_resume_continues_the_step_count(tmp_path):
 
 def test_truncation_reaches_sb3_as_truncation(tmp_path):
     from stable_baselines3 import PPO
+    from gt_tracking_harness.training import without_log_folder
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Spy(BaseCallback):
@@ -111,7 +112,7 @@ def test_truncation_reaches_sb3_as_truncation(tmp_path):
             return True
 
     venv = training.make_vec_env(gt_tracking_env.EnvConfig(max_cycles=25), n_envs=2, n_workers=2)
-    model = PPO("MlpPolicy", venv, n_steps=50, batch_size=100, n_epochs=1, device="cpu", seed=0)
+    model = without_log_folder(PPO("MlpPolicy", venv, n_steps=50, batch_size=100, n_epochs=1, device="cpu", seed=0))
     spy = Spy()
     model.learn(300, callback=spy)
     venv.close()
@@ -270,3 +271,13 @@ def test_ctrl_c_ends_training_in_one_line_and_it_resumes(tmp_path, monkeypatch, 
     monkeypatch.undo()
     assert train_ppo.main(["--out", str(out), "--resume"]) == 0
     assert json.loads((out / "run.json").read_text())["resumed_from"] == int(kept.stem.split("_")[1])
+
+
+def test_a_run_without_tensorboard_leaves_no_folder_in_the_temp_folder(tmp_path):
+    """SB3 without a logger of its own makes an empty SB3-<date> folder in the system's temp
+    folder at every `learn`; a run with --no-tensorboard (or without tensorboard) must not."""
+    import tempfile
+
+    before = set(Path(tempfile.gettempdir()).glob("SB3-*"))
+    train(tmp_path / "run", "--total-timesteps", "300", "--no-tensorboard")
+    assert set(Path(tempfile.gettempdir()).glob("SB3-*")) == before

@@ -155,6 +155,7 @@ def test_batched_vec_env_slots_seeds_and_truncation():
 def test_ppo_trains_on_the_batched_vec_env_reproducibly():
     import torch
     from stable_baselines3 import PPO
+    from gt_tracking_harness.training import without_log_folder
 
     from gt_tracking_harness.training import make_vec_env
     from gt_tracking_env import EnvConfig
@@ -163,7 +164,7 @@ def test_ppo_trains_on_the_batched_vec_env_reproducibly():
     params = []
     for _ in range(2):
         venv = make_vec_env(EnvConfig(scenario="random", max_cycles=50), 4, batched=True)
-        model = PPO("MlpPolicy", venv, n_steps=32, batch_size=96, n_epochs=1, seed=3, verbose=0)
+        model = without_log_folder(PPO("MlpPolicy", venv, n_steps=32, batch_size=96, n_epochs=1, seed=3, verbose=0))
         model.learn(2 * 4 * 3 * 32)
         params.append(torch.cat([p.detach().ravel() for p in model.policy.parameters()]))
     assert torch.equal(params[0], params[1])

@@ -164,6 +164,8 @@ def _main(argv: list[str] | None = None) -> int:
         ent_coef=args.ent_coef, policy_kwargs={"net_arch": [int(x) for x in args.net_arch.split(",")]},
         tensorboard_log=tensorboard_log, seed=args.seed, device="cpu", verbose=0,
     )
+    if tensorboard_log is None:
+        training.without_log_folder(model)
     if checkpoint is not None:
         # the weights and optimizer state only (no pickled object is loaded); the
         # hyperparameters are this command's, so changes the run allows take effect
