@@ -107,3 +107,14 @@ def test_the_ray_flags_fail_in_one_line_before_anything_runs(tmp_path):
         assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
         assert "--ray-address needs Ray: pip install 'gt-tracking-env[ray]'" in res.stderr
     assert not (tmp_path / "metrics.csv").exists()
+
+
+def test_a_refused_overwrite_keeps_the_kept_episodes(tmp_path):
+    """--overwrite empties a study's kept episodes only once every other argument is accepted."""
+    kept = tmp_path / "episodes" / "scaling" / "0123.npz"
+    kept.parent.mkdir(parents=True)
+    kept.write_bytes(b"an episode of an earlier run")
+    res = subprocess.run([sys.executable, "-m", "gt_tracking_harness.commands.large_teams", "scaling", "--sizes", "99",
+                          "--overwrite", "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert res.returncode == 2 and "--sizes must be team sizes" in res.stderr, res.stderr
+    assert kept.exists()

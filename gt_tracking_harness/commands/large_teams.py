@@ -41,7 +41,6 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.episodes))
     try:
         check_writable_folder(args.out)
-        log = study_log(args.out / f"{args.study}.json", args.resume, args.overwrite)
         if args.ppo is not None and not args.ppo.is_file():
             raise ValueError(f"--ppo {str(args.ppo)!r} is not a file")
     except (ValueError, OSError) as err:
@@ -54,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--sizes for {args.study} must be at most 10 (the exhaustive rule's limit), got {sizes}")
     meta = {"sizes": sizes, "seeds": seeds, "max_cycles": args.max_cycles, "policies": policies}
     out = args.out
-    try:
+    try:  # after every other check: --overwrite empties the kept episodes
+        log = study_log(args.out / f"{args.study}.json", args.resume, args.overwrite)
         runner = runner_from(args, log)
     except ValueError as err:
         ap.error(str(err))
