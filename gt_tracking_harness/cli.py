@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 
@@ -200,12 +200,12 @@ def runner_from(args: argparse.Namespace, log: Any = None, progress: bool = True
 
 
 @contextlib.contextmanager
-def study_interruptions(prog: str, log: Any) -> Iterator[None]:
-    """Inside the block SIGTERM is Ctrl-C; an interruption ends the command with status 130 and
-    a failed episode with 1, each in one line saying what is kept (the finished episodes in
-    `log`, a folder) and how to go on (--resume)."""
+def interruptions_reported(prog: str, kept: Callable[[], str]) -> Iterator[None]:
+    """Inside the block SIGTERM is Ctrl-C (the workers stopped, finished work kept); an
+    interruption ends the command with status 130 and a failed episode with 1, each in one line
+    saying what is kept (`kept()`, e.g. "12 finished rows kept in out/metrics.csv") and how to
+    go on (--resume)."""
     import sys
-    from pathlib import Path
 
     from .execution import EpisodesFailed
 
@@ -213,10 +213,15 @@ def study_interruptions(prog: str, log: Any) -> Iterator[None]:
         with sigterm_as_ctrl_c():
             yield
     except KeyboardInterrupt:
-        kept = len(list(Path(log).glob("*.npz")))
-        print(f"{prog}: interrupted; {kept} finished episodes kept in {log}; rerun with --resume to finish",
-              file=sys.stderr)
+        print(f"{prog}: interrupted; {kept()}; rerun with --resume to finish", file=sys.stderr)
         raise SystemExit(130) from None
     except EpisodesFailed as err:
         print(f"{prog}: error: {err}; rerun with --resume once mended", file=sys.stderr)
         raise SystemExit(1) from None
+
+
+def study_interruptions(prog: str, log: Any) -> contextlib.AbstractContextManager[None]:
+    """`interruptions_reported` for a study, whose finished episodes are kept in `log` (a folder)."""
+    from pathlib import Path
+
+    return interruptions_reported(prog, lambda: f"{len(list(Path(log).glob('*.npz')))} finished episodes kept in {log}")

@@ -19,9 +19,8 @@ from pathlib import Path
 def main(argv: list[str] | None = None) -> int:
     from baselines.policies import POLICIES
     from gt_tracking_harness.cli import (OneLineParser, add_env_arguments, add_runner_arguments, env_config,
-                                         env_overrides, positive_int, runner_from, seed_list, sigterm_as_ctrl_c)
+                                         env_overrides, interruptions_reported, positive_int, runner_from, seed_list)
     from gt_tracking_harness.episodes import check_policy_name, split_policy_names
-    from gt_tracking_harness.execution import EpisodesFailed
     from gt_tracking_harness.files import check_writable_folder, read_metrics_csv
     from gt_tracking_harness.evaluation import EvaluationConfig, ResultSetError, run_evaluation
     from gt_tracking_harness.summaries import console_summary
@@ -98,21 +97,19 @@ def main(argv: list[str] | None = None) -> int:
     cfg = EvaluationConfig(
         out=args.out, policies=policies, env=env, seeds=seeds, init_noise=args.init_noise,
         canonical=not args.no_canonical, workers=args.workers, ray_address=args.ray_address, batched=args.batched,
-        figures=not args.no_figures, gif=args.gif, mp4=args.mp4, resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
+        figures=not args.no_figures, gif=args.gif, mp4=args.mp4, resume=args.resume, overwrite=args.overwrite,
+        progress=not args.quiet,
     )
+
+    def kept() -> str:
+        metrics = args.out / "metrics.csv"
+        return f"{len(read_metrics_csv(metrics)) if metrics.exists() else 0} finished rows kept in {metrics}"
+
     try:
-        with sigterm_as_ctrl_c():  # SIGTERM as Ctrl-C: stop the workers, keep the finished rows
+        with interruptions_reported(ap.prog, kept):
             result = run_evaluation(cfg)
     except ResultSetError as err:  # the result set in --out does not fit: nothing was run
         ap.error(str(err))
-    except EpisodesFailed as err:
-        print(f"{ap.prog}: error: {err}; rerun with --resume once mended", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        kept = len(read_metrics_csv(args.out / "metrics.csv")) if (args.out / "metrics.csv").exists() else 0
-        print(f"{ap.prog}: interrupted; {kept} finished rows kept in {args.out / 'metrics.csv'}; "
-              f"rerun with --resume to finish", file=sys.stderr)
-        return 130
     print(console_summary(result))
     print(f"wrote {args.out}/metrics.csv, summary.md, summary.json" + ("" if args.no_figures else " and figures"))
     return 0
