@@ -853,7 +853,7 @@ def rllib_throughput(budget: Budget) -> list[dict[str, Any]]:
     from gt_tracking_harness import rllib
     from gt_tracking_harness.commands.train_rllib import parse
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     rllib.register()
     rows = []
     try:

@@ -4,6 +4,7 @@ test-rllib` runs it in its own venv, where Ray's gymnasium 1.2.2 is installed)."
 
 import csv
 import json
+import os
 import pickle
 import subprocess
 import sys
@@ -24,9 +25,17 @@ TINY = ["--train-batch-size", "200", "--batch-size", "200", "--n-epochs", "1", "
         "--num-cpus", "2"]
 
 
+# a cluster address where nothing runs, as a stale `ray start` leaves one: the scripts without
+# --address must start their own Ray and not join it (ray.init() alone joins, or fails on num_cpus)
+NO_CLUSTER = {**os.environ, "RAY_ADDRESS": "127.0.0.1:9"}
+
+
 def script(name, *args, check=True):
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args], capture_output=True, text=True,
-                          timeout=600, cwd=ROOT, check=check)
+    res = subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args], capture_output=True, text=True,
+                         timeout=600, cwd=ROOT, env=NO_CLUSTER)
+    if check:
+        assert res.returncode == 0, f"{name} exited with {res.returncode}:\n{res.stderr[-3000:]}"
+    return res
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +70,7 @@ def test_checkpoint_joins_the_evaluation_and_acts_like_rllib(run, tmp_path):
     from ray.tune.registry import register_env
 
     ours = RLlibPolicy.load(checkpoint)
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
         register_env("gt_tracking", lambda cfg: ParallelPettingZooEnv(
             gt_tracking_env.parallel_env(**gt_tracking_env.EnvConfig.from_dict(cfg).kwargs())))
@@ -131,7 +140,7 @@ def test_the_worlds_of_an_env_runner_differ_and_repeat_per_seed():
         return [(np.asarray(e.agent_episodes["robot_0"].get_observations()),
                  np.asarray(e.agent_episodes["robot_0"].get_actions())) for e in episodes]
 
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
         rllib.register()
         first, again, other = sample(3), sample(3), sample(4)

@@ -133,8 +133,8 @@ def _main(argv: list[str] | None = None) -> int:
 
     if args.address:
         ray.init(address=args.address, log_to_driver=False)
-    else:
-        ray.init(num_cpus=args.num_cpus or None, include_dashboard=False, log_to_driver=False)
+    else:  # "local": its own instance even where an earlier `ray start` left its address in /tmp/ray
+        ray.init(address="local", num_cpus=args.num_cpus or None, include_dashboard=False, log_to_driver=False)
     rllib.register()
     algo = rllib.ppo_config(args).build_algo()
     start_iteration = 0
