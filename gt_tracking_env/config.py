@@ -20,6 +20,7 @@ from . import model
 from .params import Params
 from .physics import check_substep_travel
 from .scenarios import ARENA_MARGIN, SCENARIOS, scenario_family
+from .tasks import TASKS, task_formation, task_params
 from .validation import check_choice, check_int, check_real, is_real
 
 #: Largest team the env accepts (the equilibrium baselines reach it by best-response search).
@@ -111,6 +112,10 @@ class EnvConfig:
             `I1`..`I4`, `collisions_robot`, ...), which TorchRL and BenchMARL can carry.
         camera: the rendered view: "auto" (the whole arena when it is small, else follow the
             team), "arena" or "follow".
+        task: "paper" (Table 1 and the default formation for every N) or "large_team" (from
+            N = 6, the weights, kp, Ith, the rings' spacing and, with rings, the target's speed
+            follow N as `gt_tracking_env.tasks` states; docs/large_teams.md). `params` then holds the
+            rules' result and `given_params` what was given.
     """
 
     scenario: str = "paper"
@@ -127,6 +132,7 @@ class EnvConfig:
     observation: str = "local"
     info_format: str = "nested"
     camera: str = "auto"
+    task: str = "paper"
 
     def __post_init__(self) -> None:
         family = scenario_family(self.scenario) if isinstance(self.scenario, str) else None
@@ -143,22 +149,26 @@ class EnvConfig:
         check_choice("info_format", self.info_format, INFO_FORMATS)
         check_choice("camera", self.camera, CAMERAS)
         check_choice("observation", self.observation, OBSERVATIONS)
-        params = _as_params(self.params)
-        params.check_robots(n)
+        check_choice("task", self.task, TASKS)
+        given = _as_params(self.params)
+        given.check_robots(n)
+        object.__setattr__(self, "given_params", given)  # what kwargs() and to_dict() hand back
         values = {
             "n_robots": n,
             "n_obstacles": n_obstacles,
             "max_cycles": check_int("max_cycles", self.max_cycles, 1),
             "init_noise": check_init_noise(self.init_noise),
-            "params": params,
             "formation": _as_formation(self.formation, n),
-            "substeps": check_int("substeps", self.substeps, 2 if params.T0 > 0 else 1),
+            "substeps": check_int("substeps", self.substeps, 2 if given.T0 > 0 else 1),
             "obs_obstacles": check_int("obs_obstacles", self.obs_obstacles, 0, MAX_OBS_OBSTACLES),
             "observe_robots": None if self.observe_robots is None else check_int("observe_robots", self.observe_robots,
                                                                                   0, MAX_ROBOTS),
         }
         for name, value in values.items():
             object.__setattr__(self, name, value)
+        object.__setattr__(self, "params", given)  # the slots below need Dr only, which no task changes
+        params = task_params(self.task, n, given, self.formation_offsets)
+        object.__setattr__(self, "params", params)
         self._check_slots()
         check_substep_travel(params, self.substeps)
 
@@ -166,7 +176,7 @@ class EnvConfig:
     def formation_offsets(self) -> np.ndarray:
         """The slot offsets f_i in the target's frame, shape (N, 2) [m], read-only."""
         if self.formation is None:
-            offsets = model.default_formation(self.n_robots, 2 * self.params.Dr + SLOT_CLEARANCE)
+            offsets = task_formation(self.task, self.n_robots, 2 * self.params.Dr + SLOT_CLEARANCE)
         elif isinstance(self.formation, float):
             offsets = model.polygon_formation(self.n_robots, self.formation)
         else:
@@ -195,17 +205,18 @@ class EnvConfig:
             )
 
     def replace(self, **changes: Any) -> EnvConfig:
-        """A copy with some keys changed (checked again)."""
-        return dataclasses.replace(self, **changes)
+        """A copy with some keys changed (checked again; `params` as given, before the task's rules)."""
+        return EnvConfig(**{**self.kwargs(), **changes})
 
     def kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of `parallel_env` that rebuild this config."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        """The keyword arguments of `parallel_env` that rebuild this config (`params` as given)."""
+        return {f.name: self.given_params if f.name == "params" else getattr(self, f.name)
+                for f in dataclasses.fields(self)}
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-friendly dict (params as a dict of their fields); `from_dict` inverts it."""
         out = self.kwargs()
-        out["params"] = dataclasses.asdict(self.params)
+        out["params"] = dataclasses.asdict(self.given_params)
         if isinstance(self.formation, tuple):
             out["formation"] = [list(xy) for xy in self.formation]
         return out

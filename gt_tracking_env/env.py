@@ -110,7 +110,10 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
     or "team": add the observed robots' headings and previous commands, what the controllers
     read), `info_format` ("nested" (default) or "flat": numbers
     only, `I1`.. and `collisions_<kind>` keys, for TorchRL and BenchMARL), `camera` ("auto":
-    the whole arena when it is small, else follow the team; "arena"; "follow").
+    the whole arena when it is small, else follow the team; "arena"; "follow"), `task`
+    ("paper" (default): Table 1 for every N; "large_team": from N = 6 the weights, kp, Ith, the
+    rings' spacing and, with rings, the target's speed follow N by the rules of `gt_tracking_env.tasks`, so the controllers hold
+    the formation; `params` are what the rules start from).
 
     ## Snapshots
     `snapshot()` / `restore(snapshot)` branch the episode at a cost that does not grow with its
@@ -144,12 +147,13 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         observation: str = "local",
         info_format: str = "nested",
         camera: str = "auto",
+        task: str = "paper",
     ) -> None:
         keys = dict(
             scenario=scenario, n_robots=n_robots, n_obstacles=n_obstacles, max_cycles=max_cycles,
             render_mode=render_mode, init_noise=init_noise, params=params, formation=formation,
             substeps=substeps, obs_obstacles=obs_obstacles, observe_robots=observe_robots, observation=observation,
-            info_format=info_format, camera=camera,
+            info_format=info_format, camera=camera, task=task,
         )
         EzPickle.__init__(self, **keys)
         config = EnvConfig(**keys)

@@ -112,6 +112,7 @@ ENV_FLAGS = {
     "obs_obstacles": "obstacles in each observation (K)",
     "observe_robots": "the k nearest other robots in each observation, with a mask",
     "observation": "local: the other robots' positions; team: also their headings and previous commands",
+    "task": "paper: Table 1 for every N; large_team: from N = 6 weights, kp, Ith, rings and vg follow N",
 }
 
 
@@ -121,10 +122,11 @@ def add_env_arguments(ap: argparse.ArgumentParser, defaults, skip: tuple[str, ..
     `env_config` can apply them to any base config."""
     from gt_tracking_env.config import OBSERVATIONS
     from gt_tracking_env.scenarios import SCENARIOS
+    from gt_tracking_env.tasks import TASKS
 
     kinds = {"scenario": str, "n_robots": positive_int, "n_obstacles": int, "max_cycles": positive_int,
              "init_noise": float, "params": params_overrides, "formation": float, "substeps": positive_int,
-             "obs_obstacles": int, "observe_robots": int, "observation": str}
+             "obs_obstacles": int, "observe_robots": int, "observation": str, "task": str}
     for key, help_ in ENV_FLAGS.items():
         if key in skip:
             continue
@@ -133,7 +135,7 @@ def add_env_arguments(ap: argparse.ArgumentParser, defaults, skip: tuple[str, ..
                  "n_obstacles": "the scenario family's" if default is None else default,
                  "observe_robots": "every other robot" if default is None else default}.get(key, default)
         ap.add_argument("--" + key.replace("_", "-"), dest=f"env_{key}", type=kinds[key], default=argparse.SUPPRESS,
-                        choices={"scenario": list(SCENARIOS), "observation": list(OBSERVATIONS)}.get(key), help=f"{help_} (default: {shown})")
+                        choices={"scenario": list(SCENARIOS), "observation": list(OBSERVATIONS), "task": list(TASKS)}.get(key), help=f"{help_} (default: {shown})")
 
 
 def env_overrides(namespace: dict) -> dict:
@@ -151,7 +153,7 @@ def env_config(base, overrides: dict):
         changes["n_obstacles"] = None  # the new family's default
     try:
         if "params" in changes:
-            changes["params"] = dataclasses.replace(base.params, **changes["params"])
+            changes["params"] = dataclasses.replace(base.given_params, **changes["params"])
         return base.replace(**changes)
     except ValueError as err:  # name the flag, not the config key
         message = str(err)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 
 import contextlib
+import dataclasses
 import hashlib
 import io
 import json
@@ -363,9 +364,12 @@ class EpisodeLog:
 
     @staticmethod
     def key(spec: EpisodeSpec) -> str:
-        """A digest of everything that makes the episode: policy, episode, seed, jitter, record, env."""
+        """A digest of everything that makes the episode: policy, episode, seed, jitter, record, env
+        (with the parameters its task's rules made, so that a change of the rules runs again)."""
         fields = {"policy": spec.policy, "episode": spec.episode, "seed": spec.seed, "init_noise": spec.init_noise,
                   "record": spec.record, "env": spec.env.to_dict()}
+        if spec.env.params != spec.env.given_params:
+            fields["task_params"] = dataclasses.asdict(spec.env.params)
         return hashlib.sha1(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:24]
 
     def path(self, spec: EpisodeSpec) -> Path:

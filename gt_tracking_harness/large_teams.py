@@ -7,6 +7,8 @@ exhaustive ones where both exist, and how the baselines scale with N where only 
 - `method_pairs`: whole episodes run with each method on the same seeds, paired differences of
   the episode metrics.
 - `scaling`: episodes at N = 3 … 64 on the random scenario for each policy, summarised per N.
+- `factors`: why the paper's formation breaks from N = 6: Nash on the same seeded episodes
+  with one factor of the paper's configuration changed at a time (`factor_changes`).
 """
 
 from __future__ import annotations
@@ -21,13 +23,15 @@ from baselines import equilibria
 from baselines.policies import SwitchingPolicy
 from gt_tracking_env import EnvConfig, Params, model
 
-from .episodes import EpisodeSpec, run_many
+from .episodes import EpisodeSpec, run_batched, run_many
 from .execution import Runner
 from .metrics import value
 from .reproduction import ci95
 
 #: The metrics of the scaling table, in order.
 SCALING_METRICS = ("i_max_mean", "formation_error_mean", "collisions_total", "lost_steps", "decision_time_ms")
+#: The metrics of the factors table, in order.
+FACTOR_METRICS = ("formation_error_mean", "lost_steps", "collisions_total", "i_max_mean")
 
 
 def states_along(n: int, scenario: str, seeds: Sequence[int], steps: int, init_noise: float = 0.05) -> list:
@@ -92,18 +96,67 @@ def method_pairs(n: int, scenario: str, policies: Sequence[str], seeds: Sequence
     return out
 
 
+def factor_changes(n: int) -> dict[str, dict[str, Any]]:
+    """The factors study's rows at N: a label and the change to the paper's random-scenario
+    config (`EnvConfig` keys; `params` as Table 1 overrides), one factor at a time; the rules
+    of the large-team task (`gt_tracking_env.tasks`) each alone, then together."""
+    from gt_tracking_env import tasks
+
+    p, r = Params(), model.FORMATION_RADIUS
+    return {
+        "paper": {},
+        "formation radius 1.0 m": {"formation": 1.0},
+        "target speed vg x 0.75": {"params": {"vg": 0.75 * p.vg}},
+        "no obstacles": {"n_obstacles": 0},
+        "substeps 20": {"substeps": 20},
+        "K1 x 2": {"params": {"K1": 2 * p.K1}},
+        "K2 x (2/3)/(1 - 1/N)": {"params": {"K2": p.K2 * (2 / 3) / (1 - 1 / n)}} if n > 1 else {},
+        "K3 x N/3": {"params": {"K3": p.K3 * n / 3}},
+        "K4 + K1/r^2": {"params": {"K4": p.K4 + p.K1 / r**2}},
+        "kp x 2": {"params": {"kp": p.kp * tasks.KP_FACTOR}},
+        "large_team (all rules)": {"task": "large_team"},
+    }
+
+
+def factors(sizes: Sequence[int], seeds: Sequence[int], max_cycles: int, policy: str = "nash",
+            init_noise: float = 0.05, runner: Runner = Runner(workers=2)) -> list[dict[str, Any]]:
+    """Per N and factor of `factor_changes`: mean and 95 % half-width of `FACTOR_METRICS` over
+    `policy`'s episodes on the random scenario, the same seeds in every row (batched)."""
+    cases = []
+    for n in sizes:
+        for label, change in factor_changes(n).items():
+            change = dict(change)
+            params = Params(**change.pop("params", {}))
+            cases.append((n, label, EnvConfig(scenario="random", n_robots=n, max_cycles=max_cycles, params=params,
+                                              **change)))
+    envs = list(dict.fromkeys(env for _, _, env in cases))  # a factor that changes nothing at N runs once
+    specs = [EpisodeSpec(policy, f"seed-{k}", int(k), init_noise, env) for env in envs for k in seeds]
+    by_env: dict[EnvConfig, list[dict[str, Any]]] = {}
+    for spec, result in zip(specs, run_batched(specs, runner=runner)):
+        by_env.setdefault(spec.env, []).append(result.metrics)
+    rows = []
+    for n, label, env in cases:
+        row: dict[str, Any] = {"n_robots": n, "factor": label, "episodes": len(by_env[env])}
+        for key in FACTOR_METRICS:
+            row[key], row[f"{key}_ci95"] = ci95([float(value(r, key)) for r in by_env[env]])
+        rows.append(row)
+    return rows
+
+
 def scaling(sizes: Sequence[int], policies: Sequence[str], seeds: Sequence[int], max_cycles: int,
             init_noise: float = 0.05, n_obstacles: int | None = None, runner: Runner = Runner(workers=2),
-            extra: dict[int, Sequence[str]] | None = None) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """Episodes on the random scenario for each N and policy (plus `extra[N]`, e.g. a learned
-    policy made for that N), the same seeds everywhere. Returns (episode rows, summary rows:
-    mean and 95 % half-width of `SCALING_METRICS` per N and policy)."""
+            extra: dict[int, Sequence[str]] | None = None, task: str = "paper",
+            batched: bool = False) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Episodes on the random scenario of `task` for each N and policy (plus `extra[N]`, e.g. a
+    learned policy made for that N), the same seeds everywhere; with `batched`, on the batched
+    engine (same rows, decision times aside). Returns (episode rows, summary rows: mean and
+    95 % half-width of `SCALING_METRICS` per N and policy)."""
     specs = []
     for n in sizes:
-        env = EnvConfig(scenario="random", n_robots=n, max_cycles=max_cycles, n_obstacles=n_obstacles)
+        env = EnvConfig(scenario="random", n_robots=n, max_cycles=max_cycles, n_obstacles=n_obstacles, task=task)
         for name in [*policies, *(extra or {}).get(n, ())]:
             specs += [EpisodeSpec(name, f"seed-{k}", int(k), init_noise, env) for k in seeds]
-    results = run_many(specs, runner)
+    results = (run_batched if batched else run_many)(specs, runner=runner)
     rows = [{"n_robots": spec.env.n_robots, **r.metrics} for spec, r in zip(specs, results)]
     return rows, summarise_scaling(rows)
 

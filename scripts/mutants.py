@@ -49,6 +49,7 @@ DAMAGED_FILE_TESTS = "tests/test_damaged_files.py -m 'not slow'"
 DOCS_TESTS = "tests/test_docs.py -m 'not slow'"
 SCORING_TESTS = "tests/test_scoring.py"
 CONTRACT_TESTS = "tests/test_contract.py"
+TASK_TESTS = "tests/test_tasks.py"
 MUTANTS = [
     Mutant("baselines/_batch_kernels.py", "if best_flat < 0 or min_cost < best_cost - tol:",
            "if best_flat < 0 or min_cost < best_cost + tol:", BATCH_TESTS,
@@ -291,6 +292,23 @@ MUTANTS = [
     Mutant("gt_tracking_harness/commands/train_rllib.py", 'ray.init(address="local", num_cpus=args.num_cpus',
            "ray.init(num_cpus=args.num_cpus", "tests/test_rllib.py -k checkpoint_joins",
            "train_rllib.py without --address joins (and fails on) a cluster an earlier `ray start` left behind"),
+    Mutant("gt_tracking_env/config.py", '{f.name: self.given_params if f.name == "params" else getattr(self, f.name)',
+           "{f.name: getattr(self, f.name)", TASK_TESTS, "a copied or stored large-team config applies the rules twice"),
+    Mutant("gt_tracking_env/tasks.py", '"K3": _times(params.K3, n / PAPER_TEAM),', '"K3": _times(params.K3, (n - 1) / PAPER_TEAM),',
+           TASK_TESTS, "the large-team task's K3 off the stated rule (N - 1 for N)"),
+    Mutant("gt_tracking_env/tasks.py", "return task == \"large_team\" and n_robots >= SCALED_FROM",
+           "return task == \"large_team\" and n_robots > SCALED_FROM", TASK_TESTS,
+           "the large-team rules start one robot late, at N = 7"),
+    Mutant("gt_tracking_env/tasks.py", "    margin = params.Ith - undisturbed_i_max(at_three, model.polygon_formation(PAPER_TEAM))\n",
+           "    margin = 0.0\n", TASK_TESTS, "the large-team Ith drops the margin Table 1's Ith keeps at N = 3"),
+    Mutant("gt_tracking_env/tasks.py", '"vg": params.vmax - (params.vmax - params.vg) * outer / radius',
+           '"vg": params.vmax - (params.vmax - params.vg) * radius / outer', TASK_TESTS,
+           "the large-team target speed rule inverted (the outer ring's margin shrinks)"),
+    Mutant("gt_tracking_harness/episodes.py", '            fields["task_params"] = dataclasses.asdict(spec.env.params)\n',
+           "            pass\n", TASK_TESTS, "a kept large-team episode is read back after the task's rules changed"),
+    Mutant("gt_tracking_harness/cli.py", 'changes["params"] = dataclasses.replace(base.given_params, **changes["params"])',
+           'changes["params"] = dataclasses.replace(base.params, **changes["params"])', TASK_TESTS,
+           "--params on a large-team config starts from the scaled parameters (the rules applied twice)"),
     Mutant("gt_tracking_env/_batch_kernels.py", "                        has_last_tv, clear_before, free, finished),",
            "                        has_last_tv, free, clear_before, finished),", ENGINE_TESTS + " -k threads",
            "the threaded step rebuilds the world arrays with two fields swapped"),

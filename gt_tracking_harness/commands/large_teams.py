@@ -6,6 +6,8 @@ rules, and the baselines at N = 3 … 64 on the random scenario. All logic lives
     python scripts/large_teams.py agreement --out results/large_teams   # states, N = 3, 5, 8
     python scripts/large_teams.py episodes --out results/large_teams    # whole episodes per method
     python scripts/large_teams.py scaling --out results/large_teams --figure docs/large_teams_scaling.png
+    python scripts/large_teams.py scaling --task large_team --batched --out results/large_teams_scaled
+    python scripts/large_teams.py factors --episodes 10 --out results/large_teams  # one factor at a time
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-STUDIES = ("agreement", "episodes", "scaling")
+STUDIES = ("agreement", "episodes", "scaling", "factors")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,17 +26,22 @@ def main(argv: list[str] | None = None) -> int:
     from gt_tracking_harness.episodes import study_log
     from gt_tracking_harness.files import atomic_write, check_writable_folder
     from gt_tracking_env import MAX_ROBOTS
+    from gt_tracking_env.tasks import TASKS
 
     ap = OneLineParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("study", choices=STUDIES, help="which study to run (see the module docstring)")
     ap.add_argument("--out", type=Path, default=Path("results/large_teams"), help="folder of the study's files")
     ap.add_argument("--sizes", type=seed_list, help="team sizes (default: 3,5,8 for agreement and episodes; "
-                                                    "3,5,8,16,32,64 for scaling)")
+                                                    "3,5,8,16,32,64 for scaling; 3,5,6,8,16,32 for factors)")
     ap.add_argument("--episodes", type=positive_int, default=6, help="seeded episodes per row (seeds 0..K-1)")
     ap.add_argument("--max-cycles", type=positive_int, default=3000, help="steps per episode")
     ap.add_argument("--policies", default="nash,switching,team_optimum", help="policy names, comma-separated")
     ap.add_argument("--ppo", type=Path, help="a saved PPO model evaluated beside the baselines at its own N")
     ap.add_argument("--figure", type=Path, help="scaling: plot the table against N here (PNG)")
+    ap.add_argument("--task", choices=TASKS, default="paper",
+                    help="scaling: the env's task (large_team: the rules of gt_tracking_env.tasks)")
+    ap.add_argument("--batched", action="store_true",
+                    help="scaling: each policy's seeds as the worlds of one batched engine (same rows, faster)")
     add_runner_arguments(ap, study=True)
     args = ap.parse_args(argv)
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
@@ -45,13 +52,13 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--ppo {str(args.ppo)!r} is not a file")
     except (ValueError, OSError) as err:
         ap.error(str(err))
-    default_sizes = (3, 5, 8, 16, 32, 64) if args.study == "scaling" else (3, 5, 8)
+    default_sizes = {"scaling": (3, 5, 8, 16, 32, 64), "factors": (3, 5, 6, 8, 16, 32)}.get(args.study, (3, 5, 8))
     sizes = list(args.sizes or default_sizes)
     if not all(1 <= n <= MAX_ROBOTS for n in sizes):
         ap.error(f"--sizes must be team sizes in 1..{MAX_ROBOTS}, got {sizes}")
-    if args.study != "scaling" and max(sizes) > 10:
+    if args.study in ("agreement", "episodes") and max(sizes) > 10:
         ap.error(f"--sizes for {args.study} must be at most 10 (the exhaustive rule's limit), got {sizes}")
-    meta = {"sizes": sizes, "seeds": seeds, "max_cycles": args.max_cycles, "policies": policies}
+    meta = {"sizes": sizes, "seeds": seeds, "max_cycles": args.max_cycles, "policies": policies, "task": args.task}
     out = args.out
     try:  # after every other check: --overwrite empties the kept episodes
         log = study_log(args.out / f"{args.study}.json", args.resume, args.overwrite)
@@ -98,9 +105,13 @@ def run_study(args, sizes: list[int], policies: list[str], seeds: list[int], run
         columns = ["n_robots", "policy", "episodes", "identical_episodes", "i_max_mean_exhaustive", "i_max_mean_diff",
                    "i_max_mean_diff_ci95", "formation_error_mean_exhaustive", "formation_error_mean_diff",
                    "formation_error_mean_diff_ci95", "collisions_total_diff"]
+    elif args.study == "factors":
+        rows = lt.factors(sizes, seeds, args.max_cycles, policy=policies[0], runner=runner)
+        columns = ["n_robots", "factor", "episodes", *(c for k in lt.FACTOR_METRICS for c in (k, f"{k}_ci95"))]
     else:
         extra = {n: [f"ppo:{args.ppo}"] for n in sizes if args.ppo is not None and fits(f"ppo:{args.ppo}", n)}
-        episodes, rows = lt.scaling(sizes, policies, seeds, args.max_cycles, runner=runner, extra=extra)
+        episodes, rows = lt.scaling(sizes, policies, seeds, args.max_cycles, runner=runner, extra=extra,
+                                    task=args.task, batched=args.batched)
         atomic_write(args.out / "scaling_episodes.json", json.dumps(episodes, indent=1))
         columns = ["n_robots", "policy", "episodes", *(c for k in lt.SCALING_METRICS for c in (k, f"{k}_ci95")),
                    "decision_time_ms_median"]
