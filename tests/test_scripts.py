@@ -42,6 +42,17 @@ def test_the_large_team_episodes_study_runs(tmp_path):
     assert (tmp_path / "episodes.json").is_file()
 
 
+def test_the_large_team_factors_and_the_scaled_task_run(tmp_path):
+    run("large_teams", "factors", "--sizes", "3,6", "--episodes", "2", "--max-cycles", "20", "--out", str(tmp_path))
+    rows = json.loads((tmp_path / "factors.json").read_text())["rows"]
+    assert [r["factor"] for r in rows if r["n_robots"] == 6][:2] == ["paper", "formation radius 1.0 m"]
+    assert all(r["episodes"] == 2 for r in rows) and len(rows) == 2 * 11
+    run("large_teams", "scaling", "--task", "large_team", "--batched", "--sizes", "6", "--episodes", "2",
+        "--max-cycles", "20", "--policies", "nash", "--out", str(tmp_path / "scaled"))
+    data = json.loads((tmp_path / "scaled" / "scaling.json").read_text())
+    assert data["task"] == "large_team" and [(r["n_robots"], r["episodes"]) for r in data["rows"]] == [(6, 2)]
+
+
 def test_the_ablation_runs_on_the_shipped_actor(tmp_path):
     pytest.importorskip("torch")
     res = run("ablation", "--method", "switching=switching", "--method",
