@@ -17,7 +17,9 @@
   3. Eq. 9's speed rises with the distance to the target only: a robot ahead of the target
      that is pushed inside l* (where Eq. 9 gives the target's speed; 0.67 m with Table 1) is
      slower than the target and falls onto it — from N = 6 a slot lies within 30° of straight
-     ahead. kp is doubled (l* 0.38 m), so the front slots at 0.78 m keep a speed margin.
+     ahead, and a crowded ring squeezes its front robots to 0.3-0.4 m from the target. kp is
+     tripled (l* 0.28 m), so that they stay faster than the target there (doubled, l* = 0.38 m,
+     left a robot behind in 1 of 10 episodes at N = 16).
   4. Large teams' rings are spaced for neighbours at least `SLOT_GAP` apart (Table 1's
      default formation packs them 2·Dr + 1 mm apart, the closest the slots may be).
   5. When the route turns by Δφ, a slot at radius R moves R·Δφ about the target, and a robot
@@ -48,7 +50,7 @@ PAPER_TEAM = 3
 #: as the target (2·sin(π/6) = 1).
 SCALED_FROM = 6
 #: kp's factor in the large-team task (rule 3).
-KP_FACTOR = 2.0
+KP_FACTOR = 3.0
 #: The neighbours' minimal centre distance on a large team's rings [m] (rule 4).
 SLOT_GAP = 0.25
 

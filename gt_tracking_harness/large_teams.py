@@ -9,6 +9,8 @@ exhaustive ones where both exist, and how the baselines scale with N where only 
 - `scaling`: episodes at N = 3 … 64 on the random scenario for each policy, summarised per N.
 - `factors`: why the paper's formation breaks from N = 6: Nash on the same seeded episodes
   with one factor of the paper's configuration changed at a time (`factor_changes`).
+- `breakup`: one episode followed robot by robot, on the paper task and the large-team task
+  (`breakup_trace`, `breakup_summary`, `breakup_figure`).
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ import numpy as np
 
 import gt_tracking_env
 from baselines import equilibria
-from baselines.policies import SwitchingPolicy
+from baselines.policies import SwitchingPolicy, make_policy
 from gt_tracking_env import EnvConfig, Params, model
 
+from . import metrics
 from .episodes import EpisodeSpec, run_batched, run_many
 from .execution import Runner
 from .metrics import value
@@ -105,7 +108,9 @@ def factor_changes(n: int) -> dict[str, dict[str, Any]]:
     p, r = Params(), model.FORMATION_RADIUS
     return {
         "paper": {},
-        "formation radius 1.0 m": {"formation": 1.0},
+        # rings from 1.0 m spaced as the default's rings, so that the start jitter keeps robots apart at N = 32
+        "formation radius 1.0 m": {"formation": model.default_formation(n, 2 * p.Dr + 1e-3 + model.RING_MARGIN,
+                                                                        radius=1.0).tolist()},
         "target speed vg x 0.75": {"params": {"vg": 0.75 * p.vg}},
         "no obstacles": {"n_obstacles": 0},
         "substeps 20": {"substeps": 20},
@@ -113,7 +118,7 @@ def factor_changes(n: int) -> dict[str, dict[str, Any]]:
         "K2 x (2/3)/(1 - 1/N)": {"params": {"K2": p.K2 * (2 / 3) / (1 - 1 / n)}} if n > 1 else {},
         "K3 x N/3": {"params": {"K3": p.K3 * n / 3}},
         "K4 + K1/r^2": {"params": {"K4": p.K4 + p.K1 / r**2}},
-        "kp x 2": {"params": {"kp": p.kp * tasks.KP_FACTOR}},
+        f"kp x {tasks.KP_FACTOR:g}": {"params": {"kp": p.kp * tasks.KP_FACTOR}},
         "large_team (all rules)": {"task": "large_team"},
     }
 
@@ -205,3 +210,119 @@ def scaling_figure(summary: list[dict[str, Any]], path: Any) -> Any:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     return save_figure(fig, path)
+
+
+#: The cost terms, in the order of `model.cost_terms`' last axis.
+TERMS = ("I1", "I2", "I3", "I4")
+
+
+def deciding_terms(state: Any, profile: Sequence[int]) -> np.ndarray:
+    """Per robot, the cost term that decides its action at `profile`, (N,) indexes into
+    `TERMS`: the term whose weighted value differs most across the robot's three actions with
+    the others held at `profile` (the one that turns it)."""
+    game = model.predicted_game(state)
+    n, d = state.n_robots, np.asarray(profile)
+    out = np.empty(n, dtype=int)
+    for i in range(n):
+        configs = np.repeat(game.predicted[np.arange(n), d][None], 3, axis=0)
+        configs[:, i] = game.predicted[i]
+        terms = model.cost_terms(configs, game.predicted_target, game.obstacles, game.slots, game.iref3,
+                                 game.gaps)[:, i] * game.weights[i]
+        out[i] = int(np.argmax(terms.max(axis=0) - terms.min(axis=0)))
+    return out
+
+
+def breakup_trace(n: int, seed: int, max_cycles: int, policy: str = "nash", task: str = "paper",
+                  init_noise: float = 0.05) -> dict[str, np.ndarray]:
+    """One random-scenario episode, per step: each robot's distance to the target and to its
+    slot, the speed Eq. 9 commands it, the term deciding its action (`deciding_terms`), and
+    where the team centre lies in the target's frame (x along its heading: < 0 behind it)."""
+    env = gt_tracking_env.parallel_env(n_robots=n, scenario="random", max_cycles=max_cycles, init_noise=init_noise,
+                                       task=task)
+    obs, _ = env.reset(seed=seed)
+    controller = make_policy(policy)
+    controller.reset(seed=seed)
+    rows: dict[str, list] = {k: [] for k in ("distance", "slot_error", "speed", "deciding_term", "centre")}
+    while env.agents:
+        state = env.unwrapped.game_state()
+        actions = controller.act(obs, env)
+        e = state.estimates
+        heading = model.slot_heading(e.predicted_target, state.target, state.target_heading)
+        c, s = np.cos(heading), np.sin(heading)
+        offset = state.positions.mean(axis=0) - state.target
+        rows["distance"].append(np.linalg.norm(state.positions - state.target, axis=1))
+        rows["slot_error"].append(np.linalg.norm(state.positions - model.realised_slots(state), axis=1))
+        rows["speed"].append(e.speed)
+        rows["deciding_term"].append(deciding_terms(state, [actions[a] for a in env.possible_agents]))
+        rows["centre"].append([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]])
+        obs, *_ = env.step(actions)
+    out = {k: np.asarray(v) for k, v in rows.items()}
+    out["lost_distance"] = metrics.lost_distances(env.unwrapped.config.formation_offsets)
+    out["dt"] = np.asarray(env.unwrapped.params.dt)
+    out["vg"] = np.asarray(env.unwrapped.params.vg)
+    env.close()
+    return out
+
+
+def breakup_summary(trace: dict[str, np.ndarray], window: int = 300) -> dict[str, Any]:
+    """The first robot to lose the target (step, its slot's index), the team centre's lag then,
+    and the share of each deciding term over the robots and the `window` steps before."""
+    lost = trace["distance"] > trace["lost_distance"]
+    steps = np.flatnonzero(lost.any(axis=1))
+    first = int(steps[0]) if len(steps) else len(lost)
+    robot = int(np.argmax(lost[first])) if len(steps) else None
+    before = trace["deciding_term"][max(0, first - window):first]
+    return {"first_lost_step": first if len(steps) else None, "first_lost_robot": robot,
+            "lost_steps": int(lost.any(axis=1).sum()), "steps": len(lost),
+            "centre_lag_at_first_lost_m": float(-trace["centre"][min(first, len(lost) - 1), 0]),
+            **{f"deciding_{t}_share": float(np.mean(before == k)) if before.size else 0.0 for k, t in enumerate(TERMS)}}
+
+
+def breakup_figure(traces: dict[str, dict[str, np.ndarray]], path: Any) -> Any:
+    """Per labelled trace (e.g. the paper task and the large-team task on one episode): every
+    robot's distance to the target, the team centre's lag behind the target, and the share of
+    robots each term decides, against time."""
+    import matplotlib.pyplot as plt
+
+    from .figures import save_figure
+
+    fig, axes = plt.subplots(len(traces), 3, figsize=(15, 3.6 * len(traces)), squeeze=False, constrained_layout=True)
+    for row, (label, t) in zip(axes, traces.items()):
+        time_s = np.arange(len(t["distance"])) * float(t["dt"])
+        row[0].plot(time_s, t["distance"], lw=0.6)
+        row[0].plot(time_s, np.full_like(time_s, float(np.min(t["lost_distance"]))), "k--", lw=1, label="target lost")
+        row[0].set_ylabel("distance to target [m]")
+        row[0].legend(fontsize=8, loc="upper left")
+        row[1].plot(time_s, -t["centre"][:, 0], label="lag behind the target")
+        row[1].plot(time_s, t["centre"][:, 1], label="to the side", alpha=0.7)
+        row[1].set_ylabel("team centre [m]")
+        row[1].legend(fontsize=8, loc="upper left")
+        window = min(50, len(time_s))  # a moving mean over 5 s
+        for k, name in enumerate(TERMS):
+            share = np.convolve((t["deciding_term"] == k).mean(axis=1), np.ones(window) / window, mode="same")
+            row[2].plot(time_s, share, label=name)
+        row[2].set_ylabel("robots decided by the term")
+        row[2].legend(fontsize=8, ncol=4, loc="upper left")
+        row[0].set_title(f"{label}: every robot", fontsize=10)
+        row[1].set_title(f"{label}: team centre in the target's frame", fontsize=10)
+        row[2].set_title(f"{label}: term deciding each robot's turn", fontsize=10)
+        for ax in row:
+            ax.set_xlabel("time [s]")
+            ax.grid(alpha=0.3)
+    return save_figure(fig, path)
+
+
+def factor_pivot(rows: Sequence[dict[str, Any]]) -> str:
+    """The factors study as one Markdown table: a row per factor, a column per N, each cell
+    "formation error [m] / target-lost steps / contacts" (episode means)."""
+    sizes = list(dict.fromkeys(r["n_robots"] for r in rows))
+    cell = {(r["factor"], r["n_robots"]): r for r in rows}
+    lines = ["| factor | " + " | ".join(f"N = {n}" for n in sizes) + " |", "|---|" + "---|" * len(sizes)]
+    for factor in dict.fromkeys(r["factor"] for r in rows):
+        cells = []
+        for n in sizes:
+            r = cell.get((factor, n))
+            cells.append("–" if r is None else f"{r['formation_error_mean']:.2f} / {r['lost_steps']:.0f} / "
+                                                f"{r['collisions_total']:.1f}")
+        lines.append(f"| {factor} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

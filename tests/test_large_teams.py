@@ -293,3 +293,61 @@ def test_outer_rings_have_their_own_lost_distance():
     limits = metrics.lost_distances(f)
     assert limits[:17] == pytest.approx(1.5) and limits[-1] == pytest.approx(1.5 + 1.342 - 0.78, abs=1e-3)
     assert metrics.lost_distances(model.polygon_formation(3)) == pytest.approx(1.5)
+
+
+@pytest.mark.parametrize("term", [0, 1, 2, 3])
+def test_the_deciding_term_is_the_only_weighted_one(term):
+    """With every weight but one at zero, that term decides every robot's turn (the others'
+    differences across actions are 0)."""
+    from gt_tracking_harness import large_teams as lt
+
+    weights = dict.fromkeys(("K1", "K2", "K3", "K4"), 0.0) | {f"K{term + 1}": 1.0}
+    env = gt_tracking_env.parallel_env(n_robots=5, scenario="random", init_noise=0.05, params=weights)
+    env.reset(seed=3)
+    for _ in range(5):
+        env.step({a: 2 for a in env.agents})  # robots turning: every term moves with the action
+    state = env.unwrapped.game_state()
+    assert lt.deciding_terms(state, [0, 1, 2, 1, 0]).tolist() == [term] * 5
+
+
+def test_a_breakup_summary_names_the_first_robot_lost():
+    from gt_tracking_harness import large_teams as lt
+
+    distance = np.full((10, 3), 0.8)
+    distance[6:, 2] = 1.6  # robot 2 beyond 1.5 m from step 6
+    distance[8:, 0] = 1.7
+    trace = {"distance": distance, "lost_distance": np.full(3, 1.5), "deciding_term": np.zeros((10, 3), dtype=int),
+             "centre": np.tile([-0.3, 0.0], (10, 1))}
+    s = lt.breakup_summary(trace, window=4)
+    assert (s["first_lost_step"], s["first_lost_robot"], s["lost_steps"]) == (6, 2, 4)
+    assert s["centre_lag_at_first_lost_m"] == pytest.approx(0.3) and s["deciding_I1_share"] == 1.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_deciding_term_equals_its_definition(seed):
+    """`deciding_terms` against its definition written with the readable Eqs. 15-18
+    (`model.cost_elements`): per robot, the weighted term whose value spreads most across its
+    three actions, the others held."""
+    from gt_tracking_harness import large_teams as lt
+
+    env = gt_tracking_env.parallel_env(n_robots=8, scenario="random", init_noise=0.05)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        env.step({a: int(rng.integers(3)) for a in env.agents})
+    state = env.unwrapped.game_state()
+    profile = rng.integers(0, 3, size=8)
+    e, w = state.estimates, state.params.weights(8)
+    predicted = model.predict_positions(state)
+    expected = []
+    for i in range(8):
+        values = []
+        for b in range(3):
+            q = predicted[np.arange(8), profile].copy()
+            q[i] = predicted[i, b]
+            values.append(model.cost_elements(q, e.predicted_target, state.obstacles, e.slots, state.iref3,
+                                              tuple(model.i1_gaps(state.params)))[i] * w[i])
+        values = np.array(values)
+        expected.append(int(np.argmax(values.max(axis=0) - values.min(axis=0))))
+    assert lt.deciding_terms(state, profile).tolist() == expected
+    assert len(set(expected)) > 1  # the state decides robots by different terms

@@ -47,10 +47,17 @@ def test_the_large_team_factors_and_the_scaled_task_run(tmp_path):
     rows = json.loads((tmp_path / "factors.json").read_text())["rows"]
     assert [r["factor"] for r in rows if r["n_robots"] == 6][:2] == ["paper", "formation radius 1.0 m"]
     assert all(r["episodes"] == 2 for r in rows) and len(rows) == 2 * 11
+    pivot = (tmp_path / "factors_by_n.md").read_text().splitlines()
+    assert pivot[0] == "| factor | N = 3 | N = 6 |" and len(pivot) == 2 + 11
     run("large_teams", "scaling", "--task", "large_team", "--batched", "--sizes", "6", "--episodes", "2",
         "--max-cycles", "20", "--policies", "nash", "--out", str(tmp_path / "scaled"))
     data = json.loads((tmp_path / "scaled" / "scaling.json").read_text())
     assert data["task"] == "large_team" and [(r["n_robots"], r["episodes"]) for r in data["rows"]] == [(6, 2)]
+    run("large_teams", "breakup", "--sizes", "6", "--max-cycles", "30", "--out", str(tmp_path / "b"),
+        "--figure", str(tmp_path / "b" / "b.png"))
+    rows = json.loads((tmp_path / "b" / "breakup.json").read_text())["rows"]
+    assert [(r["task"], r["steps"]) for r in rows] == [("paper", 30), ("large_team", 30)]
+    assert (tmp_path / "b" / "b.png").stat().st_size > 10_000
 
 
 def test_the_ablation_runs_on_the_shipped_actor(tmp_path):

@@ -37,7 +37,10 @@ def test_the_large_team_rules_as_stated(n):
     assert p.K2 == pytest.approx(table1.K2 * (2 / 3) / (1 - 1 / n))
     assert p.K3 == pytest.approx(table1.K3 * n / 3)
     assert p.K4 == pytest.approx(table1.K4 + table1.K1 / r**2)
-    assert p.kp == pytest.approx(2 * table1.kp)
+    assert p.kp == pytest.approx(3 * table1.kp)
+    # l*, where Eq. 9 gives the target's speed, moves in to 0.28 m
+    l_star = p.Dr + p.km * p.Dr * (1 - p.kf) * p.vg / (p.kp * p.vmax)
+    assert l_star == pytest.approx(0.284, abs=1e-3) if n <= 19 else l_star < 0.284
     assert (p.K1, p.vmax, p.Dr, p.km, p.dt) == (table1.K1, table1.vmax, table1.Dr, table1.km, table1.dt)
     # the outer ring catches up (vmax − vg per metre of radius) as the first ring does at Table 1's vg
     outer = float(np.max(np.linalg.norm(cfg.formation_offsets, axis=1)))
@@ -107,7 +110,7 @@ def test_kept_episodes_of_a_task_follow_its_rules(monkeypatch):
         return EpisodeLog.key(EpisodeSpec("nash", "seed-0", 0, 0.05, EnvConfig(n_robots=8, task="large_team")))
 
     before = key()
-    monkeypatch.setattr(tasks, "KP_FACTOR", 3.0)
+    monkeypatch.setattr(tasks, "KP_FACTOR", tasks.KP_FACTOR + 1)
     assert key() != before
 
 

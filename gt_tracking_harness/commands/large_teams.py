@@ -8,6 +8,7 @@ rules, and the baselines at N = 3 … 64 on the random scenario. All logic lives
     python scripts/large_teams.py scaling --out results/large_teams --figure docs/large_teams_scaling.png
     python scripts/large_teams.py scaling --task large_team --batched --out results/large_teams_scaled
     python scripts/large_teams.py factors --episodes 10 --out results/large_teams  # one factor at a time
+    python scripts/large_teams.py breakup --sizes 16 --figure docs/large_teams_breakup.png  # one episode, per robot
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-STUDIES = ("agreement", "episodes", "scaling", "factors")
+STUDIES = ("agreement", "episodes", "scaling", "factors", "breakup")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,7 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-cycles", type=positive_int, default=3000, help="steps per episode")
     ap.add_argument("--policies", default="nash,switching,team_optimum", help="policy names, comma-separated")
     ap.add_argument("--ppo", type=Path, help="a saved PPO model evaluated beside the baselines at its own N")
-    ap.add_argument("--figure", type=Path, help="scaling: plot the table against N here (PNG)")
+    ap.add_argument("--figure", type=Path, help="scaling: plot the table against N here; breakup: the first "
+                                                "size's episode on both tasks (PNG)")
+    ap.add_argument("--seed", type=int, default=0, help="breakup: the episode's seed")
     ap.add_argument("--task", choices=TASKS, default="paper",
                     help="scaling: the env's task (large_team: the rules of gt_tracking_env.tasks)")
     ap.add_argument("--batched", action="store_true",
@@ -52,7 +55,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--ppo {str(args.ppo)!r} is not a file")
     except (ValueError, OSError) as err:
         ap.error(str(err))
-    default_sizes = {"scaling": (3, 5, 8, 16, 32, 64), "factors": (3, 5, 6, 8, 16, 32)}.get(args.study, (3, 5, 8))
+    default_sizes = {"scaling": (3, 5, 8, 16, 32, 64), "factors": (3, 5, 6, 8, 16, 32),
+                     "breakup": (16,)}.get(args.study, (3, 5, 8))
     sizes = list(args.sizes or default_sizes)
     if not all(1 <= n <= MAX_ROBOTS for n in sizes):
         ap.error(f"--sizes must be team sizes in 1..{MAX_ROBOTS}, got {sizes}")
@@ -105,8 +109,23 @@ def run_study(args, sizes: list[int], policies: list[str], seeds: list[int], run
         columns = ["n_robots", "policy", "episodes", "identical_episodes", "i_max_mean_exhaustive", "i_max_mean_diff",
                    "i_max_mean_diff_ci95", "formation_error_mean_exhaustive", "formation_error_mean_diff",
                    "formation_error_mean_diff_ci95", "collisions_total_diff"]
+    elif args.study == "breakup":
+        from gt_tracking_env.tasks import TASKS
+
+        cases = [(n, task) for n in sizes for task in TASKS]
+        traces: dict = {}
+        run_tasks(lt.breakup_trace, [((n, args.seed, args.max_cycles, policies[0], task), k)
+                                     for k, (n, task) in enumerate(cases)],
+                  traces.__setitem__, runner, lambda k: (f"{policies[0]} at N = {cases[k][0]}, {cases[k][1]}", [args.seed]))
+        rows = [{"n_robots": n, "task": task, "policy": policies[0], "seed": args.seed, **lt.breakup_summary(traces[k])}
+                for k, (n, task) in enumerate(cases)]
+        columns = list(rows[0])
+        if args.figure:
+            first = {f"{task} task, N = {n}": traces[k] for k, (n, task) in enumerate(cases) if n == sizes[0]}
+            print(f"wrote {lt.breakup_figure(first, args.figure)}")
     elif args.study == "factors":
         rows = lt.factors(sizes, seeds, args.max_cycles, policy=policies[0], runner=runner)
+        atomic_write(args.out / "factors_by_n.md", lt.factor_pivot(rows))
         columns = ["n_robots", "factor", "episodes", *(c for k in lt.FACTOR_METRICS for c in (k, f"{k}_ci95"))]
     else:
         extra = {n: [f"ppo:{args.ppo}"] for n in sizes if args.ppo is not None and fits(f"ppo:{args.ppo}", n)}
