@@ -26,7 +26,7 @@ from gt_tracking_env._kernels import joint_costs, predict_positions, profile_cos
 
 from ._kernels import (
     RELATIVE_TOL, _row_in, best_scored, candidates, coordinate_descent, deviation_costs_using, nash,
-    profile_costs_using, profile_regret_using, regrets, search_using, single_cost_parts,
+    profile_costs_using, profile_regret, profile_regret_using, regrets, search_using, single_cost_parts,
 )
 
 #: Rule codes of `decide_worlds` (the policies' names).
@@ -264,6 +264,45 @@ def decide_worlds(worlds: np.ndarray, rule: Rule, g: GameArrays, m: TeamModel,
         _unravel(flat, n, m.omegas.shape[0], profiles[w])
         for i in range(n):
             costs[w, i] = c[i, flat]
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def regret_worlds(worlds: np.ndarray, g: GameArrays, m: TeamModel, profiles: np.ndarray,
+                  out: np.ndarray) -> None:  # pragma: no cover - compiled; tested against model.deviation_costs
+    """ρ of each world's joint action `profiles[w]` into `out[w]`, for the worlds of `worlds`:
+    the most a robot's predicted cost (Eq. 14, the game the controllers play) falls when it
+    alone changes its action (Eq. 19's check, every robot deciding); 0 at a pure equilibrium."""
+    n = g.positions.shape[1]
+    movers = np.ones(n, dtype=np.bool_)
+    for t in prange(worlds.shape[0]):
+        w = worlds[t]
+        slots = np.empty((n, 2))
+        q = world_game(w, g, g.route_heading[w], m, slots)
+        out[w] = profile_regret(q, movers, profiles[w], g.obstacles[w], g.predicted_target[w], slots, m.iref3,
+                                m.weights, m.gaps)[0]
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def view_worlds(worlds: np.ndarray, g: GameArrays, m: TeamModel, played: np.ndarray, switching: Rule,
+                regret: np.ndarray, same_nash: np.ndarray,
+                same_switching: np.ndarray) -> None:  # pragma: no cover - compiled; tested against the policies
+    """For each world of `worlds` and its joint action `played[w]`: its regret (as
+    `regret_worlds`) and whether it is the exhaustive Nash decision and the `switching` rule's
+    (`decide_worlds`' decisions, from the same tensor): one pass over the world's game."""
+    n = g.positions.shape[1]
+    movers = np.ones(n, dtype=np.bool_)
+    for t in prange(worlds.shape[0]):
+        w = worlds[t]
+        slots = np.empty((n, 2))
+        q = world_game(w, g, g.route_heading[w], m, slots)
+        regret[w] = profile_regret(q, movers, played[w], g.obstacles[w], g.predicted_target[w], slots, m.iref3,
+                                   m.weights, m.gaps)[0]
+        c = joint_costs(q, g.obstacles[w], g.predicted_target[w], slots, m.iref3, m.weights, m.gaps)
+        flat = 0
+        for i in range(n):  # `_unravel`'s order: robot 0's action most significant
+            flat = flat * m.omegas.shape[0] + played[w, i]
+        same_nash[w] = decide_flat(c, 0, -np.inf, -1, switching.leader_ties)[0] == flat
+        same_switching[w] = decide_flat(c, 2, switching.threshold, -1, switching.leader_ties)[0] == flat
 
 
 # --- Large teams: the searched decisions (`equilibria.*_search_details`), compiled ----------

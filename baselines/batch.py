@@ -57,6 +57,23 @@ def team_model(engine: Any) -> _batch_kernels.TeamModel:
                                     engine.weights, engine.i1_gaps)
 
 
+def joint_action_regrets(batch: Any, profiles: np.ndarray, worlds: Any = None) -> np.ndarray:
+    """ρ(d) of the joint actions `profiles` (B, N) in the worlds of `batch` (default all), (B,):
+    the largest predicted cost a robot could save by changing only its own action (0 at a pure
+    Nash equilibrium of the paper's game); NaN for the worlds not asked. One compiled call."""
+    chosen = np.arange(batch.n_worlds) if worlds is None else np.asarray(worlds, dtype=np.int64)
+    d = np.asarray(profiles)
+    if d.shape != (batch.n_worlds, batch.n_robots) or not np.issubdtype(d.dtype, np.integer) or \
+            (d.size and (d.min() < 0 or d.max() >= len(model.OMEGAS))):
+        raise ValueError(f"profiles must be actions in 0..{len(model.OMEGAS) - 1} of shape "
+                         f"({batch.n_worlds}, {batch.n_robots}), got {profiles!r}")
+    out = np.full(batch.n_worlds, np.nan)
+    notice_compiling("the joint actions' regret", _batch_kernels.regret_worlds, seconds="5 s")
+    with using_threads(max(1, min(check_threads(None), chosen.size // MIN_WORLDS_PER_THREAD))):
+        _batch_kernels.regret_worlds(chosen, batch.game_arrays(), team_model(batch), d.astype(np.int64), out)
+    return out
+
+
 class _CompiledInfos(Sequence):
     """`BatchPolicy.infos` for compiled decisions: world k's `info` dict, built when read."""
 

@@ -410,6 +410,13 @@ class TargetTrackingEnv(ParallelEnv, EzPickle):
         return self._state
 
     @property
+    def engine(self) -> BatchedEnv:
+        """The batched engine of one world this env steps on: for reading its world 0 with
+        the batched tools (`BatchPolicy`, `joint_action_regrets`); stepping it is the env's job."""
+        self._require_reset("engine")
+        return self._engine
+
+    @property
     def scenario(self) -> Scenario:
         """The current episode's scenario (route, obstacles, arena)."""
         self._require_reset("scenario")

@@ -28,6 +28,7 @@ from gt_tracking_env.validation import first_line
 
 from . import metrics
 from .execution import Runner, run_tasks
+from .game_view import GameView
 from .files import atomic_write, load_traces
 
 #: Label of the noise-free episode.
@@ -126,7 +127,14 @@ class EpisodeRecorder:
         self.positions, self.targets, self.slots = [], [], []
         self.i_max, self.mean_cost, self.modes, self.messages, self.decision_time, self.no_pure = [], [], [], [], [], []
         self.lost, self.collisions = [], np.zeros(len(CONTACT_KINDS), dtype=np.int64)
+        self.regret, self.same_nash, self.same_switching = [], [], []
         self.terminated = False
+
+    def view(self, regret: float, same_nash: bool, same_switching: bool) -> None:
+        """The game view of the joint action about to be played (`game_view.GameView`)."""
+        self.regret.append(float(regret))
+        self.same_nash.append(bool(same_nash))
+        self.same_switching.append(bool(same_switching))
 
     def step(self, costs: np.ndarray, contacts: np.ndarray, distances: np.ndarray, state: Any,
              info: dict[str, Any], terminated: bool) -> None:
@@ -185,6 +193,9 @@ class EpisodeRecorder:
             "comm_ratio": metrics.communication_ratio(int(np.sum(self.messages)), steps, n),
             "no_pure_nash_steps": int(np.sum(self.no_pure)),
             "decision_time_ms": 1e3 * float(np.mean(self.decision_time)),
+            "regret_mean": float(np.mean(self.regret)),
+            "nash_agreement": float(np.mean(self.same_nash)),
+            "switching_agreement": float(np.mean(self.same_switching)),
         }
         traces: dict[str, np.ndarray] = {}
         if spec.record:
@@ -216,11 +227,15 @@ def run_episode(spec: EpisodeSpec, frame_every: int = 0, policy: Any = None) -> 
     obs, _ = env.reset(seed=spec.seed)
     policy.reset(seed=spec.seed)
     recorder = EpisodeRecorder(spec, env.unwrapped.formation_offsets, env.params, env.scenario)
+    view, only = GameView(1), np.zeros(1, dtype=np.int64)
+    view.reset(seed=spec.seed)
     agents = env.possible_agents
     frames = [half_size(env.render())] if frame_every else None
     while env.agents:
         actions = policy.act(obs, env)
         info = policy.info
+        seen = view.observe(env.unwrapped.engine, np.array([[actions[a] for a in agents]]), only)
+        recorder.view(seen["regret"][0], seen["same_nash"][0], seen["same_switching"][0])
         obs, rewards, terminations, _, infos = env.step(actions)
         recorder.step(
             np.array([-rewards[a] for a in agents]),
@@ -278,14 +293,18 @@ def run_batched(
 def _run_batch(name: str, init_noise: float, env: EnvConfig, run: list[EpisodeSpec]) -> list[EpisodeResult]:
     batch = gt_tracking_env.batched_env(len(run), **env.replace(init_noise=init_noise).kwargs())
     obs, _ = batch.reset(seed=run[0].seed)
-    controller = BatchPolicy(name, len(run))
+    controller, view = BatchPolicy(name, len(run)), GameView(len(run))
     controller.reset(seed=run[0].seed)  # policy k gets seed s + k, as run_episode seeds it
+    view.reset(seed=run[0].seed)
     recorders = [EpisodeRecorder(spec, env.formation_offsets, env.params, batch.scenario(k))
                  for k, spec in enumerate(run)]
     out: list[EpisodeResult | None] = [None] * len(run)
     active = np.ones(len(run), dtype=bool)
     while active.any():
         actions = controller.act(obs, batch, worlds=np.flatnonzero(active))
+        seen = view.observe(batch, actions, np.flatnonzero(active))
+        for k in np.flatnonzero(active):
+            recorders[k].view(seen["regret"][k], seen["same_nash"][k], seen["same_switching"][k])
         obs, rewards, terminated, truncated, infos = batch.step(actions)
         contacts = np.stack([infos[f"collisions_{kind}"] for kind in CONTACT_KINDS], axis=-1)
         g = batch.game_arrays()

@@ -118,6 +118,7 @@ def factor_changes(n: int) -> dict[str, dict[str, Any]]:
         "K2 x (2/3)/(1 - 1/N)": {"params": {"K2": p.K2 * (2 / 3) / (1 - 1 / n)}} if n > 1 else {},
         "K3 x N/3": {"params": {"K3": p.K3 * n / 3}},
         "K4 + K1/r^2": {"params": {"K4": p.K4 + p.K1 / r**2}},
+        "Iref3 0.2 m (was 0.04)": {"params": {"Iref3": (0.0,) + (0.2,) * (n - 1)}} if n > 1 else {},
         f"kp x {tasks.KP_FACTOR:g}": {"params": {"kp": p.kp * tasks.KP_FACTOR}},
         "large_team (all rules)": {"task": "large_team"},
     }

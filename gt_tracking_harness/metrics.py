@@ -83,6 +83,10 @@ METRICS: tuple[Metric, ...] = (
     Metric("comm_ratio", float, "comm. vs always-Stackelberg", "{:.3f}"),
     Metric("no_pure_nash_steps", int, "no-pure-NE steps", "{:.0f}"),
     Metric("decision_time_ms", float, "decision [ms]", "{:.3f}"),
+    # the game view (gt_tracking_harness.game_view): the played joint action in the paper's game
+    Metric("regret_mean", float, "regret", "{:.1e}", training=True),
+    Metric("nash_agreement", float, "= Nash", "{:.2f}", training=True),
+    Metric("switching_agreement", float, "= switching", "{:.2f}", training=True),
 )
 BY_NAME = {m.name: m for m in METRICS}
 #: Columns of metrics.csv, in order.

@@ -50,6 +50,7 @@ DOCS_TESTS = "tests/test_docs.py -m 'not slow'"
 SCORING_TESTS = "tests/test_scoring.py"
 CONTRACT_TESTS = "tests/test_contract.py"
 TASK_TESTS = "tests/test_tasks.py"
+GAME_VIEW_TESTS = "tests/test_game_view.py"
 MUTANTS = [
     Mutant("baselines/_batch_kernels.py", "if best_flat < 0 or min_cost < best_cost - tol:",
            "if best_flat < 0 or min_cost < best_cost + tol:", BATCH_TESTS,
@@ -306,6 +307,23 @@ MUTANTS = [
            "the large-team target speed rule inverted (the outer ring's margin shrinks)"),
     Mutant("gt_tracking_harness/episodes.py", '            fields["task_params"] = dataclasses.asdict(spec.env.params)\n',
            "            pass\n", TASK_TESTS, "a kept large-team episode is read back after the task's rules changed"),
+    Mutant("gt_tracking_harness/cli.py", '''    "task": "paper: Table 1 for every N; large_team: from N = 6 weights, kp, Ith, rings and vg follow N",\n''',
+           "", TASK_TESTS + " -k evaluation", "the scripts lose their --task flag"),
+    Mutant("baselines/_batch_kernels.py", "        out[w] = profile_regret(q, movers, profiles[w],",
+           "        out[w] = profile_regret(q, np.arange(n) > 0, profiles[w],", GAME_VIEW_TESTS,
+           "the played joint action's regret leaves robot 0's deviations out"),
+    Mutant("baselines/_batch_kernels.py", "        regret[w] = profile_regret(q, movers, played[w],",
+           "        regret[w] = profile_regret(q, np.arange(n) > 0, played[w],", GAME_VIEW_TESTS,
+           "the game view's regret (one pass with the decisions) leaves robot 0's deviations out"),
+    Mutant("baselines/_batch_kernels.py", "same_nash[w] = decide_flat(c, 0, -np.inf, -1, switching.leader_ties)[0] == flat",
+           "same_nash[w] = decide_flat(c, 2, switching.threshold, -1, switching.leader_ties)[0] == flat",
+           GAME_VIEW_TESTS, "the game view's Nash reference is the switching decision"),
+    Mutant("gt_tracking_harness/game_view.py", "== actions).all(axis=1)", "== actions).any(axis=1)", GAME_VIEW_TESTS,
+           "a joint action counts as the Nash decision when one robot's action matches"),
+    Mutant("gt_tracking_harness/episodes.py",
+           'recorders[k].view(seen["regret"][k], seen["same_nash"][k], seen["same_switching"][k])',
+           'recorders[k].view(seen["regret"][k], seen["same_switching"][k], seen["same_nash"][k])', GAME_VIEW_TESTS,
+           "the batched episodes swap the Nash and switching agreements"),
     Mutant("gt_tracking_harness/cli.py", 'changes["params"] = dataclasses.replace(base.given_params, **changes["params"])',
            'changes["params"] = dataclasses.replace(base.params, **changes["params"])', TASK_TESTS,
            "--params on a large-team config starts from the scaled parameters (the rules applied twice)"),

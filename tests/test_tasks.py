@@ -130,3 +130,15 @@ def test_the_large_team_env_steps_and_its_switching_reads_its_threshold():
     while env.agents:
         obs, rewards, *_ = env.step(policy.act(obs, env))
         assert all(math.isfinite(v) for v in rewards.values())
+
+
+def test_the_evaluation_runs_the_large_team_task(tmp_path):
+    """`--task` reaches the evaluation's env (as every script's env flags): its summary's
+    config names the task and keeps the parameters as given."""
+    from gt_tracking_harness.commands.evaluate_baselines import main
+
+    assert main(["--task", "large_team", "--n-robots", "6", "--scenario", "random", "--max-cycles", "20",
+                 "--policies", "nash", "--seeds", "0", "--no-canonical", "--no-figures", "--quiet",
+                 "--out", str(tmp_path)]) == 0
+    env = EnvConfig.from_dict(json.loads((tmp_path / "summary.json").read_text())["config"]["env"])
+    assert env.task == "large_team" and env.given_params == Params() and env.params.K3 == pytest.approx(22.0)
