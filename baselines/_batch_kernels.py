@@ -266,37 +266,42 @@ def decide_worlds(worlds: np.ndarray, rule: Rule, g: GameArrays, m: TeamModel,
             costs[w, i] = c[i, flat]
 
 
+@njit(cache=True, nogil=True)
+def played_regret(w: int, g: GameArrays, m: TeamModel, profile: np.ndarray,
+                  slots: np.ndarray) -> tuple[np.ndarray, float]:  # pragma: no cover - compiled
+    """World w's predicted positions (`world_game`, its slots into `slots`) and ρ of the joint
+    action `profile`: the most a robot's predicted cost (Eq. 14, the game the controllers play)
+    falls when it alone changes its action (Eq. 19's check, every robot deciding); 0 at a pure
+    equilibrium."""
+    q = world_game(w, g, g.route_heading[w], m, slots)
+    movers = np.ones(profile.shape[0], dtype=np.bool_)
+    rho = profile_regret(q, movers, profile, g.obstacles[w], g.predicted_target[w], slots, m.iref3, m.weights,
+                         m.gaps)[0]
+    return q, rho
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def regret_worlds(worlds: np.ndarray, g: GameArrays, m: TeamModel, profiles: np.ndarray,
                   out: np.ndarray) -> None:  # pragma: no cover - compiled; tested against model.deviation_costs
-    """ρ of each world's joint action `profiles[w]` into `out[w]`, for the worlds of `worlds`:
-    the most a robot's predicted cost (Eq. 14, the game the controllers play) falls when it
-    alone changes its action (Eq. 19's check, every robot deciding); 0 at a pure equilibrium."""
+    """`played_regret` of each world's joint action `profiles[w]` into `out[w]`, for the worlds of `worlds`."""
     n = g.positions.shape[1]
-    movers = np.ones(n, dtype=np.bool_)
     for t in prange(worlds.shape[0]):
         w = worlds[t]
-        slots = np.empty((n, 2))
-        q = world_game(w, g, g.route_heading[w], m, slots)
-        out[w] = profile_regret(q, movers, profiles[w], g.obstacles[w], g.predicted_target[w], slots, m.iref3,
-                                m.weights, m.gaps)[0]
+        out[w] = played_regret(w, g, m, profiles[w], np.empty((n, 2)))[1]
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def view_worlds(worlds: np.ndarray, g: GameArrays, m: TeamModel, played: np.ndarray, switching: Rule,
                 regret: np.ndarray, same_nash: np.ndarray,
                 same_switching: np.ndarray) -> None:  # pragma: no cover - compiled; tested against the policies
-    """For each world of `worlds` and its joint action `played[w]`: its regret (as
-    `regret_worlds`) and whether it is the exhaustive Nash decision and the `switching` rule's
-    (`decide_worlds`' decisions, from the same tensor): one pass over the world's game."""
+    """For each world of `worlds` and its joint action `played[w]`: its regret (`played_regret`)
+    and whether it is the exhaustive Nash decision and the `switching` rule's (`decide_worlds`'
+    decisions, from the same tensor): one pass over the world's game."""
     n = g.positions.shape[1]
-    movers = np.ones(n, dtype=np.bool_)
     for t in prange(worlds.shape[0]):
         w = worlds[t]
         slots = np.empty((n, 2))
-        q = world_game(w, g, g.route_heading[w], m, slots)
-        regret[w] = profile_regret(q, movers, played[w], g.obstacles[w], g.predicted_target[w], slots, m.iref3,
-                                   m.weights, m.gaps)[0]
+        q, regret[w] = played_regret(w, g, m, played[w], slots)
         c = joint_costs(q, g.obstacles[w], g.predicted_target[w], slots, m.iref3, m.weights, m.gaps)
         flat = 0
         for i in range(n):  # `_unravel`'s order: robot 0's action most significant

@@ -829,7 +829,7 @@ class BatchedEnv:
         """Every world's game state as arrays (`GameArrays`, read-only views of the engine's
         state: valid until the next `step` or `reset`)."""
         self._require_open("game_arrays()")
-        if any(world is None for world in self._worlds):  # no episode yet (`reset`, or the single env's start)
+        if self._worlds[0] is None:  # no episode yet (`reset` starts every world, the single env its one)
             raise RuntimeError("game_arrays() called before reset(); call env.reset() first")
         v = self._views
         heading = self._leg_headings[np.arange(self.n_worlds), self._leg]

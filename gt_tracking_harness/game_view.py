@@ -22,7 +22,6 @@ import numpy as np
 
 from baselines import _batch_kernels
 from baselines.batch import BatchPolicy, joint_action_regrets, team_model
-from baselines.policies import NashPolicy
 from gt_tracking_env.batched import MIN_WORLDS_PER_THREAD
 from gt_tracking_env.compile_notice import notice_compiling
 from gt_tracking_env.threads import check_threads, using_threads
@@ -45,7 +44,7 @@ class GameView:
     def observe(self, batch: Any, actions: np.ndarray, worlds: np.ndarray) -> dict[str, np.ndarray]:
         """For the joint actions (B, N) about to be played in `worlds` of `batch` (before the
         step): "regret" (B,) and "same_<reference>" (B,) bools; rows outside `worlds` unset."""
-        if NashPolicy().method_for(batch.n_robots) == "exhaustive":
+        if self.references["nash"].template.method_for(batch.n_robots) == "exhaustive":
             b = self.n_worlds
             out = {"regret": np.full(b, np.nan), "same_nash": np.zeros(b, bool), "same_switching": np.zeros(b, bool)}
             chosen = np.asarray(worlds, dtype=np.int64)

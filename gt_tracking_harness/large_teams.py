@@ -24,6 +24,7 @@ import gt_tracking_env
 from baselines import equilibria
 from baselines.policies import SwitchingPolicy, make_policy
 from gt_tracking_env import EnvConfig, Params, model
+from gt_tracking_env.config import SLOT_CLEARANCE
 
 from . import metrics
 from .episodes import EpisodeSpec, run_batched, run_many
@@ -109,7 +110,7 @@ def factor_changes(n: int) -> dict[str, dict[str, Any]]:
     return {
         "paper": {},
         # rings from 1.0 m spaced as the default's rings, so that the start jitter keeps robots apart at N = 32
-        "formation radius 1.0 m": {"formation": model.default_formation(n, 2 * p.Dr + 1e-3 + model.RING_MARGIN,
+        "formation radius 1.0 m": {"formation": model.default_formation(n, 2 * p.Dr + SLOT_CLEARANCE + model.RING_MARGIN,
                                                                         radius=1.0).tolist()},
         "target speed vg x 0.75": {"params": {"vg": 0.75 * p.vg}},
         "no obstacles": {"n_obstacles": 0},
