@@ -13,7 +13,12 @@
   2. Eq. 15's I1 sees only the nearest thing. On an N-gon from N = 6 the neighbours are at
      least as near as the target (2·sin(π/N) ≤ 1), so nothing in I1 pushes a robot out from
      the target any more; at N = 3 that push, K1/r² at the slot radius r, is what holds the
-     robots on their slots against I2. K4 gets it added: K4 + K1/r².
+     robots on their slots against I2. K4 gets it added, and is doubled besides
+     (`K4_FACTOR`): 2·K4 + K1/r². The doubling is measured, not derived: with K4 + K1/r²
+     alone a robot of one episode in ten still fell behind at N = 32 and two at N = 64 (the
+     nearest neighbour, 0.25-0.4 m away, is what I1 then pushes against); K4 × 1.25, 1.5, 1.75
+     and 2 were tried on the study's seeds 0-9 and 2 is the smallest that lost no step at
+     N = 16, 32 and 64, then checked on seeds 10-19 (docs/large_teams.md).
   3. Eq. 9's speed rises with the distance to the target only: a robot ahead of the target
      that is pushed inside l* (where Eq. 9 gives the target's speed; 0.67 m with Table 1) is
      slower than the target and falls onto it — from N = 6 a slot lies within 30° of straight
@@ -49,6 +54,8 @@ PAPER_TEAM = 3
 #: The smallest N the large-team rules apply to: the first N-gon whose neighbours are as near
 #: as the target (2·sin(π/6) = 1).
 SCALED_FROM = 6
+#: K4's factor in the large-team task (rule 2; K1/r² is added on top).
+K4_FACTOR = 2.0
 #: kp's factor in the large-team task (rule 3).
 KP_FACTOR = 3.0
 #: The neighbours' minimal centre distance on a large team's rings [m] (rule 4).
@@ -78,7 +85,7 @@ def task_params(task: str, n_robots: int, params: Params, formation_offsets: np.
     rules = {
         "K2": _times(params.K2, (1 - 1 / PAPER_TEAM) / (1 - 1 / n)),
         "K3": _times(params.K3, n / PAPER_TEAM),
-        "K4": _weight(np.asarray(params.K4, dtype=float) + k1 / radius**2),
+        "K4": _weight(K4_FACTOR * np.asarray(params.K4, dtype=float) + k1 / radius**2),
         "kp": params.kp * KP_FACTOR,
         "vg": params.vmax - (params.vmax - params.vg) * outer / radius if outer > radius else params.vg,
     }

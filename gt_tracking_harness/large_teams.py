@@ -103,7 +103,8 @@ def method_pairs(n: int, scenario: str, policies: Sequence[str], seeds: Sequence
 def factor_changes(n: int) -> dict[str, dict[str, Any]]:
     """The factors study's rows at N: a label and the change to the paper's random-scenario
     config (`EnvConfig` keys; `params` as Table 1 overrides), one factor at a time; the rules
-    of the large-team task (`gt_tracking_env.tasks`) each alone, then together."""
+    of the large-team task (`gt_tracking_env.tasks`) each alone (K4's also without its doubling),
+    then together."""
     from gt_tracking_env import tasks
 
     p, r = Params(), model.FORMATION_RADIUS
@@ -119,6 +120,7 @@ def factor_changes(n: int) -> dict[str, dict[str, Any]]:
         "K2 x (2/3)/(1 - 1/N)": {"params": {"K2": p.K2 * (2 / 3) / (1 - 1 / n)}} if n > 1 else {},
         "K3 x N/3": {"params": {"K3": p.K3 * n / 3}},
         "K4 + K1/r^2": {"params": {"K4": p.K4 + p.K1 / r**2}},
+        f"K4 x {tasks.K4_FACTOR:g} + K1/r^2": {"params": {"K4": tasks.K4_FACTOR * p.K4 + p.K1 / r**2}},
         "Iref3 0.2 m (was 0.04)": {"params": {"Iref3": (0.0,) + (0.2,) * (n - 1)}} if n > 1 else {},
         f"kp x {tasks.KP_FACTOR:g}": {"params": {"kp": p.kp * tasks.KP_FACTOR}},
         "large_team (all rules)": {"task": "large_team"},

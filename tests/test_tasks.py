@@ -36,7 +36,7 @@ def test_the_large_team_rules_as_stated(n):
     assert r == pytest.approx(0.78)
     assert p.K2 == pytest.approx(table1.K2 * (2 / 3) / (1 - 1 / n))
     assert p.K3 == pytest.approx(table1.K3 * n / 3)
-    assert p.K4 == pytest.approx(table1.K4 + table1.K1 / r**2)
+    assert p.K4 == pytest.approx(2 * table1.K4 + table1.K1 / r**2)
     assert p.kp == pytest.approx(3 * table1.kp)
     # l*, where Eq. 9 gives the target's speed, moves in to 0.28 m
     l_star = p.Dr + p.km * p.Dr * (1 - p.kf) * p.vg / (p.kp * p.vmax)
@@ -96,7 +96,7 @@ def test_the_flags_apply_to_the_given_parameters():
     base = EnvConfig(n_robots=16, task="large_team")
     changed = env_config(base, {"params": {"K1": 3.0}})
     assert changed.given_params == Params(K1=3.0)
-    assert changed.params.K4 == pytest.approx(Params().K4 + 3.0 / 0.78**2)
+    assert changed.params.K4 == pytest.approx(2 * Params().K4 + 3.0 / 0.78**2)
     assert changed.params.K3 == pytest.approx(Params().K3 * 16 / 3)
     assert env_config(EnvConfig(n_robots=16), {"task": "large_team"}).params == base.params
 
