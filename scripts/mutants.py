@@ -51,6 +51,7 @@ SCORING_TESTS = "tests/test_scoring.py"
 CONTRACT_TESTS = "tests/test_contract.py"
 TASK_TESTS = "tests/test_tasks.py"
 GAME_VIEW_TESTS = "tests/test_game_view.py"
+HEADROOM_TESTS = "tests/test_headroom.py -k 'spike or step_context'"
 MUTANTS = [
     Mutant("baselines/_batch_kernels.py", "if best_flat < 0 or min_cost < best_cost - tol:",
            "if best_flat < 0 or min_cost < best_cost + tol:", BATCH_TESTS,
@@ -359,6 +360,15 @@ MUTANTS = [
     Mutant("gt_tracking_harness/execution.py", "        for ref in pending:\n            ray.cancel(ref, force=True)\n",
            "", "tests/test_ray_backend.py -k driver_lives_on",
            "an interrupted Ray run leaves its outstanding tasks running on the cluster"),
+    Mutant("gt_tracking_harness/headroom.py", "return np.asarray(i_max[:n]) > (1.0 + excess) * np.asarray(reference[:n])",
+           "return np.asarray(i_max[:n]) >= (1.0 + excess) * np.asarray(reference[:n])", HEADROOM_TESTS,
+           "a step exactly 20 % above the reference counted as a spike"),
+    Mutant("gt_tracking_harness/headroom.py", "    mine, theirs = results[:len(episodes)], results[len(episodes):]",
+           "    theirs, mine = results[:len(episodes)], results[len(episodes):]", HEADROOM_TESTS + " -m slow",
+           "the spike study compares the reference with the policy (the two runs swapped)"),
+    Mutant("gt_tracking_harness/headroom.py", "near = gap.min(axis=(1, 2)) < NEAR_OBSTACLE_GAP",
+           "near = gap.max(axis=(1, 2)) < NEAR_OBSTACLE_GAP", HEADROOM_TESTS,
+           "a step is at an obstacle only when every robot is near every obstacle"),
 ]
 
 

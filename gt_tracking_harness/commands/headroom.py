@@ -7,6 +7,8 @@ lives in `gt_tracking_harness.headroom`; this file parses arguments and writes t
         --mechanism-figure docs/headroom_mechanism.png
     python scripts/headroom.py evaluate --out results/headroom \
         --policies "switching,rollout(horizon=20,candidates=deviations,formation_weight=50)"
+    python scripts/headroom.py spikes --out results/headroom \
+        --policies actor:baselines/models/actor_n3.pt,switching --figure docs/learned_spike.png
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-STUDIES = ("sweep", "evaluate")
+STUDIES = ("sweep", "evaluate", "spikes")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,11 +39,11 @@ def main(argv: list[str] | None = None) -> int:
     add_env_arguments(ap, EnvConfig(), skip=("init_noise",))
     ap.add_argument("--policies", default="switching,rollout(horizon=20,candidates=deviations,formation_weight=50)",
                     help="evaluate: policy names, comma-separated (default: switching and the planner at H = 20, "
-                         "w_f = 50)")
-    ap.add_argument("--seeds", type=seed_list, default=tuple(range(10)), help="evaluate: jittered episodes' seeds "
-                                                                              "(default: 0..9)")
-    ap.add_argument("--canonical-only", action="store_true", help="evaluate: the canonical episode only (no seeds)")
-    ap.add_argument("--figure", type=Path, help="sweep: plot I_MAX against H here (PNG)")
+                         "w_f = 50); spikes: the policy, then the reference it is compared with")
+    ap.add_argument("--seeds", type=seed_list, default=tuple(range(10)), help="evaluate, spikes: jittered episodes' "
+                                                                              "seeds (default: 0..9)")
+    ap.add_argument("--canonical-only", action="store_true", help="evaluate, spikes: the canonical episode only (no seeds)")
+    ap.add_argument("--figure", type=Path, help="sweep: plot I_MAX against H here; spikes: the largest spike (PNG)")
     ap.add_argument("--mechanism-figure", type=Path, help="sweep: plot the robots' distances to the target here (PNG)")
     add_runner_arguments(ap, study=True)
     args = ap.parse_args(argv)
@@ -50,15 +52,17 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         ap.error(f"--weights must be comma-separated numbers, got {args.weights!r}")
     policies = split_policy_names(args.policies)
+    if args.study == "spikes" and len(policies) != 2:
+        ap.error(f"spikes compares two policies (the policy, then its reference), got --policies {args.policies!r}")
     try:
         env = env_config(EnvConfig(), env_overrides(vars(args)))
-        for name in policies if args.study == "evaluate" else [hr.planner(1, w, args.candidates) for w in weights]:
+        for name in policies if args.study != "sweep" else [hr.planner(1, w, args.candidates) for w in weights]:
             check_policy_name(name, env)
         check_writable_folder(args.out)
     except ValueError as err:
         ap.error(str(err))
     label = "" if env.scenario == "paper" and env.n_robots == 3 else f"-{env.scenario}-n{env.n_robots}"
-    label += "-canonical" if args.study == "evaluate" and args.canonical_only else ""
+    label += "-canonical" if args.study != "sweep" and args.canonical_only else ""
     if args.study == "sweep" and env.replace(max_cycles=EnvConfig().max_cycles) != EnvConfig():
         ap.error("sweep runs the canonical paper episode: of the env keys only --max-cycles applies")
     target = args.out / f"{args.study}{label}.json"
@@ -110,6 +114,21 @@ def run_study(args, env, weights: list[float], policies: tuple[str, ...], runner
                     terms.append({"policy": name, "span": span, **hr.max_robot_terms(traces[name], Params(), window)})
             print(markdown(terms, list(terms[0])))
             rows = {"sweep": rows, "max_robot_terms": terms}
+    elif args.study == "spikes":
+        seeds = () if args.canonical_only else args.seeds
+        rows, figure = hr.spikes(policies[0], policies[1], runner, seeds, env=env)
+        print(markdown(rows["episodes"], list(rows["episodes"][0])))
+        if rows["runs"]:
+            print(markdown(rows["runs"], list(rows["runs"][0])))
+        print(f"spike steps (I_MAX above {1 + hr.SPIKE_EXCESS:g} x the reference's): {rows['spike_share']:.1%}; "
+              f"the reverse: {rows['reverse_share']:.1%}")
+        for key, share in rows["where"].items():
+            print(f"  {key}: {share['spike_steps_share']:.0%} of spike steps, {share['all_steps_share']:.0%} of all steps")
+        for side, terms in rows.get("terms_at_spikes", {}).items():
+            print(f"  {side} at the spike steps, highest-cost robot: " + ", ".join(f"{k} {v:.2f}" for k, v in terms.items()))
+        print("  canonical episode by span: " + ", ".join(f"{k} {v:.1%}" for k, v in rows["canonical_spans"].items()))
+        if args.figure and figure:
+            print(f"wrote {hr.spike_figure(figure, policies, env.params, args.figure)}")
     else:
         seeds = () if args.canonical_only else args.seeds
         rows, wall = hr.evaluate(policies, runner, seeds, env=env)
