@@ -155,14 +155,16 @@ def factors(sizes: Sequence[int], seeds: Sequence[int], max_cycles: int, policy:
 def scaling(sizes: Sequence[int], policies: Sequence[str], seeds: Sequence[int], max_cycles: int,
             init_noise: float = 0.05, n_obstacles: int | None = None, runner: Runner = Runner(workers=2),
             extra: dict[int, Sequence[str]] | None = None, task: str = "paper",
-            batched: bool = False) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+            batched: bool = False, observe_robots: int | None = None) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Episodes on the random scenario of `task` for each N and policy (plus `extra[N]`, e.g. a
     learned policy made for that N), the same seeds everywhere; with `batched`, on the batched
-    engine (same rows, decision times aside). Returns (episode rows, summary rows: mean and
-    95 % half-width of `SCALING_METRICS` per N and policy)."""
+    engine (same rows, decision times aside); `observe_robots`: the observations' k nearest
+    robots (for learned policies; the controllers read the game state). Returns (episode rows,
+    summary rows: mean and 95 % half-width of `SCALING_METRICS` per N and policy)."""
     specs = []
     for n in sizes:
-        env = EnvConfig(scenario="random", n_robots=n, max_cycles=max_cycles, n_obstacles=n_obstacles, task=task)
+        env = EnvConfig(scenario="random", n_robots=n, max_cycles=max_cycles, n_obstacles=n_obstacles, task=task,
+                        observe_robots=observe_robots)
         for name in [*policies, *(extra or {}).get(n, ())]:
             specs += [EpisodeSpec(name, f"seed-{k}", int(k), init_noise, env) for k in seeds]
     results = (run_batched if batched else run_many)(specs, runner=runner)

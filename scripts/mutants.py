@@ -369,6 +369,14 @@ MUTANTS = [
     Mutant("gt_tracking_harness/headroom.py", "near = gap.min(axis=(1, 2)) < NEAR_OBSTACLE_GAP",
            "near = gap.max(axis=(1, 2)) < NEAR_OBSTACLE_GAP", HEADROOM_TESTS,
            "a step is at an obstacle only when every robot is near every obstacle"),
+    Mutant("gt_tracking_harness/commands/train_imitation.py",
+           "    seed = train_seed(args.seed, round_ * max(1, len(args.team_sizes)) + part, args.n_envs)",
+           "    seed = train_seed(args.seed, round_ * max(1, len(args.team_sizes)), args.n_envs)",
+           "tests/test_actor_training.py -k several_team_sizes", "every team size of a round draws the same seeds"),
+    Mutant("gt_tracking_harness/commands/train_imitation.py",
+           "        out = {k: float(np.mean([m[k] for m in per_size])) for k in per_size[0]}",
+           "        out = dict(per_size[0])", "tests/test_actor_training.py -k several_team_sizes",
+           "a several-size run validates (and selects its actor) on its first size only"),
 ]
 
 

@@ -174,6 +174,9 @@ def test_imitation_labels_are_the_teachers_decisions(tmp_path):
     (["--net-arch", "8,x"], "hidden layer sizes"),
     (["--rounds", "0"], "--rounds must be >= 1"),
     (["--resume"], "no run to resume"),
+    (["--team-sizes", "3,5"], "needs --observe-robots k"),
+    (["--team-sizes", "3,0", "--observe-robots", "2"], "distinct sizes >= 1"),
+    (["--team-sizes", "3,3", "--observe-robots", "2"], "distinct"),
 ])
 def test_imitation_bad_arguments_fail_in_one_line(tmp_path, argv, message):
     assert_one_line_error("train_imitation.py", ["--out", str(tmp_path / "x"), *argv], message)
@@ -192,6 +195,43 @@ def test_imitation_resume_refuses_another_teacher_and_a_finished_run(tmp_path, c
     with pytest.raises(SystemExit):
         imitation.main(["--out", str(out), "--rounds", "1", *TINY_IMITATION])
     assert "already holds a run" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_one_actor_over_several_team_sizes(tmp_path, capsys):
+    """--team-sizes: each round holds every size's worlds (the labels each size's teacher's), the
+    validation is each size's and their mean, and the actor acts at sizes it never saw; a resume
+    cannot change the sizes."""
+    from baselines.batch import BatchPolicy
+    from gt_tracking_harness.learning import train_seed
+    from gt_tracking_harness.run_records import evaluate_policy
+    from gt_tracking_env import EnvConfig
+
+    out = tmp_path / "mix"
+    mix = ["--team-sizes", "3,5", "--observe-robots", "2", "--perturb", "0"]
+    assert imitation.main(["--out", str(out), "--rounds", "1", *mix, *TINY_IMITATION]) == 0
+    data = np.load(out / "data/round_000.npz")
+    assert len(data["labels"]) == 4 * 60 * (3 + 5)
+    # the 5-robot part: round 0 of the second size, its own seed and teacher
+    env5 = imitation.TRAIN_ENV.replace(n_robots=5, observe_robots=2)
+    batch = gt_tracking_env.batched_env(4, **env5.kwargs())
+    obs, _ = batch.reset(seed=train_seed(0, 1, 4))
+    teacher = BatchPolicy("switching", 4)
+    first = 4 * 60 * 3
+    for t in range(3):
+        labels = teacher.act(obs, batch)
+        assert np.array_equal(data["labels"][first + t * 20:first + (t + 1) * 20], labels.ravel())
+        obs, *_ = batch.step(labels)
+    row = next(csv.DictReader(open(out / "evaluations.csv")))
+    assert float(row["i_max_mean"]) == pytest.approx((float(row["n3/i_max_mean"]) + float(row["n5/i_max_mean"])) / 2)
+    meta = load_actor(out / "actor.pt")[1]["meta"]
+    assert meta["n_robots"] is None and meta["team_sizes"] == [3, 5]
+    unseen = evaluate_policy(f"actor:{out / 'actor.pt'}", EnvConfig(scenario="random", n_robots=9, max_cycles=20,
+                                                                     observe_robots=2), range(1), canonical=False)
+    assert unseen["i_max_mean"] > 0
+    with pytest.raises(SystemExit):
+        imitation.main(["--out", str(out), "--resume", "--rounds", "2", "--team-sizes", "3,8"])
+    assert "cannot resume with another team_sizes" in capsys.readouterr().err
 
 
 # --- train_mappo.py -------------------------------------------------------------------------------

@@ -43,6 +43,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="breakup: the episode's seed")
     ap.add_argument("--task", choices=TASKS, default="paper",
                     help="scaling: the env's task (large_team: the rules of gt_tracking_env.tasks)")
+    ap.add_argument("--observe-robots", type=positive_int, default=None,
+                    help="scaling: observations hold the k nearest other robots (for a learned policy made for any N, "
+                         "e.g. train_imitation.py --team-sizes); the controllers read the game state either way")
     ap.add_argument("--batched", action="store_true",
                     help="scaling: each policy's seeds as the worlds of one batched engine (same rows, faster)")
     add_runner_arguments(ap, study=True)
@@ -62,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--sizes must be team sizes in 1..{MAX_ROBOTS}, got {sizes}")
     if args.study in ("agreement", "episodes") and max(sizes) > 10:
         ap.error(f"--sizes for {args.study} must be at most 10 (the exhaustive rule's limit), got {sizes}")
-    meta = {"sizes": sizes, "seeds": seeds, "max_cycles": args.max_cycles, "policies": policies, "task": args.task}
+    meta = {"sizes": sizes, "seeds": seeds, "max_cycles": args.max_cycles, "policies": policies, "task": args.task,
+            "observe_robots": args.observe_robots}
     out = args.out
     try:  # after every other check: --overwrite empties the kept episodes
         log = study_log(args.out / f"{args.study}.json", args.resume, args.overwrite)
@@ -130,7 +134,7 @@ def run_study(args, sizes: list[int], policies: list[str], seeds: list[int], run
     else:
         extra = {n: [f"ppo:{args.ppo}"] for n in sizes if args.ppo is not None and fits(f"ppo:{args.ppo}", n)}
         episodes, rows = lt.scaling(sizes, policies, seeds, args.max_cycles, runner=runner, extra=extra,
-                                    task=args.task, batched=args.batched)
+                                    task=args.task, batched=args.batched, observe_robots=args.observe_robots)
         atomic_write(args.out / "scaling_episodes.json", json.dumps(episodes, indent=1))
         columns = ["n_robots", "policy", "episodes", *(c for k in lt.SCALING_METRICS for c in (k, f"{k}_ci95")),
                    "decision_time_ms_median"]

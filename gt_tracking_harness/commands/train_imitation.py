@@ -14,6 +14,8 @@ whole game state.
     python scripts/train_imitation.py --out runs/imitation-n3
     python scripts/train_imitation.py --out runs/imitation-n3 --resume --rounds 8   # more rounds
     python scripts/evaluate_baselines.py --policies nash,switching --actor runs/imitation-n3/actor.pt
+    python scripts/train_imitation.py --out runs/imitation-mix --team-sizes 3,5,8,16 --observe-robots 2 \
+        --task large_team     # one actor for several team sizes (the k nearest robots observed)
 
 The run folder: args.json, data/round_<k>.npz (observations, labels; never rewritten),
 checkpoint.pt (actor, optimizer, round), actor.pt (the best validated actor), actor_last.pt,
@@ -28,11 +30,12 @@ import sys
 import time
 import functools
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 from pathlib import Path
 
 import numpy as np
 
+from gt_tracking_harness.cli import seed_list
 from gt_tracking_harness.learning import arg, dataclass_parser, parse_run_args
 from gt_tracking_env import EnvConfig
 
@@ -48,7 +51,10 @@ class Args:
     env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --n-robots, --params, ...)")
     teacher: str = arg("switching", "the controller imitated: a policy name, e.g. switching, nash")
     rounds: int = arg(6, "rounds: round 0 behaviour cloning, rounds 1.. DAgger")
-    n_envs: int = arg(32, "worlds of the batched env per round")
+    n_envs: int = arg(32, "worlds of the batched env per round (per team size with --team-sizes)")
+    team_sizes: tuple[int, ...] = arg((), "train one actor over these team sizes at once (one batched env each; "
+                                          "needs --observe-robots, so that every size observes alike); "
+                                          "empty: --n-robots only")
     round_steps: int = arg(3000, "control periods per round (each world's episode starts afresh each round)")
     perturb: float = arg(0.2, "share of the executed actions replaced by random ones (the label stays the teacher's)")
     net_arch: str = arg("256,256", "hidden layer sizes of the actor")
@@ -61,7 +67,7 @@ class Args:
     tensorboard: bool = arg(True, "log the validations to --out/tensorboard when tensorboard is installed")
     progress: bool = arg(True, "show a progress bar")
     #: Fields added after runs were made, with the value those runs had: their args.json resume.
-    ADDED_FIELDS: ClassVar[dict[str, bool]] = {"tensorboard": False}
+    ADDED_FIELDS: ClassVar[dict[str, Any]] = {"tensorboard": False, "team_sizes": ()}
     #: Names older run folders' args.json use (before one vocabulary across the trainers).
     RENAMED_FIELDS: ClassVar[dict[str, str]] = {"hidden": "net_arch", "epochs": "n_epochs", "n_worlds": "n_envs",
                                                        "val_episodes": "eval_episodes", "val_max_cycles": "eval_max_cycles"}
@@ -81,27 +87,41 @@ class Args:
         if not self.learning_rate > 0:
             raise ValueError(f"--learning-rate must be > 0, got {self.learning_rate}")
         parse_hidden(self.net_arch)
+        if self.team_sizes:
+            if self.env.observe_robots is None:
+                raise ValueError(f"--team-sizes {','.join(map(str, self.team_sizes))} needs --observe-robots k (the k "
+                                 f"nearest robots): with every other robot observed, each size observes differently")
+            if len(set(self.team_sizes)) != len(self.team_sizes) or min(self.team_sizes) < 1:
+                raise ValueError(f"--team-sizes must be distinct sizes >= 1, got {self.team_sizes}")
         if self.teacher.partition(":")[0] in ("ppo", "rllib", "actor"):
             raise ValueError(f"--teacher must be a controller (e.g. nash, switching), got {self.teacher!r}")
-        check_policy_name(self.teacher, self.env)
+        for env in self.envs():
+            check_policy_name(self.teacher, env)
+
+    def envs(self) -> list[EnvConfig]:
+        """The training envs: one per team size (`team_sizes`), else `env` alone."""
+        return [self.env.replace(n_robots=n) for n in self.team_sizes] if self.team_sizes else [self.env]
 
 
 #: Arguments a resumed run cannot change (they fix the network, the data's meaning or a round's size).
-FIXED_ON_RESUME = ("net_arch", "teacher", "seed", "n_envs", "round_steps")
-parser = functools.partial(dataclass_parser, Args, __doc__.split("\n\n")[0], TRAIN_ENV)
+FIXED_ON_RESUME = ("net_arch", "teacher", "seed", "n_envs", "round_steps", "team_sizes")
+parser = functools.partial(dataclass_parser, Args, __doc__.split("\n\n")[0], TRAIN_ENV,
+                           types={"team_sizes": seed_list})
 
 
 def parse(argv: list[str] | None) -> Args:  # `parse_run_args`: on resume, FIXED_ON_RESUME may not change
     return parse_run_args(Args, parser(), argv, FIXED_ON_RESUME)[0]
 
 
-def collect(batch, teacher, actor, round_: int, args: Args, rng: np.random.Generator, bar) -> tuple[np.ndarray, np.ndarray]:
-    """One round's data: each visited state's observations (T·B·N, D) and the teacher's labels."""
+def collect(batch, teacher, actor, round_: int, args: Args, rng: np.random.Generator, bar,
+            part: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """One round's data from one engine (`part`: its index among the team sizes): each visited
+    state's observations (T·B·N, D) and the teacher's labels."""
     import torch
 
     from gt_tracking_harness.learning import train_seed
 
-    seed = train_seed(args.seed, round_, args.n_envs)
+    seed = train_seed(args.seed, round_ * max(1, len(args.team_sizes)) + part, args.n_envs)
     obs, _ = batch.reset(seed=seed)
     teacher.reset(seed=seed)
     observations, labels = [], []
@@ -219,9 +239,11 @@ def _main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
-    batch = gt_tracking_env.batched_env(args.n_envs, **args.env.kwargs())
+    envs = args.envs()
+    batches = [gt_tracking_env.batched_env(args.n_envs, **env.kwargs()) for env in envs]
+    size = batches[0].observations.shape[-1]  # the same for every team size (checked: --observe-robots)
     hidden = parse_hidden(args.net_arch)
-    actor = make_actor(batch.observations.shape[-1], hidden)
+    actor = make_actor(size, hidden)
     optimizer = torch.optim.Adam(actor.parameters(), lr=args.learning_rate)
     start_round, wall_before, finished = 0, 0.0, []
     if args.resume:
@@ -232,21 +254,29 @@ def _main(argv: list[str] | None = None) -> int:
             start_round, wall_before = int(state["round"]) + 1, float(state["wall_time_s"])
             if start_round >= args.rounds:
                 raise ValueError(f"the run already has {start_round} rounds >= --rounds {args.rounds}")
-            finished = read_rounds(data_dir, start_round, batch.observations.shape[-1])
+            finished = read_rounds(data_dir, start_round, size)
         except ValueError as err:
             ap.error(str(err))
         print(f"resuming after round {start_round - 1}")
     accept_run_args(out, args)
     for g in optimizer.param_groups:
         g["lr"] = args.learning_rate
-    teacher = BatchPolicy(args.teacher, args.n_envs)
-    val_env = validation_env(args.env, args.eval_max_cycles)
+    teachers = [BatchPolicy(args.teacher, args.n_envs) for _ in batches]
+    val_envs = [validation_env(env, args.eval_max_cycles) for env in envs]
 
-    def validate(policy: str) -> dict[str, float]:  # the validation episodes, as the worlds of one batched env
-        return run_records.evaluate_policy(policy, val_env, validation_seeds(args.eval_episodes), canonical=False)
+    def validate(policy: str) -> dict[str, float]:
+        """The validation episodes (as the worlds of one batched env), per team size; with several
+        sizes each metric's mean over them, and each size's under "n<N>/"."""
+        per_size = [run_records.evaluate_policy(policy, env, validation_seeds(args.eval_episodes), canonical=False)
+                    for env in val_envs]
+        if len(per_size) == 1:
+            return per_size[0]
+        out = {k: float(np.mean([m[k] for m in per_size])) for k in per_size[0]}
+        out.update({f"n{env.n_robots}/{k}": v for env, m in zip(envs, per_size) for k, v in m.items()})
+        return out
 
     references = {args.teacher: validate(args.teacher)}
-    per_round = args.round_steps * args.n_envs * args.env.n_robots
+    per_round = args.round_steps * args.n_envs * sum(env.n_robots for env in envs)
     records = RunRecords(out, f"imitation of {args.teacher} (validation: random scenario)", references,
                          args.resume, upto=start_round * per_round, tensorboard=args.tensorboard)
     # all data so far: the finished rounds read once (checked on resume), each new round kept as it comes
@@ -258,7 +288,8 @@ def _main(argv: list[str] | None = None) -> int:
         rng = np.random.default_rng([args.seed, round_])
         generator = torch.Generator().manual_seed(args.seed * 1000 + round_)
         t0 = time.perf_counter()
-        obs, label = collect(batch, teacher, actor, round_, args, rng, bar)
+        parts = [collect(b, teacher, actor, round_, args, rng, bar, j) for j, (b, teacher) in enumerate(zip(batches, teachers))]
+        obs, label = np.concatenate([o for o, _ in parts]), np.concatenate([y for _, y in parts])
         save_round(data_dir, round_, obs, label)
         observations.append(obs)
         labels.append(label)
@@ -268,7 +299,10 @@ def _main(argv: list[str] | None = None) -> int:
         t2 = time.perf_counter()
         wall = wall_before + time.perf_counter() - start
         save_actor(out / "actor_last.pt", actor, hidden, {
-            "script": "train_imitation.py", "round": round_, "teacher": args.teacher, "n_robots": args.env.n_robots,
+            "script": "train_imitation.py", "round": round_, "teacher": args.teacher,
+            # an actor of several team sizes takes any N (its observation holds the k nearest robots)
+            "n_robots": None if args.team_sizes else args.env.n_robots,
+            **({"team_sizes": list(args.team_sizes)} if args.team_sizes else {}),
             "timesteps": (round_ + 1) * per_round, "wall_time_s": wall})
         row = {"timesteps": float((round_ + 1) * per_round), "round": float(round_), "samples": float(len(all_obs)),
                "loss": loss, "accuracy": accuracy, **validate(f"actor:{out / 'actor_last.pt'}"),
