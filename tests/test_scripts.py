@@ -46,9 +46,9 @@ def test_the_large_team_factors_and_the_scaled_task_run(tmp_path):
     run("large_teams", "factors", "--sizes", "3,6", "--episodes", "2", "--max-cycles", "20", "--out", str(tmp_path))
     rows = json.loads((tmp_path / "factors.json").read_text())["rows"]
     assert [r["factor"] for r in rows if r["n_robots"] == 6][:2] == ["paper", "formation radius 1.0 m"]
-    assert all(r["episodes"] == 2 for r in rows) and len(rows) == 2 * 12
+    assert all(r["episodes"] == 2 for r in rows) and len(rows) == 2 * 13
     pivot = (tmp_path / "factors_by_n.md").read_text().splitlines()
-    assert pivot[0] == "| factor | N = 3 | N = 6 |" and len(pivot) == 2 + 12
+    assert pivot[0] == "| factor | N = 3 | N = 6 |" and len(pivot) == 2 + 13
     run("large_teams", "scaling", "--task", "large_team", "--batched", "--sizes", "6", "--episodes", "2",
         "--max-cycles", "20", "--policies", "nash", "--out", str(tmp_path / "scaled"))
     data = json.loads((tmp_path / "scaled" / "scaling.json").read_text())
