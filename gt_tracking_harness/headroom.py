@@ -238,10 +238,13 @@ def spikes(policy: str, reference: str, runner: Runner, seeds: Sequence[int] = t
     results = run_many(specs, runner)
     mine, theirs = results[:len(episodes)], results[len(episodes):]
     rows, spike_steps, all_steps, largest = [], {"at_obstacle": 0, "after_turn": 0}, {"at_obstacle": 0, "after_turn": 0}, None
-    terms, spike_runs = [], []
+    terms, spike_runs, masks, reverse_steps = [], [], [], 0
     for (episode, _, _), a, b in zip(episodes, mine, theirs):
         ia, ib = a.traces["i_max"], b.traces["i_max"]
         mask = spike_mask(ia, ib)
+        reverse = spike_mask(ib, ia)
+        masks.append(mask)
+        reverse_steps += int(reverse.sum())
         n = len(mask)
         runs = runs_of(mask)
         ratio = ia[:n] / ib[:n] - 1.0
@@ -250,7 +253,7 @@ def spikes(policy: str, reference: str, runner: Runner, seeds: Sequence[int] = t
             spike_steps[key] += int(np.sum(context[key][:n] & mask))
             all_steps[key] += int(np.sum(context[key][:n]))
         rows.append({"episode": episode, "steps": n, "spike_share": float(mask.mean()),
-                     "reverse_share": float(spike_mask(ib, ia).mean()), "spike_runs": len(runs),
+                     "reverse_share": float(reverse.mean()), "spike_runs": len(runs),
                      "longest_run_s": max((stop - start for start, stop in runs), default=0) * params.dt,
                      "excess_in_spikes_mean": float(ratio[mask].mean()) if mask.any() else 0.0,
                      "i_max_mean": float(ia[:n].mean()), "reference_i_max_mean": float(ib[:n].mean())})
@@ -265,12 +268,12 @@ def spikes(policy: str, reference: str, runner: Runner, seeds: Sequence[int] = t
                                "excess_max": float(ratio[start:stop].max())})
             if largest is None or size > largest[0]:
                 largest = (size, episode, start, stop, a.traces, b.traces)
-    total = sum(r["steps"] for r in rows)
-    spikes_total = sum(r["spike_share"] * r["steps"] for r in rows)
+    total = sum(len(m) for m in masks)
+    spikes_total = int(sum(m.sum() for m in masks))
     summary: dict[str, Any] = {
         "policy": policy, "reference": reference, "excess": SPIKE_EXCESS, "episodes": rows, "runs": spike_runs,
         "spike_share": spikes_total / total,
-        "reverse_share": sum(r["reverse_share"] * r["steps"] for r in rows) / total,
+        "reverse_share": reverse_steps / total,
         "where": {key: {"spike_steps_share": spike_steps[key] / spikes_total if spikes_total else 0.0,
                         "all_steps_share": all_steps[key] / total} for key in spike_steps},
     }
@@ -279,7 +282,7 @@ def spikes(policy: str, reference: str, runner: Runner, seeds: Sequence[int] = t
         summary["terms_at_spikes"] = {
             side: {k: float(np.average([t[j][k] for t in terms], weights=weight)) for k in terms[0][1]}
             for j, side in ((1, "policy"), (2, "reference"))}
-    canonical = spike_mask(mine[0].traces["i_max"], theirs[0].traces["i_max"])
+    canonical = masks[0]  # episode 0 is the canonical one
     summary["canonical_spans"] = {span: float(canonical[window].mean()) for span, window in SPANS.items()
                                   if len(canonical[window])}
     figure: dict[str, Any] = {}
