@@ -10,13 +10,14 @@ export SDL_VIDEODRIVER ?= dummy
 export SDL_AUDIODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test test-floor test-rllib test-benchmarl docs bench mutants train train-actor clean
+.PHONY: demo test test-floor test-rllib test-benchmarl venvs docs bench mutants train train-actor clean
 
 # the oldest versions pyproject.toml declares, for `make test-floor`
 FLOOR       := .venv-floor
 FLOOR_STAMP := $(FLOOR)/.installed
 FLOOR_PINS  := numpy==1.26.4 numba==0.60.0 gymnasium==1.0.0 pettingzoo==1.24.3 pymunk==7.0.0 \
-               pygame==2.5.0 scipy==1.10.1 matplotlib==3.8.0 tqdm==4.60.0 pytest==8.0.0 hypothesis==6.100.0
+               pygame==2.5.0 scipy==1.10.1 matplotlib==3.8.0 tqdm==4.60.0 pytest==8.0.0 hypothesis==6.100.0 \
+               pytest-xdist==3.5.0
 
 # a venv at $(1) with torch first, pinned (2.13.0 is a CPU build; anything else may pull a
 # multi-GB CUDA build), then the package with the extras $(2)
@@ -32,8 +33,12 @@ DEV_EXTRAS := dev,train,torchrl,docs
 $(STAMP): pyproject.toml
 	$(call torch_venv,$(VENV),$(DEV_EXTRAS))
 
+# the suite's tests spread over every core (pytest-xdist; worksteal: the slow ones vary from
+# 5 s to 80 s); `pytest -q` alone runs them one after another
+XDIST := -n auto --dist worksteal
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(XDIST)
 
 $(FLOOR_STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(FLOOR)
@@ -44,7 +49,7 @@ $(FLOOR_STAMP): pyproject.toml Makefile
 
 # the quick suite (PettingZoo's own tests included) on the declared floor versions
 test-floor: $(FLOOR_STAMP)
-	$(FLOOR)/bin/python -m pytest -q -m "not slow" -p no:cacheprovider
+	$(FLOOR)/bin/python -m pytest -q -m "not slow" -p no:cacheprovider $(XDIST)
 
 # RLlib in its own venv (ray[rllib] installs gymnasium 1.2.2): training, resume, evaluation; the
 # evaluation and the studies on a Ray head started by the tests (--ray-address)
@@ -66,6 +71,9 @@ $(BENCHMARL_STAMP): pyproject.toml Makefile
 
 test-benchmarl: $(BENCHMARL_STAMP)
 	$(BENCHMARL)/bin/python -m pytest -q -p no:cacheprovider tests/test_libraries.py
+
+# the three other suites' venvs (CI installs them while `make test` runs)
+venvs: $(FLOOR_STAMP) $(RLLIB_STAMP) $(BENCHMARL_STAMP)
 
 # the shipped PPO model and the shipped actor get their own rows beside the baselines (same seeds)
 demo: $(STAMP)

@@ -199,8 +199,8 @@ def _check_reachable(address: str) -> None:
 def _run_on_ray(fn: Callable[..., Any], tasks: Sequence[tuple[tuple, Any]], finish: Callable[[Any, Any], None],
                 failed: Callable[[Any, BaseException], None], address: str) -> None:
     """Each task a Ray task of one CPU, results taken as they finish (`ray.wait`), as Ray's
-    own examples do; on an interruption every task not finished is cancelled (a running one's
-    worker ended) and nothing more is reported."""
+    own examples do; on an interruption every task not finished is cancelled (a running one
+    interrupted) and nothing more is reported."""
     import ray
 
     connect_ray(address)
@@ -219,6 +219,9 @@ def _run_on_ray(fn: Callable[..., Any], tasks: Sequence[tuple[tuple, Any]], fini
                     continue
                 finish(key, result)
     except BaseException:
+        # not force=True: killing a running task's worker made Ray 2.61's driver abort now and
+        # then in its reply handler for that task (a C++ check, exit 1); without force the task
+        # gets a KeyboardInterrupt in Python, which our episodes reach within a control period
         for ref in pending:
-            ray.cancel(ref, force=True)
+            ray.cancel(ref)
         raise

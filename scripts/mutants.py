@@ -357,7 +357,7 @@ MUTANTS = [
     Mutant("gt_tracking_harness/execution.py", "        err = getattr(err, \"cause\", None) or err",
            "", "tests/test_ray_backend.py -k failing_task",
            "a failed Ray task is reported as Ray's wrapper, not the task's own error"),
-    Mutant("gt_tracking_harness/execution.py", "        for ref in pending:\n            ray.cancel(ref, force=True)\n",
+    Mutant("gt_tracking_harness/execution.py", "        for ref in pending:\n            ray.cancel(ref)\n",
            "", "tests/test_ray_backend.py -k driver_lives_on",
            "an interrupted Ray run leaves its outstanding tasks running on the cluster"),
     Mutant("gt_tracking_harness/headroom.py", "return np.asarray(i_max[:n]) > (1.0 + excess) * np.asarray(reference[:n])",

@@ -151,7 +151,7 @@ def test_an_interrupted_run_cancels_its_tasks_while_the_driver_lives_on(head):
     """In a process that goes on after Ctrl-C (a notebook, a user's script), the tasks not
     finished are cancelled at once: the cluster's CPUs are free within seconds, not when the
     queued episodes would have run."""
-    for _ in range(2):  # Ray 2.61's driver once aborted in its gRPC reply handler after the forced cancel
+    for _ in range(2):  # Ray 2.61's driver aborted now and then in its gRPC reply handler after a forced cancel
         res = subprocess.run([sys.executable, "-c", _LIVING_DRIVER, head], capture_output=True, text=True, env=ENV,
                              cwd=ROOT, timeout=600)
         if "free CPUs" in res.stdout or res.returncode == 0:  # it got to count the CPUs: judged below
