@@ -88,9 +88,10 @@ class Chipmunk(NamedTuple):
     space_step: int  #: cpSpaceStep
     set_velocity: int  #: cpBodySetVelocity
     set_position: int  #: cpBodySetPosition
-    spaces: np.ndarray  #: (B,)
+    spaces: np.ndarray  #: (B,); 0 for a world whose space is not built yet (`BatchedEnv`: built lazily)
     robot_bodies: np.ndarray  #: (B, N)
     target_bodies: np.ndarray  #: (B,)
+    needs_space: np.ndarray  #: set for a world skipped for want of its space (B,) bool
 
 
 class WorldArrays(NamedTuple):
@@ -311,13 +312,13 @@ def target_velocities(w: int, s: WorldArrays, r: Routes, c: Physics, sub: Subste
 
 
 @njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
-def integrate(w: int, e: Engine, work: Work, end_x: float, end_y: float) -> None:  # pragma: no cover - compiled
+def integrate(w: int, e: Engine, work: Work, end_x: float, end_y: float, clear: bool) -> None:  # pragma: no cover
     """`World.integrate`: in free space the bodies' own motion, else the world's pymunk
-    substeps; the target pinned at (`end_x`, `end_y`) on its route; t_n becomes t_{n-1}."""
+    substeps; the target pinned at (`end_x`, `end_y`) on its route; t_n becomes t_{n-1}.
+    `clear`: `no_contact_possible` in this period."""
     s, ch, sub = e.worlds, e.chipmunk, e.substeps
     n = s.pos.shape[1]
     was_free = s.free[w]
-    clear = no_contact_possible(s.pos[w], s.tgt[w], e.scene.obstacles[w], e.scene.arena[w], e.physics)
     s.free[w] = clear and s.clear_before[w]
     s.clear_before[w] = clear
     for i in range(n):
@@ -371,13 +372,22 @@ def step_worlds(lo: int, hi: int, e: Engine) -> None:  # pragma: no cover - comp
     `e.worlds.speed` holds Eq. 9's speeds of the current state and `g_hat` its ĝ, both updated
     for the new state; `clear_before` whether no contact was possible in the world's previous
     period, `free` whether its last period ran in free space (False for a new world: its
-    bodies are where the arrays say), both updated."""
+    bodies are where the arrays say), both updated.
+
+    A world without a space (`e.chipmunk.spaces[w]` 0) steps while it runs in free space; in a
+    period that needs pymunk it is left untouched and flagged in `e.chipmunk.needs_space`, for
+    the caller to build its space and step it again (`BatchedEnv._step_kernel`)."""
     s = e.worlds
     work = work_arrays(s.pos.shape[1], e.scene.obstacles.shape[1], e.substeps.durations.shape[0])
     for w in range(lo, hi):
+        # positions and target are the period's start until `integrate`: the check can come first
+        clear = no_contact_possible(s.pos[w], s.tgt[w], e.scene.obstacles[w], e.scene.arena[w], e.physics)
+        if e.chipmunk.spaces[w] == 0 and not (clear and s.clear_before[w]):
+            e.chipmunk.needs_space[w] = True
+            continue
         command_velocities(w, e.turns, s, e.team.omegas, e.physics, work)
         end_x, end_y = target_velocities(w, s, e.routes, e.physics, e.substeps, work)
-        integrate(w, e, work, end_x, end_y)
+        integrate(w, e, work, end_x, end_y, clear)
         record(w, s, e.routes, work)
         observe(w, s, e.routes, e.scene, e.team, e.physics, work, e.reports)
 
@@ -389,7 +399,7 @@ def step_worlds_parallel(n_ranges: int, e: Engine) -> None:  # pragma: no cover 
     chipmunk space."""
     # numba's parallel loops take arrays and scalars, not tuples of arrays (they fail to compile,
     # or lose writes): the groups go in field by field and each range rebuilds them
-    turns, (space_step, set_velocity, set_position, spaces, robot_bodies, target_bodies) = e.turns, e.chipmunk
+    turns, (space_step, set_velocity, set_position, spaces, robot_bodies, target_bodies, needs_space) = e.turns, e.chipmunk
     (pos, prev_pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, target_s, leg, last_tv, has_last_tv,
      clear_before, free, finished) = e.worlds
     waypoints, cumulative, units, leg_headings, n_points, length = e.routes
@@ -401,7 +411,7 @@ def step_worlds_parallel(n_ranges: int, e: Engine) -> None:  # pragma: no cover 
     n_worlds = turns.shape[0]
     for t in prange(n_ranges):
         step_worlds(t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges, Engine(
-            turns, Chipmunk(space_step, set_velocity, set_position, spaces, robot_bodies, target_bodies),
+            turns, Chipmunk(space_step, set_velocity, set_position, spaces, robot_bodies, target_bodies, needs_space),
             WorldArrays(pos, prev_pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, target_s, leg, last_tv,
                         has_last_tv, clear_before, free, finished),
             Routes(waypoints, cumulative, units, leg_headings, n_points, length), Scene(obstacles, arena),
@@ -487,8 +497,9 @@ def pack_world(w: int, state: tuple, robots: np.ndarray, out: np.ndarray) -> Non
             out[k] = x
             k += 1
     for i in range(robots.shape[1]):
-        out[k] = read_double(robots[w, i] + _BIAS)
-        out[k + 1] = read_double(robots[w, i] + _BIAS + 8)
+        built = robots[w, i] != 0  # a world without a space has never been stepped by chipmunk: no bias
+        out[k] = read_double(robots[w, i] + _BIAS) if built else 0.0
+        out[k + 1] = read_double(robots[w, i] + _BIAS + 8) if built else 0.0
         k += 2
 
 
@@ -496,7 +507,9 @@ def pack_world(w: int, state: tuple, robots: np.ndarray, out: np.ndarray) -> Non
 def unpack_worlds(targets: np.ndarray, row: np.ndarray, state: tuple, f_position: int, robots: np.ndarray,
                   target_bodies: np.ndarray) -> None:  # pragma: no cover - compiled
     """`row` (of `pack_world`) into each world of `targets`: its arrays, and its bodies moved to
-    it with their bias velocities (the velocities are set by the next step)."""
+    it with their bias velocities (the velocities are set by the next step); a world without a
+    space takes the arrays only (its bias is zero: `BatchedEnv.restore` builds the space of one
+    that must carry chipmunk state)."""
     for j in targets:
         k = 0
         for a in literal_unroll(state):
@@ -504,6 +517,8 @@ def unpack_worlds(targets: np.ndarray, row: np.ndarray, state: tuple, f_position
             for x in range(flat.size):
                 flat[x] = row[k]
                 k += 1
+        if target_bodies[j] == 0:
+            continue
         pos, tgt = state[0], state[5]
         for i in range(pos.shape[1]):
             call_set_vector(f_position, robots[j, i], pos[j, i, 0], pos[j, i, 1])

@@ -12,7 +12,10 @@ observations — `_batch_kernels.step_worlds` does for all worlds in one numba c
 chipmunk's C functions by address (`_chipmunk.call_space_step`), with the same floating-point
 operations in the same order. A period in which no contact is possible skips pymunk: the
 kernel moves the bodies as chipmunk would (the same bits) instead of running the world's ten
-space steps. The single env (`parallel_env`) is this engine with one world, so the seeding
+space steps. A world builds its space in the first period that needs pymunk (the kernel skips
+it and `_step_kernel` builds the space, then steps it), not at its start: a space costs ~190 KiB
+at N = 3 and ~2 ms of Python to build, and a world that stays in free space (every world of the
+paper scenario) never needs one — 6-8 KiB a world then instead of ~196. The single env (`parallel_env`) is this engine with one world, so the seeding
 rule holds bit for bit: `reset(seed=s)` gives world k what
 `parallel_env(**config).reset(seed=s + k)` gives, and the same actions give the same
 trajectory. Against the readable physics (`World` stepping pymunk at every substep) the
@@ -71,7 +74,8 @@ try:  # Gymnasium >= 1.1 names the modes; on 1.0 the same value as a string
 except ImportError:  # pragma: no cover - gymnasium 1.0
     AUTORESET_MODE = "SameStep"
 
-#: Largest batch accepted (memory: about 5 kB per world at N = 3 plus its pymunk space).
+#: Largest batch accepted (memory: about 6-8 KiB per world at N = 3, plus its pymunk space for
+#: a world that has come into contact range).
 MAX_WORLDS = 65_536
 #: The cost terms' names in infos (Eqs. 15-18).
 COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
@@ -82,9 +86,11 @@ _FUNCTIONS = tuple(_chipmunk.function_address(f) for f in ("cpSpaceStep", "cpBod
 
 
 def world_memory_kib(n_robots: int, n_obstacles: int) -> float:
-    """About what one world takes [KiB], its pymunk space most of it: measured 190 at N = 3 with
-    2 obstacles, 466 with 32, 1,463 at N = 64 (the reliability probe and `scripts/benchmark.py`'s
-    batched_scaling); the estimate stays at or above those."""
+    """About what one world takes [KiB] once it holds its pymunk space, the space most of it:
+    measured 190 at N = 3 with 2 obstacles, 466 with 32, 1,463 at N = 64 (the reliability probe
+    and `scripts/benchmark.py`'s batched_scaling); the estimate stays at or above those. A world
+    builds its space only when it first comes into contact range (`BatchedEnv.has_space`), so
+    this is the most B worlds can take, not what they take in free space (6-8 KiB at N = 3)."""
     return 160.0 + 20.0 * n_robots + 10.0 * n_obstacles
 
 
@@ -384,6 +390,7 @@ class BatchedEnv:
         self._spaces = np.zeros(b, dtype=np.uintp)
         self._robots = np.zeros((b, n), dtype=np.uintp)
         self._targets = np.zeros(b, dtype=np.uintp)
+        self._needs_space = np.zeros(b, dtype=np.bool_)
         self._steps = np.zeros(b, dtype=np.int64)
         self._obs = np.zeros((b, n, self.observation_layout.size), dtype=np.float32)
         self._terms, self._costs, self._distance = np.zeros((b, n, 4)), np.zeros((b, n)), np.zeros((b, n))
@@ -399,7 +406,8 @@ class BatchedEnv:
             self._finished)
         self._scene = _batch_kernels.Scene(self._obstacles, self._arena)
         self._reports = _batch_kernels.Reports(self._obs, self._terms, self._costs, self._distance)
-        self._chipmunk = _batch_kernels.Chipmunk(*_FUNCTIONS, self._spaces, self._robots, self._targets)
+        self._chipmunk = _batch_kernels.Chipmunk(*_FUNCTIONS, self._spaces, self._robots, self._targets,
+                                                 self._needs_space)
         self._packed_size = sum(a[0].size for a in self._state_arrays) + 2 * n  # + the bodies' bias velocities
         # read-only views handed out (built once: the arrays are never reallocated)
         self._views = {name: _read_only(getattr(self, name)) for name in (
@@ -418,12 +426,11 @@ class BatchedEnv:
         self._route_arrays = _batch_kernels.Routes(self._waypoints, self._cumulative, self._units, self._leg_headings,
                                       self._n_points, self._length)
         if old is not None:  # keep the routes already drawn
-            for w, world in enumerate(self._worlds):
-                if world is not None:
-                    self._put_route(w, world)
+            for w, scenario in enumerate(self._scenarios):
+                if scenario is not None:
+                    self._put_route(w, scenario.route)
 
-    def _put_route(self, w: int, world: World) -> None:
-        route = world.route
+    def _put_route(self, w: int, route: Any) -> None:
         p = len(route.waypoints)
         if p > self._waypoints.shape[1]:
             self._routes(p)
@@ -438,15 +445,15 @@ class BatchedEnv:
 
     def start_world(self, w: int, rng: np.random.Generator, init_noise: float) -> None:
         """World w's next episode drawn from `rng` with start jitter `init_noise`: the scenario,
-        the start poses, a new pymunk space and the reports of the start (what the single env's
-        `reset` does; it calls this on its one-world engine)."""
+        the start poses and the reports of the start (what the single env's `reset` does; it
+        calls this on its one-world engine). Its pymunk space is built when it first needs one."""
         c = self.config
         scenario = self.family.build(rng, c.n_obstacles, c.formation_offsets)
         positions, headings = initial_poses(scenario, c.formation_offsets, c.params, rng, init_noise)
-        world = self._attach_world(w, scenario, positions, headings)
-        self._pos[w] = self._prev_pos[w] = world.positions
-        self._head[w], self._prev_v[w], self._prev_w[w] = world.headings, 0.0, 0.0
-        self._tgt[w] = self._prev_tgt[w] = world.target
+        self._attach_world(w, scenario)
+        self._pos[w] = self._prev_pos[w] = positions
+        self._head[w], self._prev_v[w], self._prev_w[w] = headings, 0.0, 0.0
+        self._tgt[w] = self._prev_tgt[w] = scenario.route.point(0.0)
         self._target_s[w], self._leg[w], self._has_last_tv[w], self._steps[w] = 0.0, 0, False, 0
         self._finished[w] = False  # a new episode's target is at its route's start
         self._clear_before[w] = True  # a new space holds no cached contact
@@ -460,20 +467,36 @@ class BatchedEnv:
                   self._reports)
         self._entry(_batch_kernels.observe, w, *groups)(w, *groups)
 
-    def _attach_world(self, w: int, scenario: Any, positions: np.ndarray, headings: np.ndarray) -> World:
-        """A new pymunk space for world w holding `scenario` with the robots at `positions`
-        (its bodies' addresses, route, obstacles and walls into the arrays)."""
-        c = self.config
-        world = World(scenario, c.params, positions, headings, c.substeps, contacts=self._contacts[w])
-        self._worlds[w], self._scenarios[w] = world, scenario
+    def _attach_world(self, w: int, scenario: Any) -> None:
+        """`scenario` (route, obstacles, walls) into world w's arrays; its pymunk space, if it had
+        one, is dropped (`_build_space` builds the new one when it is needed)."""
+        self._worlds[w], self._scenarios[w] = None, scenario
+        self._spaces[w] = self._targets[w] = 0
+        self._robots[w] = 0
         self._states = None
-        self._put_route(w, world)
-        self._obstacles[w] = world.obstacles
+        self._put_route(w, scenario.route)
+        self._obstacles[w] = scenario.obstacles
         self._arena[w] = scenario.arena
+
+    def _build_space(self, w: int, positions: np.ndarray, headings: np.ndarray, target: np.ndarray) -> None:
+        """World w's pymunk space (`physics.World`) with the robots at `positions` and the target
+        at `target`, its bodies' addresses into the arrays. Built when the world first needs
+        pymunk (a period in which a contact is possible), not at the start: a space costs
+        ~190 KiB at N = 3 (chipmunk allocates its contact and broad-phase buffers by the 32 KiB
+        at the first step), and a world that stays in free space never needs one."""
+        c = self.config
+        world = World(self._scenarios[w], c.params, positions, headings, c.substeps, contacts=self._contacts[w],
+                      target=target)
+        self._worlds[w] = world
         self._spaces[w] = _chipmunk.address(world.space_handle)
         self._robots[w] = [_chipmunk.address(h) for h in world.robot_handles]
         self._targets[w] = _chipmunk.address(world.target_handle)
-        return world
+
+    def _build_missing_spaces(self, worlds: np.ndarray) -> None:
+        """The spaces of `worlds` that have none, at their current state."""
+        for w in worlds.tolist():
+            if self._spaces[w] == 0 and self._scenarios[w] is not None:
+                self._build_space(w, self._pos[w], self._head[w], self._tgt[w])
 
     # --- snapshots ------------------------------------------------------------------------
 
@@ -489,7 +512,8 @@ class BatchedEnv:
         rng = self._rngs[w].bit_generator.state if self._rngs else None
         world = self._worlds[w]
         cache = _chipmunk.contact_cache(world.space, world.shapes) if self._holds_contacts(w) else ()
-        return WorldSnapshot(self.config, self._scenarios[w], row, rng, cache, _chipmunk.time_step(world.space))
+        time_step = 0.0 if world is None else _chipmunk.time_step(world.space)  # no space: never stepped
+        return WorldSnapshot(self.config, self._scenarios[w], row, rng, cache, time_step)
 
     def copy_worlds(self, source: int, targets: Any) -> None:
         """World `source`'s state into each of `targets` (an index, indices or a boolean mask of
@@ -524,10 +548,15 @@ class BatchedEnv:
                              f"restore it into an engine built with the same {', '.join(WORLD_KEYS)}")
         targets = self._world_indices(worlds)
         n = self.n_robots
-        # a target whose space may cache a contact of its own, or holds another scenario, is rebuilt
+        # a target whose space may cache a contact of its own, or holds another scenario, drops it
         for j in targets.tolist():
             if self._scenarios[j] is not snap.scenario or self._holds_contacts(j):
-                self._attach_world(j, snap.scenario, snap.row[:2 * n].reshape(n, 2), snap.row[4 * n:5 * n])
+                self._attach_world(j, snap.scenario)
+        if snap.contacts or np.any(snap.row[-2 * n:]):  # chipmunk state to carry: into a space now
+            for j in targets.tolist():
+                if self._spaces[j] == 0:
+                    self._build_space(j, snap.row[:2 * n].reshape(n, 2), snap.row[4 * n:5 * n],
+                                      snap.row[7 * n:7 * n + 2])
         _batch_kernels.unpack_worlds(targets, snap.row, self._state_arrays, _FUNCTIONS[2], self._robots, self._targets)
         rows = targets.tolist()
         for j in rows if len(rows) < 8 else (rows,):  # a few worlds: plain indexing is faster
@@ -535,6 +564,8 @@ class BatchedEnv:
             self._contacts[j] = 0
         self._states = None
         for j in rows:
+            if self._worlds[j] is None:  # no space (none was needed): built when it is
+                continue
             space = self._worlds[j].space
             if snap.contacts:
                 _chipmunk.add_contact_cache(space, self._worlds[j].shapes, snap.contacts)
@@ -669,12 +700,19 @@ class BatchedEnv:
 
     def _step_kernel(self, turns: np.ndarray) -> None:
         ranges = min(self.n_threads, self.n_worlds // MIN_WORLDS_PER_THREAD)
-        engine = self.kernel_arguments(np.ascontiguousarray(turns, dtype=np.int64))  # the types compiled for
+        engine = self._groups(np.ascontiguousarray(turns, dtype=np.int64))  # the types compiled for
+        step = self._entry(_batch_kernels.step_worlds, 0, 0, engine)
         if ranges <= 1:
-            self._entry(_batch_kernels.step_worlds, 0, 0, engine)(0, self.n_worlds, engine)
+            step(0, self.n_worlds, engine)
         else:
             with using_threads(self.n_threads):
                 self._entry(_batch_kernels.step_worlds_parallel, ranges, engine)(ranges, engine)
+        if self._needs_space.any():  # worlds that left free space without a space: build it, step them
+            waiting = np.flatnonzero(self._needs_space)
+            self._needs_space[waiting] = False
+            self._build_missing_spaces(waiting)
+            for w in waiting.tolist():
+                step(w, w + 1, engine)
         self._check_costs(self._costs)
 
     def _check_costs(self, costs: np.ndarray, first: int = 0) -> None:
@@ -699,7 +737,13 @@ class BatchedEnv:
         """The engine's arrays in `_batch_kernels.Engine`'s named groups, with `turns` (B, N)
         int64 as the actions: what `_batch_kernels.step_worlds` steps, and what compiled code
         that steps the worlds itself, many periods in one call, takes
-        (`baselines._batch_kernels.rollout_worlds`); it then calls `kernel_steps_done`."""
+        (`baselines._batch_kernels.rollout_worlds`); it then calls `kernel_steps_done`. Every
+        world gets its pymunk space first (such code cannot stop to build one)."""
+        self._require_open("kernel_arguments()")
+        self._build_missing_spaces(np.flatnonzero(self._spaces == 0))
+        return self._groups(turns)
+
+    def _groups(self, turns: np.ndarray) -> _batch_kernels.Engine:
         return _batch_kernels.Engine(turns, self._chipmunk, self._world_arrays, self._route_arrays, self._scene, self._team,
                         self._physics, self._substeps, self._reports)
 
@@ -748,13 +792,22 @@ class BatchedEnv:
         return self._views["_distance"]
 
     @property
+    def has_space(self) -> np.ndarray:
+        """Which worlds hold a pymunk space now (B,) bool, read-only: a world builds its space in
+        the first period in which a contact is possible and drops it when it restarts; one that
+        stays in free space (the paper scenario's worlds) never builds one."""
+        out = self._spaces != 0
+        out.flags.writeable = False
+        return out
+
+    @property
     def free_share(self) -> float:
         """The share of worlds whose last period ran in free space (no pymunk substeps)."""
         return float(self._free.mean())
 
     def _time_reports(self, part: int) -> None:
         idle = np.zeros((self.n_worlds, self.n_robots), dtype=np.int64)  # not stepped: the actions are not read
-        _batch_kernels.time_reports(part, self.kernel_arguments(idle))
+        _batch_kernels.time_reports(part, self._groups(idle))
 
     def timings(self, actions: Any, repeats: int = 20) -> dict[str, float]:
         """Where a step's time goes [s, median of `repeats`], for the benchmark: the whole `step`,
@@ -829,7 +882,7 @@ class BatchedEnv:
         """Every world's game state as arrays (`GameArrays`, read-only views of the engine's
         state: valid until the next `step` or `reset`)."""
         self._require_open("game_arrays()")
-        if self._worlds[0] is None:  # no episode yet (`reset` starts every world, the single env its one)
+        if self._scenarios[0] is None:  # no episode yet (`reset` starts every world, the single env its one)
             raise RuntimeError("game_arrays() called before reset(); call env.reset() first")
         v = self._views
         heading = self._leg_headings[np.arange(self.n_worlds), self._leg]
@@ -845,7 +898,7 @@ class BatchedEnv:
             positions=f(self._pos[w]), prev_positions=f(self._prev_pos[w]), headings=f(self._head[w]),
             prev_v=f(self._prev_v[w]), prev_omega=f(self._prev_w[w]), target=f(self._tgt[w]),
             prev_target=f(self._prev_tgt[w]), target_heading=float(self._leg_headings[w, self._leg[w]]),
-            obstacles=self._worlds[w].obstacles, params=self.params, formation_offsets=self.config.formation_offsets,
+            obstacles=self._scenarios[w].obstacles, params=self.params, formation_offsets=self.config.formation_offsets,
             iref3=self._iref3,
         )
 
@@ -881,6 +934,7 @@ class BatchedEnv:
         self._spaces[:] = 0
         self._robots[:] = 0
         self._targets[:] = 0
+        self._needs_space[:] = False
         self._states = None
 
     def _require_open(self, call: str) -> None:

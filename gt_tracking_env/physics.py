@@ -114,6 +114,8 @@ class World:
         substeps: physics substeps per control period (>= 2 when T0 > 0).
         contacts: where pymunk counts the contacts, an int64 array (N, 4) (default: a new
             one); the batched engine passes views into one array for all its worlds.
+        target: the target's position (2,) [m] (default: its route's start); the batched
+            engine builds a world's space when it first needs pymunk, mid-episode.
     """
 
     def __init__(
@@ -124,6 +126,7 @@ class World:
         headings: np.ndarray,
         substeps: int = 10,
         contacts: np.ndarray | None = None,
+        target: np.ndarray | None = None,
     ) -> None:
         self.params = params
         self.route: Route = scenario.route
@@ -133,7 +136,7 @@ class World:
         #: (duration, count) of the substeps in the delay phase and the new-command phase.
         self.phases = substep_phases(params, substeps)
         self.contacts = np.zeros((self.n_robots, len(CONTACT_KINDS)), dtype=np.int64) if contacts is None else contacts
-        self.space = self._build_space(scenario, positions)
+        self.space = self._build_space(scenario, positions, self.route.point(0.0) if target is None else target)
         self._substep_durations, self._substep_ends = substep_schedule(params, substeps)
         self.space.step(0.0)  # pymunk's checks of the bodies (a zero step moves nothing)
         self._bind_handles()
@@ -153,7 +156,7 @@ class World:
         self.prev_v = _frozen(np.zeros(self.n_robots))
         self.prev_omega = _frozen(np.zeros(self.n_robots))
 
-    def _build_space(self, scenario: Scenario, positions: np.ndarray) -> pymunk.Space:
+    def _build_space(self, scenario: Scenario, positions: np.ndarray, target: np.ndarray) -> pymunk.Space:
         """Robots (dynamic discs), target (kinematic disc), obstacles and walls (static), and
         the contact counters."""
         params = self.params
@@ -181,7 +184,7 @@ class World:
             self.shapes.append(shape)
             shape_robot[shape] = i
         self.target_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-        self.target_body.position = tuple(self.route.point(0.0))
+        self.target_body.position = tuple(target)
         target_shape = pymunk.Circle(self.target_body, params.Dr)
         target_shape.collision_type = _TARGET
         space.add(self.target_body, target_shape)

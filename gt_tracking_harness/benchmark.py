@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import gc
+import json
 import importlib
 import time
 import tracemalloc
@@ -596,38 +597,50 @@ def batched_decisions(budget: Budget) -> list[dict[str, Any]]:
 
 
 _MEMORY_PROBE = """
-import sys, gt_tracking_env
+import json, sys, numpy as np, gt_tracking_env
 def rss():
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * __import__("os").sysconf("SC_PAGE_SIZE")
-b, n = int(sys.argv[1]), int(sys.argv[2])
-warm = gt_tracking_env.batched_env(1, scenario="random", n_robots=n)
+b, n, config, steps = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3]), int(sys.argv[4])
+warm = gt_tracking_env.batched_env(1, n_robots=n, **config)
 warm.reset(seed=0)
 warm.step([[1] * n])
 before = rss()
-batch = gt_tracking_env.batched_env(b, scenario="random", n_robots=n)
+batch = gt_tracking_env.batched_env(b, n_robots=n, **config)
 batch.reset(seed=0)
-batch.step([[1] * n] * b)
-print((rss() - before) / b)
+rng = np.random.default_rng(0)
+for _ in range(steps):
+    batch.step(rng.integers(0, 3, (b, n)))
+print((rss() - before) / b, float(batch.has_space.mean()))
 """
 
+#: Periods the memory probe steps (random actions) before measuring: worlds that come into
+#: contact range by then have built their pymunk space.
+MEMORY_PROBE_STEPS = 200
 
-def memory_per_world_kib(b: int, n: int) -> float:
-    """Resident memory per world [KiB]: the growth of a fresh process when it builds, resets and
-    steps a batch of B worlds (pymunk's spaces live outside Python's heap, so tracemalloc
-    cannot see them), the compiled code loaded before."""
+
+def memory_per_world_kib(b: int, n: int, config: dict[str, Any] | None = None,
+                         steps: int = MEMORY_PROBE_STEPS) -> tuple[float, float]:
+    """Resident memory per world [KiB] and the share of worlds holding a pymunk space: the
+    growth of a fresh process when it builds, resets and steps (`steps` periods of random
+    actions) a batch of B worlds (pymunk's spaces live outside Python's heap, so tracemalloc
+    cannot see them), the compiled code loaded before. `config`: the env's keys (default: the
+    random scenario)."""
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-c", _MEMORY_PROBE, str(b), str(n)], capture_output=True, text=True,
-                         check=True, cwd=Path(__file__).resolve().parents[1])
-    return float(out.stdout.strip().splitlines()[-1]) / 1024
+    config = json.dumps(dict(scenario="random") if config is None else config)
+    out = subprocess.run([sys.executable, "-c", _MEMORY_PROBE, str(b), str(n), config, str(steps)],
+                         capture_output=True, text=True, check=True, cwd=Path(__file__).resolve().parents[1])
+    kib, share = out.stdout.strip().splitlines()[-1].split()
+    return float(kib) / 1024, float(share)
 
 
 def batched_scaling(budget: Budget) -> list[dict[str, Any]]:
     """Our batched engine against B (N = 3) and against N (B = 256): world-steps/s and agent-steps/s,
     resident memory per world (`memory_per_world_kib`, at B >= 64 where the per-process
-    constant no longer dominates), and at B = 1,024 where a step's time goes
+    constant no longer dominates: random scenario with the share of worlds that built a pymunk
+    space; at N = 3 also the paper scenario and `CONTACT_RICH`), and at B = 1,024 where a step's time goes
     (`BatchedEnv.timings`)."""
     quick = budget.steps < 1000
     grid = [(b, 3) for b in ((1, 16, 256) if quick else (1, 4, 16, 64, 256, 1024, 4096))]
@@ -637,8 +650,13 @@ def batched_scaling(budget: Budget) -> list[dict[str, Any]]:
         batch, run = _batched_stepper(b, n, scenario="random")
         steps = _steps_for(run, b, budget)
         rate = float(np.median([run(steps) for _ in range(budget.repeats)]))
+        memory, with_space = memory_per_world_kib(max(b, 64), n)
         row: dict[str, Any] = {"worlds": b, "n_robots": n, "world_steps_per_s": rate, "agent_steps_per_s": rate * n,
-                               "memory_kib_per_world": memory_per_world_kib(max(b, 64), n)}
+                               "memory_kib_per_world": memory, "space_share": with_space}
+        if n == 3:
+            row["memory_kib_per_world_paper"] = memory_per_world_kib(max(b, 64), n, dict(scenario="paper"))[0]
+            row["memory_kib_per_world_contact_rich"], row["space_share_contact_rich"] = memory_per_world_kib(
+                max(b, 64), n, CONTACT_RICH)
         if b == (256 if quick else 1024) and n == 3:
             actions = np.random.default_rng(0).integers(0, 3, (b, n))
             parts = batch.timings(actions, repeats=max(3, budget.repeats * 3))

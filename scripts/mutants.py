@@ -166,6 +166,12 @@ MUTANTS = [
            "validation on the evaluation seeds"),
     Mutant("gt_tracking_harness/metrics.py", "(own > costs.min(axis=2)).any(axis=1)", "(own > costs.min(axis=2)).all(axis=1)",
            "tests/test_evaluation.py", "reversed order: the assignment solved only where no robot has its own slot nearest"),
+    # spaces built when first needed: a skipped world must be stepped once its space exists
+    Mutant("gt_tracking_env/batched.py", "            for w in waiting.tolist():\n                step(w, w + 1, engine)\n",
+           "", ENGINE_TESTS + " -k readable_physics",
+           "a world that left free space without a space loses that period"),
+    Mutant("gt_tracking_env/batched.py", "        if snap.contacts or np.any(snap.row[-2 * n:]):",
+           "        if False:", SNAPSHOT_TESTS, "a snapshot with contacts restored into a world without a space drops them"),
     # world snapshots: what chipmunk carries from one step to the next must travel with them
     Mutant("gt_tracking_env/_batch_kernels.py", "            write_double(robots[j, i] + _BIAS, row[k])\n",
            "", SNAPSHOT_TESTS, "a restored robot keeps its own bias velocity (x)"),

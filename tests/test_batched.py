@@ -121,11 +121,13 @@ def test_engine_equals_the_readable_physics(name):
     batch.reset(seed=seed)
     refs = [ReferenceWorld(cfg, seed + k) for k in range(n_worlds)]
     rng = np.random.default_rng(1)
-    worst, contacts, identical = 0.0, 0, True
+    worst, contacts, identical, built_late = 0.0, 0, True, 0
     for _ in range(1000):
         actions = rng.integers(0, 3, (n_worlds, cfg["n_robots"]))
+        had_space = batch.has_space.copy()
         obs, rewards, terminated, truncated, infos = batch.step(actions)
         for k, ref in enumerate(refs):
+            built_late += bool(ref.steps > 0 and not had_space[k] and batch.has_space[k])  # mid-episode, lazily
             ref_obs, ref_costs, ref_contacts, ended = ref.step(actions[k])
             assert ended == (terminated[k] or truncated[k])
             contacts += int(ref_contacts.sum())
@@ -143,8 +145,9 @@ def test_engine_equals_the_readable_physics(name):
     assert worst <= 1e-9  # the bound: after contacts chipmunk's internal order may differ (~1e-15 m)
     if name == "paper-3":
         assert identical and contacts == 0  # free space all along: the same bits
+        assert not batch.has_space.any()  # and no world ever needed its pymunk space
     else:
-        assert contacts > 0
+        assert contacts > 0 and built_late > 0  # worlds that built their space mid-episode are among them
 
 
 def test_game_states_equal_the_single_envs():

@@ -1,6 +1,7 @@
 """The benchmark script runs end to end with a tiny budget (no timing assertions)."""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -73,7 +74,9 @@ def test_benchmark_batched_sections(tmp_path):
         assert rows or f"missing peer: {peer}" in res.stdout, peer
     scaling = data["batched_scaling"]
     assert {(r["worlds"], r["n_robots"]) for r in scaling} == {(1, 3), (16, 3), (256, 3), (256, 8)}
-    assert all(r["memory_kib_per_world"] > 0 for r in scaling)
+    assert all(math.isfinite(r["memory_kib_per_world"]) and 0 <= r["space_share"] <= 1 for r in scaling)
+    assert all(math.isfinite(r["memory_kib_per_world_paper"]) and 0 <= r["space_share_contact_rich"] <= 1
+               for r in scaling if r["n_robots"] == 3)
     shares = next(r for r in scaling if "physics_share" in r)
     assert abs(sum(shares[f"{k}_share"] for k in ("physics", "model", "observations", "python")) - 1) < 1e-9
     assert (tmp_path / "batched.png").stat().st_size > 0 and "Batched engines" in res.stdout
