@@ -456,8 +456,8 @@ class BatchedEnv:
         self._tgt[w] = self._prev_tgt[w] = scenario.route.point(0.0)
         self._target_s[w], self._leg[w], self._has_last_tv[w], self._steps[w] = 0.0, 0, False, 0
         self._finished[w] = False  # a new episode's target is at its route's start
-        self._clear_before[w] = True  # a new space holds no cached contact
-        self._free[w] = False  # the new bodies are where the arrays say
+        self._clear_before[w] = True  # no space yet: no cached contact
+        self._free[w] = False  # its space, once built, has the bodies where the arrays say
         self._observe(w)
         self._check_costs(self._costs[w:w + 1], w)
 
@@ -552,12 +552,12 @@ class BatchedEnv:
         for j in targets.tolist():
             if self._scenarios[j] is not snap.scenario or self._holds_contacts(j):
                 self._attach_world(j, snap.scenario)
-        if snap.contacts or np.any(snap.row[-2 * n:]):  # chipmunk state to carry: into a space now
-            for j in targets.tolist():
-                if self._spaces[j] == 0:
-                    self._build_space(j, snap.row[:2 * n].reshape(n, 2), snap.row[4 * n:5 * n],
-                                      snap.row[7 * n:7 * n + 2])
         _batch_kernels.unpack_worlds(targets, snap.row, self._state_arrays, _FUNCTIONS[2], self._robots, self._targets)
+        if snap.contacts or np.any(snap.row[-2 * n:]):  # chipmunk state to carry: every target needs its space
+            spaceless = targets[self._spaces[targets] == 0]
+            self._build_missing_spaces(spaceless)  # at the state just restored
+            _batch_kernels.unpack_worlds(spaceless, snap.row, self._state_arrays, _FUNCTIONS[2], self._robots,
+                                         self._targets)  # now into their bodies too
         rows = targets.tolist()
         for j in rows if len(rows) < 8 else (rows,):  # a few worlds: plain indexing is faster
             self._has_last_tv[j] = False  # the target body's velocity is set at the next step

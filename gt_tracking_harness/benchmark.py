@@ -650,13 +650,14 @@ def batched_scaling(budget: Budget) -> list[dict[str, Any]]:
         batch, run = _batched_stepper(b, n, scenario="random")
         steps = _steps_for(run, b, budget)
         rate = float(np.median([run(steps) for _ in range(budget.repeats)]))
-        memory, with_space = memory_per_world_kib(max(b, 64), n)
+        probed = max(b, 64)  # below, the process's own constant dominates
+        memory, with_space = memory_per_world_kib(probed, n)
         row: dict[str, Any] = {"worlds": b, "n_robots": n, "world_steps_per_s": rate, "agent_steps_per_s": rate * n,
                                "memory_kib_per_world": memory, "space_share": with_space}
         if n == 3:
-            row["memory_kib_per_world_paper"] = memory_per_world_kib(max(b, 64), n, dict(scenario="paper"))[0]
+            row["memory_kib_per_world_paper"] = memory_per_world_kib(probed, n, dict(scenario="paper"))[0]
             row["memory_kib_per_world_contact_rich"], row["space_share_contact_rich"] = memory_per_world_kib(
-                max(b, 64), n, CONTACT_RICH)
+                probed, n, CONTACT_RICH)
         if b == (256 if quick else 1024) and n == 3:
             actions = np.random.default_rng(0).integers(0, 3, (b, n))
             parts = batch.timings(actions, repeats=max(3, budget.repeats * 3))
