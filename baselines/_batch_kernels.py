@@ -25,7 +25,7 @@ from gt_tracking_env.batched import GameArrays
 from gt_tracking_env._kernels import joint_costs, predict_positions, profile_costs
 
 from ._kernels import (
-    RELATIVE_TOL, _row_in, best_scored, candidates, coordinate_descent, deviation_costs_using, nash,
+    RELATIVE_TOL, row_in, best_scored, candidates, coordinate_descent, deviation_costs_using, nash,
     profile_costs_using, profile_regret, profile_regret_using, regrets, search_using, single_cost_parts,
 )
 
@@ -358,7 +358,7 @@ def search_starts(predicted: np.ndarray, obstacles: np.ndarray, g_hat: np.ndarra
     keep = np.empty((count, n), dtype=np.int64)
     kept = 0
     for k in range(count):
-        if not _row_in(rows[k], keep[:kept]):
+        if not row_in(rows[k], keep[:kept]):
             keep[kept] = rows[k]
             kept += 1
     return keep[:kept]
@@ -386,7 +386,7 @@ def searched_candidates(predicted: np.ndarray, movers: np.ndarray, starts: np.nd
     count = 0
     for k in range(s):
         chosen = rho[k] <= tol[k] if any_pure else rho[k] <= floor + widest
-        if chosen and not _row_in(kept[k], rows[:count]):
+        if chosen and not row_in(kept[k], rows[:count]):
             at = count  # insertion into ascending order
             while at > 0 and _lex_less(kept[k], rows[at - 1]):
                 rows[at] = rows[at - 1]

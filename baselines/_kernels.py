@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from gt_tracking_env._kernels import (
-    EPS_DISTANCE, _chosen_positions, deviation_costs, deviation_costs_using, distance, nearest_static, nearest_to,
+    EPS_DISTANCE, chosen_positions, deviation_costs, deviation_costs_using, distance, nearest_static, nearest_to,
     profile_costs, profile_costs_using, single_cost, single_cost_parts, weighted_cost,
 )
 
@@ -148,7 +148,7 @@ def best_response_path_using(
     """`best_response_path` with `single_cost_parts` given (a search computes them once)."""
     n, a = predicted.shape[0], predicted.shape[1]
     d = start.copy()
-    q = _chosen_positions(predicted, d)
+    q = chosen_positions(predicted, d)
     path = np.empty((max_sweeps + 1, n), dtype=np.int64)
     path[0] = d
     costs = np.empty(a)
@@ -184,15 +184,15 @@ def best_response_path_using(
         path[sweep] = d
         if not changed:
             return path[:sweep + 1], 0, rho, RELATIVE_TOL * max(1.0, largest)
-        if _row_in(d, path[:sweep]):
+        if row_in(d, path[:sweep]):
             return path[:sweep + 1], 1, np.inf, np.inf
-        if _row_in(d, known):
+        if row_in(d, known):
             return path[:sweep + 1], 3, np.inf, np.inf
     return path, 2, np.inf, np.inf
 
 
 @njit(cache=True, nogil=True)
-def _row_in(row: np.ndarray, rows: np.ndarray) -> bool:  # pragma: no cover - compiled
+def row_in(row: np.ndarray, rows: np.ndarray) -> bool:  # pragma: no cover - compiled
     for k in range(rows.shape[0]):
         same = True
         for j in range(row.shape[0]):
@@ -275,7 +275,7 @@ def search_using(
             kept[k], rho[k], tol[k] = path[last], r, e
         elif status[k] == 3:
             for t in range(n_seen):
-                if _row_in(path[last], seen[t:t + 1]):
+                if row_in(path[last], seen[t:t + 1]):
                     j = owner[t]
                     kept[k], rho[k], tol[k], status[k] = kept[j], rho[j], tol[j], status[j]
                     break
@@ -354,7 +354,7 @@ def coordinate_descent(
     move (at N = 64, about 1 ms a decision instead of 5.5-7 ms)."""
     n, a = predicted.shape[0], predicted.shape[1]
     d = start.copy()
-    q = _chosen_positions(predicted, d)
+    q = chosen_positions(predicted, d)
     static = np.empty(n)
     for j in range(n):
         static[j] = nearest_static(q[j, 0], q[j, 1], g_hat, obstacles, gaps)

@@ -74,6 +74,24 @@ def joint_action_regrets(batch: Any, profiles: np.ndarray, worlds: Any = None) -
     return out
 
 
+def exhaustive_game_view(batch: Any, profiles: np.ndarray, worlds: np.ndarray,
+                         switching: _batch_kernels.Rule) -> dict[str, np.ndarray]:
+    """For the joint actions `profiles` (B, N) about to be played in `worlds` of `batch`, at
+    team sizes the controllers decide exhaustively: "regret" (B,) as `joint_action_regrets`,
+    and "same_nash" / "same_switching" (B,) bools, whether each equals the exhaustive Nash
+    decision and the `switching` rule's (`BatchPolicy.compiled_rule`); rows outside `worlds`
+    NaN / False. One compiled pass per world over its game."""
+    b = batch.n_worlds
+    out = {"regret": np.full(b, np.nan), "same_nash": np.zeros(b, bool), "same_switching": np.zeros(b, bool)}
+    chosen = np.asarray(worlds, dtype=np.int64)
+    notice_compiling("the game view of the played actions", _batch_kernels.view_worlds, seconds="10 s")
+    # as the compiled controllers: a few worlds per thread cost more to hand out than to do
+    with using_threads(max(1, min(check_threads(None), chosen.size // MIN_WORLDS_PER_THREAD))):
+        _batch_kernels.view_worlds(chosen, batch.game_arrays(), team_model(batch), np.asarray(profiles, dtype=np.int64),
+                                   switching, out["regret"], out["same_nash"], out["same_switching"])
+    return out
+
+
 class _CompiledInfos(Sequence):
     """`BatchPolicy.infos` for compiled decisions: world k's `info` dict, built when read."""
 

@@ -212,7 +212,7 @@ def joint_costs(
 
 
 @njit(cache=True, nogil=True)
-def _chosen_positions(predicted: np.ndarray, profile: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+def chosen_positions(predicted: np.ndarray, profile: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """Each robot's predicted position under `profile`, (N, 2)."""
     n = predicted.shape[0]
     q = np.empty((n, 2))
@@ -284,7 +284,7 @@ def deviation_costs_using(predicted: np.ndarray, profile: np.ndarray, g_hat: np.
                           slot_distance: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """`model.deviation_costs` (the kernel's arithmetic) with `single_cost_parts` given."""
     n, a = predicted.shape[0], predicted.shape[1]
-    q = _chosen_positions(predicted, profile)
+    q = chosen_positions(predicted, profile)
     sx, sy = 0.0, 0.0
     for j in range(n):
         sx += q[j, 0]
@@ -303,7 +303,7 @@ def profile_costs_using(predicted: np.ndarray, profile: np.ndarray, g_hat: np.nd
                         weights: np.ndarray, gaps: np.ndarray, static: np.ndarray,
                         slot_distance: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """`model.profile_costs` (the kernel's arithmetic) with `single_cost_parts` given."""
-    q = _chosen_positions(predicted, profile)
+    q = chosen_positions(predicted, profile)
     cx, cy = centre(q)
     out = np.empty(q.shape[0])
     for i in range(q.shape[0]):

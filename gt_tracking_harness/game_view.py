@@ -9,7 +9,7 @@ played stands in the paper's game at the state it was decided in.
 For a learned policy this says how far it plays from an equilibrium and from the
 controllers' choices. The episode metrics `regret_mean`, `nash_agreement` and
 `switching_agreement` are its means over the steps. Up to the exhaustive limit everything
-comes from one compiled pass per step over the worlds (`_batch_kernels.view_worlds`); above
+comes from one compiled pass per step over the worlds (`baselines.batch.exhaustive_game_view`); above
 it the references are the searching controllers (`BatchPolicy`, each world's search from its
 own previous decision, as the policies do).
 """
@@ -20,11 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines import _batch_kernels
-from baselines.batch import BatchPolicy, joint_action_regrets, team_model
-from gt_tracking_env.batched import MIN_WORLDS_PER_THREAD
-from gt_tracking_env.compile_notice import notice_compiling
-from gt_tracking_env.threads import check_threads, using_threads
+from baselines.batch import BatchPolicy, exhaustive_game_view, joint_action_regrets
 
 #: The reference controllers a played joint action is compared with (`make_policy` names).
 REFERENCES = ("nash", "switching")
@@ -45,17 +41,7 @@ class GameView:
         """For the joint actions (B, N) about to be played in `worlds` of `batch` (before the
         step): "regret" (B,) and "same_<reference>" (B,) bools; rows outside `worlds` unset."""
         if self.references["nash"].template.method_for(batch.n_robots) == "exhaustive":
-            b = self.n_worlds
-            out = {"regret": np.full(b, np.nan), "same_nash": np.zeros(b, bool), "same_switching": np.zeros(b, bool)}
-            chosen = np.asarray(worlds, dtype=np.int64)
-            notice_compiling("the game view of the played actions", _batch_kernels.view_worlds, seconds="10 s")
-            # as the compiled controllers: a few worlds per thread cost more to hand out than to do
-            with using_threads(max(1, min(check_threads(None), chosen.size // MIN_WORLDS_PER_THREAD))):
-                _batch_kernels.view_worlds(chosen, batch.game_arrays(), team_model(batch),
-                                           np.asarray(actions, dtype=np.int64),
-                                           self.references["switching"].compiled_rule(batch.params),
-                                           out["regret"], out["same_nash"], out["same_switching"])
-            return out
+            return exhaustive_game_view(batch, actions, worlds, self.references["switching"].compiled_rule(batch.params))
         out = {"regret": joint_action_regrets(batch, actions, worlds)}
         for name, policy in self.references.items():  # a compiled rule reads the engine, not observations
             out[f"same_{name}"] = (policy.act(None, batch, worlds=worlds) == actions).all(axis=1)
