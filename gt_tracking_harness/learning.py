@@ -46,6 +46,87 @@ def arg(default: Any, help: str, **kw: Any) -> Any:
     return dataclasses.field(default=default, metadata={"help": help, **kw})
 
 
+def redeclare(base: type, name: str, default: Any, help: str | None = None) -> Any:
+    """`base`'s field `name` with this trainer's default (and help, if given), for a subclass's
+    `Args`; the field keeps its place among `base`'s fields."""
+    field = {f.name: f for f in dataclasses.fields(base)}[name]
+    return arg(default, field.metadata["help"] if help is None else help,
+               **{k: v for k, v in field.metadata.items() if k != "help"})
+
+
+@dataclasses.dataclass
+class RunArgs:
+    """The fields every trainer's `Args` has: one name for one thing across the trainers (SB3's
+    and CleanRL's names). A trainer's `Args` subclasses this, `PPOArgs` and/or `ActorArgs`, adds
+    its own fields and redeclares a shared one only for its own default (`redeclare`)."""
+
+    out: str = arg("runs/run", "run folder")
+    seed: int = arg(0, "seeds the training worlds and torch (networks, sampling)")
+    resume: bool = arg(False, "continue the run in --out (its args.json, updated by the flags given now)")
+    env: EnvConfig = arg(EnvConfig(), "the training env (flags --scenario, --n-robots, --params, ...)")
+    learning_rate: float = arg(3e-4, "Adam step size")
+    n_epochs: int = arg(5, "passes over each rollout")
+    batch_size: int = arg(1024, "minibatch size (agent-steps)")
+    net_arch: str = arg("64,64", "hidden layer sizes of the policy and value networks")
+    eval_max_cycles: int = arg(6000, "step limit of evaluation episodes (the paper route takes 5,502)")
+    tensorboard: bool = arg(True, "log the evaluations to --out/tensorboard when tensorboard is installed")
+    progress: bool = arg(True, "show a progress bar")
+
+    def check(self) -> None:
+        """The shared fields' ranges (ValueError naming the flag); a trainer's `check` calls this
+        and then checks its own fields."""
+        from baselines.actor import parse_hidden
+
+        require(self, ("seed",), lambda v: v >= 0, ">= 0")
+        require(self, ("n_epochs", "batch_size", "eval_max_cycles"), lambda v: v >= 1, ">= 1")
+        require(self, ("learning_rate",), lambda v: v > 0, "> 0")
+        try:
+            parse_hidden(self.net_arch)
+        except ValueError as err:
+            raise ValueError(f"--net-arch: {err}") from None
+
+
+@dataclasses.dataclass
+class PPOArgs(RunArgs):
+    """PPO's hyperparameters beside the shared ones, as SB3 names them (CleanRL's `clip_coef`)."""
+
+    gamma: float = arg(0.98, "discount (horizon about 5 s)")
+    gae_lambda: float = arg(0.95, "GAE lambda")
+    clip_range: float = arg(0.2, "PPO clip range")
+    ent_coef: float = arg(0.0, "entropy bonus")
+
+    def check(self) -> None:
+        super().check()
+        require(self, ("clip_range",), lambda v: v > 0, "> 0")
+        require(self, ("ent_coef",), lambda v: v >= 0, ">= 0")
+        require(self, ("gamma", "gae_lambda"), lambda v: 0 < v <= 1, "in (0, 1]")
+
+
+@dataclasses.dataclass
+class ActorArgs(RunArgs):
+    """The actor trainers' (`train_imitation`, `train_mappo`: the batched engine, `baselines.actor`
+    networks) validation on random-scenario episodes, picking checkpoints, and torch threads."""
+
+    net_arch: str = redeclare(RunArgs, "net_arch", "256,256", "hidden layer sizes of the actor")
+    eval_max_cycles: int = redeclare(RunArgs, "eval_max_cycles", 3000, "step limit of a validation episode")
+    tensorboard: bool = redeclare(RunArgs, "tensorboard", True,
+                                  "log the validations to --out/tensorboard when tensorboard is installed")
+    eval_episodes: int = arg(8, "validation episodes (random scenario)")
+    torch_threads: int = arg(1, "torch CPU threads (1 keeps runs bit-identical)")
+
+    def check(self) -> None:
+        super().check()
+        require(self, ("eval_episodes", "torch_threads"), lambda v: v >= 1, ">= 1")
+
+
+def require(args: Any, names: Sequence[str], test: Callable[[Any], bool], expected: str) -> None:
+    """ValueError "--<name> must be <expected>, got <value>" for the first of `names` failing `test`."""
+    for name in names:
+        value = getattr(args, name)
+        if not test(value):
+            raise ValueError(f"--{name.replace('_', '-')} must be {expected}, got {value}")
+
+
 def dataclass_parser(cls: type, description: str, env_defaults: EnvConfig,
                      types: dict[str, Callable[[str], Any]] | None = None) -> OneLineParser:
     """Flags for every field of the dataclass `cls` (bool as --x/--no-x; `types` overrides a

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from gt_tracking_harness.cli import seed_list
-from gt_tracking_harness.learning import arg, dataclass_parser, parse_run_args
+from gt_tracking_harness.learning import ActorArgs, arg, dataclass_parser, parse_run_args, redeclare, require
 from gt_tracking_env import EnvConfig
 
 #: Random scenarios, episodes longer than a round (a round's worlds start afresh), jittered starts.
@@ -44,11 +44,14 @@ TRAIN_ENV = EnvConfig(scenario="random", max_cycles=10_000, init_noise=0.05)
 
 
 @dataclass
-class Args:
-    out: str = arg("runs/imitation", "run folder")
-    seed: int = arg(0, "seeds the training worlds, the perturbations and torch")
-    resume: bool = arg(False, "continue the run in --out after its last finished round")
-    env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --n-robots, --params, ...)")
+class Args(ActorArgs):
+    out: str = redeclare(ActorArgs, "out", "runs/imitation")
+    seed: int = redeclare(ActorArgs, "seed", 0, "seeds the training worlds, the perturbations and torch")
+    resume: bool = redeclare(ActorArgs, "resume", False, "continue the run in --out after its last finished round")
+    env: EnvConfig = redeclare(ActorArgs, "env", TRAIN_ENV)
+    learning_rate: float = redeclare(ActorArgs, "learning_rate", 1e-3)
+    n_epochs: int = redeclare(ActorArgs, "n_epochs", 8, "passes over all the data after each round")
+    batch_size: int = redeclare(ActorArgs, "batch_size", 2048, "minibatch size")
     teacher: str = arg("switching", "the controller imitated: a policy name, e.g. switching, nash")
     rounds: int = arg(6, "rounds: round 0 behaviour cloning, rounds 1.. DAgger")
     n_envs: int = arg(32, "worlds of the batched env per round (per team size with --team-sizes)")
@@ -57,15 +60,6 @@ class Args:
                                           "empty: --n-robots only")
     round_steps: int = arg(3000, "control periods per round (each world's episode starts afresh each round)")
     perturb: float = arg(0.2, "share of the executed actions replaced by random ones (the label stays the teacher's)")
-    net_arch: str = arg("256,256", "hidden layer sizes of the actor")
-    n_epochs: int = arg(8, "passes over all the data after each round")
-    batch_size: int = arg(2048, "minibatch size")
-    learning_rate: float = arg(1e-3, "Adam step size")
-    eval_episodes: int = arg(8, "validation episodes (random scenario) after each round")
-    eval_max_cycles: int = arg(3000, "step limit of a validation episode")
-    torch_threads: int = arg(1, "torch CPU threads (1 keeps runs bit-identical)")
-    tensorboard: bool = arg(True, "log the validations to --out/tensorboard when tensorboard is installed")
-    progress: bool = arg(True, "show a progress bar")
     #: Fields added after runs were made, with the value those runs had: their args.json resume.
     ADDED_FIELDS: ClassVar[dict[str, Any]] = {"tensorboard": False, "team_sizes": ()}
     #: Names older run folders' args.json use (before one vocabulary across the trainers).
@@ -73,20 +67,11 @@ class Args:
                                                        "val_episodes": "eval_episodes", "val_max_cycles": "eval_max_cycles"}
 
     def check(self) -> None:
-        from baselines.actor import parse_hidden
         from gt_tracking_harness.episodes import check_policy_name
 
-        for name in ("rounds", "n_envs", "round_steps", "n_epochs", "batch_size", "eval_episodes", "eval_max_cycles",
-                     "torch_threads"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        if self.seed < 0:
-            raise ValueError(f"--seed must be >= 0, got {self.seed}")
-        if not 0 <= self.perturb <= 1:
-            raise ValueError(f"--perturb must be in [0, 1], got {self.perturb}")
-        if not self.learning_rate > 0:
-            raise ValueError(f"--learning-rate must be > 0, got {self.learning_rate}")
-        parse_hidden(self.net_arch)
+        super().check()
+        require(self, ("rounds", "n_envs", "round_steps"), lambda v: v >= 1, ">= 1")
+        require(self, ("perturb",), lambda v: 0 <= v <= 1, "in [0, 1]")
         if self.team_sizes:
             if self.env.observe_robots is None:
                 raise ValueError(f"--team-sizes {','.join(map(str, self.team_sizes))} needs --observe-robots k (the k "

@@ -37,20 +37,24 @@ from pathlib import Path
 
 import numpy as np
 
-from gt_tracking_harness.learning import arg, dataclass_parser, parse_run_args
+from gt_tracking_harness.learning import ActorArgs, PPOArgs, arg, dataclass_parser, parse_run_args, redeclare, require
 from gt_tracking_env import EnvConfig
 
 TRAIN_ENV = EnvConfig(scenario="random", max_cycles=3000, init_noise=0.05)
 
 
 @dataclass
-class Args:
-    out: str = arg("runs/mappo", "run folder")
-    seed: int = arg(0, "seeds the training worlds and torch")
-    resume: bool = arg(False, "continue from checkpoint.pt in --out where the run stood (networks, worlds, sampler)")
-    env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --n-robots, --params, ...)")
+class Args(ActorArgs, PPOArgs):
+    out: str = redeclare(ActorArgs, "out", "runs/mappo")
+    resume: bool = redeclare(ActorArgs, "resume", False,
+                             "continue from checkpoint.pt in --out where the run stood (networks, worlds, sampler)")
+    env: EnvConfig = redeclare(ActorArgs, "env", TRAIN_ENV)
+    learning_rate: float = redeclare(ActorArgs, "learning_rate", 1e-4, "actor Adam step size")
+    net_arch: str = redeclare(ActorArgs, "net_arch", "256,256",
+                              "hidden layer sizes of a fresh actor and of the critic (--init fixes the actor's)")
+    gamma: float = redeclare(PPOArgs, "gamma", 0.99, "discount (horizon about 10 s)")
+    clip_range: float = redeclare(PPOArgs, "clip_range", 0.1)
     init: str = arg("", "an actor file to start from (from train_imitation.py); empty: from scratch")
-    net_arch: str = arg("256,256", "hidden layer sizes of a fresh actor and of the critic (--init fixes the actor's)")
     critic: str = arg("central", "central: env.state() + own observation; local: own observation",
                       choices=("central", "local"))
     reward: str = arg("own", "own: -I_i (the env's reward); team: -max_j I_j for every robot", choices=("own", "team"))
@@ -58,25 +62,13 @@ class Args:
     n_envs: int = arg(32, "worlds of the batched env")
     n_steps: int = arg(256, "control periods per world per rollout")
     reward_scale: float = arg(0.1, "factor on rewards")
-    gamma: float = arg(0.99, "discount (horizon about 10 s)")
-    gae_lambda: float = arg(0.95, "GAE lambda")
-    clip_range: float = arg(0.1, "PPO clip range")
-    n_epochs: int = arg(5, "passes over each rollout")
-    batch_size: int = arg(1024, "minibatch size (agent-steps)")
-    learning_rate: float = arg(1e-4, "actor Adam step size")
     critic_learning_rate: float = arg(1e-3, "critic Adam step size")
-    ent_coef: float = arg(0.0, "entropy bonus")
     kl_coef: float = arg(0.1, "weight of KL(starting actor || actor) at the start (fades linearly to 0; "
                               "needs --init, 0 from scratch)")
     kl_steps: int = arg(1_000_000, "timesteps over which the KL weight fades to 0")
     critic_warmup: int = arg(250_000, "first timesteps in which only the critic learns")
     max_grad_norm: float = arg(0.5, "gradient clipping")
     eval_every: int = arg(250_000, "timesteps between validations (and checkpoints)")
-    eval_episodes: int = arg(8, "validation episodes (random scenario)")
-    eval_max_cycles: int = arg(3000, "step limit of a validation episode")
-    torch_threads: int = arg(1, "torch CPU threads (1 keeps runs bit-identical)")
-    tensorboard: bool = arg(True, "log the validations to --out/tensorboard when tensorboard is installed")
-    progress: bool = arg(True, "show a progress bar")
     #: Fields added after runs were made, with the value those runs had: their args.json resume.
     ADDED_FIELDS: ClassVar[dict[str, bool]] = {"tensorboard": False}
     #: Names older run folders' args.json use (before one vocabulary across the trainers).
@@ -85,29 +77,16 @@ class Args:
                                                        "val_episodes": "eval_episodes", "val_max_cycles": "eval_max_cycles"}
 
     def check(self) -> None:
-        from baselines.actor import parse_hidden
-
-        for name in ("total_timesteps", "n_envs", "n_steps", "n_epochs", "batch_size", "kl_steps", "eval_every",
-                     "eval_episodes", "eval_max_cycles", "torch_threads"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        if self.seed < 0 or self.critic_warmup < 0:
-            raise ValueError(f"--seed and --critic-warmup must be >= 0, got {self.seed}, {self.critic_warmup}")
-        for name in ("reward_scale", "learning_rate", "critic_learning_rate", "clip_range", "max_grad_norm"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
-        for name in ("gamma", "gae_lambda"):
-            if not 0 < getattr(self, name) <= 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be in (0, 1], got {getattr(self, name)}")
-        if not (self.ent_coef >= 0 and self.kl_coef >= 0):
-            raise ValueError(f"--ent-coef and --kl-coef must be >= 0, got {self.ent_coef}, {self.kl_coef}")
+        super().check()
+        require(self, ("total_timesteps", "n_envs", "n_steps", "kl_steps", "eval_every"), lambda v: v >= 1, ">= 1")
+        require(self, ("critic_warmup", "kl_coef"), lambda v: v >= 0, ">= 0")
+        require(self, ("reward_scale", "critic_learning_rate", "max_grad_norm"), lambda v: v > 0, "> 0")
         if self.kl_coef > 0 and not self.init:
             raise ValueError(f"--kl-coef {self.kl_coef} needs --init (the actor the penalty pulls toward); "
                              f"pass --kl-coef 0 to train from scratch")
         rollout = self.n_envs * self.n_steps * self.env.n_robots
         if self.batch_size > rollout:
             raise ValueError(f"--batch-size {self.batch_size} exceeds a rollout (n_envs x n_steps x n_robots = {rollout})")
-        parse_hidden(self.net_arch)
         if self.init and not Path(self.init).is_file():
             raise ValueError(f"--init {self.init!r} does not exist")
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gt_tracking_harness.cli import OneLineParser, positive_int, seed_list
-from gt_tracking_harness.learning import arg, args_json, dataclass_parser, parse_run_args
+from gt_tracking_harness.learning import PPOArgs, arg, args_json, dataclass_parser, parse_run_args, redeclare, require
 from gt_tracking_env import EnvConfig
 
 #: The training env's defaults: random scenarios, shorter episodes, jittered starts.
@@ -33,39 +33,27 @@ TRAIN_ENV = EnvConfig(scenario="random", max_cycles=1000, init_noise=0.05)
 
 
 @dataclass
-class Args:
-    out: str = arg("runs/ppo", "run folder")
+class Args(PPOArgs):
+    out: str = redeclare(PPOArgs, "out", "runs/ppo")
+    seed: int = redeclare(PPOArgs, "seed", 0, "seeds the envs, PPO and torch: the same seed gives the same run")
+    env: EnvConfig = redeclare(PPOArgs, "env", TRAIN_ENV, "the training env (flags --scenario, --n-robots, --params, "
+                               "...; the paper-scenario evaluation uses the same N, params and formation)")
+    ent_coef: float = redeclare(PPOArgs, "ent_coef", 0.0, "entropy bonus (0.01 gave a worse paper-scenario result, "
+                                "see README)")
     total_timesteps: int = arg(10_000_000, "agent-steps to train for (all robots of all copies)")
-    seed: int = arg(0, "seeds the envs, PPO and torch: the same seed gives the same run")
-    resume: bool = arg(False, "continue from the newest checkpoint in --out (its args.json, "
-                              "updated by the arguments given now)")
-    env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --scenario, --n-robots, --params, ...; "
-                                    "the paper-scenario evaluation uses the same N, params and formation)")
     n_envs: int = arg(8, "env copies (slots = n_envs x n_robots)")
     n_workers: int = arg(0, "0: step the copies in this process; k: in k worker processes")
     batched: bool = arg(False, "step the copies as the worlds of one batched env (one compiled call; no workers)")
-    # PPO
     reward_scale: float = arg(0.01, "factor on rewards (costs are 10-100 per step)")
-    learning_rate: float = arg(3e-4, "Adam step size")
     n_steps: int = arg(256, "steps per slot per rollout")
-    batch_size: int = arg(1024, "minibatch size")
-    n_epochs: int = arg(5, "passes over each rollout")
-    gamma: float = arg(0.98, "discount (horizon about 5 s)")
-    gae_lambda: float = arg(0.95, "GAE lambda")
-    clip_range: float = arg(0.2, "PPO clip range")
-    ent_coef: float = arg(0.0, "entropy bonus (0.01 gave a worse paper-scenario result, see README)")
-    net_arch: str = arg("64,64", "hidden layer sizes of the policy and value networks")
     torch_threads: int = arg(1, "torch CPU threads (1 keeps runs bit-identical and leaves cores to the envs)")
-    # bookkeeping
     checkpoint_every: int = arg(250_000, "timesteps between checkpoints (an interruption loses at most this many)")
     eval_every: int = arg(500_000, "timesteps between evaluations on the paper scenario")
-    eval_max_cycles: int = arg(6000, "step limit of evaluation episodes (the paper route takes 5,502)")
     eval_seeds: tuple[int, ...] = arg((), "jittered paper episodes per evaluation besides the canonical one, e.g. 0,1")
     references: str = arg("results/paper/summary.json", "baseline summary drawn on the learning curve (if it exists)")
-    tensorboard: bool = arg(True, "log to --out/tensorboard when tensorboard is installed")
-    progress: bool = arg(True, "show a progress bar")
 
     def check(self) -> None:
+        super().check()
         check(self)
 
 
@@ -88,29 +76,15 @@ def parse(argv: list[str] | None) -> tuple[Args, dict[str, tuple]]:
 
 
 def check(a: Args) -> None:
-    if a.seed < 0 or a.n_workers < 0:
-        raise ValueError(f"--seed and --n-workers must be >= 0, got {a.seed}, {a.n_workers}")
+    require(a, ("n_workers",), lambda v: v >= 0, ">= 0")
     if a.batched and a.n_workers:
         raise ValueError(f"--batched steps every copy in this process; --n-workers must be 0, got {a.n_workers}")
     if a.n_workers > a.n_envs:
         raise ValueError(f"--n-workers must be at most --n-envs ({a.n_envs}), got {a.n_workers}")
-    for name in ("reward_scale", "learning_rate", "clip_range"):
-        if not getattr(a, name) > 0:
-            raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(a, name)}")
-    for name in ("gamma", "gae_lambda"):
-        if not 0 < getattr(a, name) <= 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be in (0, 1], got {getattr(a, name)}")
-    if not a.ent_coef >= 0:
-        raise ValueError(f"--ent-coef must be >= 0, got {a.ent_coef}")
+    require(a, ("reward_scale",), lambda v: v > 0, "> 0")
     rollout = a.n_steps * a.n_envs * a.env.n_robots
     if a.batch_size > rollout:
         raise ValueError(f"--batch-size {a.batch_size} exceeds a rollout (n_steps x n_envs x n_robots = {rollout})")
-    try:
-        layers = [int(x) for x in a.net_arch.split(",")]
-    except ValueError:
-        layers = [0]
-    if not layers or min(layers) <= 0:
-        raise ValueError(f"--net-arch must be comma-separated positive integers, got {a.net_arch!r}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -29,38 +29,27 @@ from typing import Any, ClassVar
 
 from gt_tracking_harness.cli import OneLineParser
 from gt_tracking_harness.commands.train_ppo import TRAIN_ENV  # the same training env as SB3's PPO
-from gt_tracking_harness.learning import arg, args_json, dataclass_parser, parse_run_args
+from gt_tracking_harness.learning import PPOArgs, arg, args_json, dataclass_parser, parse_run_args, redeclare, require
 from gt_tracking_env import EnvConfig
 
 
 @dataclass
-class Args:
-    out: str = arg("runs/rllib", "run folder")
+class Args(PPOArgs):
+    out: str = redeclare(PPOArgs, "out", "runs/rllib")
+    resume: bool = redeclare(PPOArgs, "resume", False, "continue from the newest checkpoint in --out with its args.json")
+    env: EnvConfig = redeclare(PPOArgs, "env", TRAIN_ENV)
+    batch_size: int = redeclare(PPOArgs, "batch_size", 1000)
+    gamma: float = redeclare(PPOArgs, "gamma", 0.98, "discount")
     iterations: int = arg(50, "training iterations (each samples --train-batch-size env steps)")
-    seed: int = arg(0, "seeds RLlib (env runners, module initialisation)")
-    resume: bool = arg(False, "continue from the newest checkpoint in --out with its args.json")
-    env: EnvConfig = arg(TRAIN_ENV, "the training env (flags --scenario, --n-robots, --params, ...)")
     # Ray
     address: str = arg("", "join this Ray cluster (e.g. 'auto' or 'ray://head:10001'); empty: start Ray here")
     num_cpus: int = arg(0, "CPUs of a local Ray (0: all)")
     num_env_runners: int = arg(0, "remote rollout workers (0: sample in the driver)")
     num_envs_per_env_runner: int = arg(8, "worlds each env runner steps together (one module forward for all)")
-    # PPO
     train_batch_size: int = arg(4000, "env steps per iteration (x N robots agent-steps)")
-    batch_size: int = arg(1000, "minibatch size (agent-steps)")
-    n_epochs: int = arg(5, "passes over each batch")
-    learning_rate: float = arg(3e-4, "Adam step size")
-    gamma: float = arg(0.98, "discount")
-    gae_lambda: float = arg(0.95, "GAE lambda")
-    clip_range: float = arg(0.2, "PPO clip range")
-    ent_coef: float = arg(0.0, "entropy bonus")
-    net_arch: str = arg("64,64", "hidden layer sizes of the policy and value networks")
     # bookkeeping
     checkpoint_every: int = arg(5, "iterations between checkpoints")
     eval_every: int = arg(10, "iterations between evaluations on the paper scenario")
-    eval_max_cycles: int = arg(6000, "step limit of evaluation episodes (the paper route takes 5,502)")
-    tensorboard: bool = arg(True, "log the evaluations to --out/tensorboard when tensorboard is installed")
-    progress: bool = arg(True, "show a progress bar")
     #: Fields added after runs were made, with the value those runs had: their args.json resume.
     ADDED_FIELDS: ClassVar[dict[str, Any]] = {"num_envs_per_env_runner": 1, "tensorboard": False}
     #: Names older run folders' args.json use (before one vocabulary across the trainers).
@@ -69,6 +58,7 @@ class Args:
                                                 "entropy": "ent_coef"}
 
     def check(self) -> None:
+        super().check()
         check_args(self)
 
 
@@ -83,21 +73,9 @@ def parse(argv: list[str] | None) -> Args:
 
 
 def check_args(a: Args) -> None:
-    for name in ("iterations", "num_envs_per_env_runner", "train_batch_size", "batch_size", "n_epochs",
-                 "checkpoint_every", "eval_every"):
-        if getattr(a, name) <= 0:
-            raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(a, name)}")
-    if a.seed < 0 or a.num_env_runners < 0 or a.num_cpus < 0:
-        raise ValueError("--seed, --num-env-runners and --num-cpus must be >= 0")
-    if not (a.learning_rate > 0 and a.clip_range > 0 and a.ent_coef >= 0 and 0 < a.gamma <= 1 and 0 < a.gae_lambda <= 1):
-        raise ValueError("expected --learning-rate > 0, --clip-range > 0, --ent-coef >= 0, --gamma and --gae-lambda "
-                         "in (0, 1]")
-    try:
-        layers = [int(x) for x in a.net_arch.split(",")]
-    except ValueError:
-        layers = [0]
-    if not layers or min(layers) <= 0:
-        raise ValueError(f"--net-arch must be comma-separated positive integers, got {a.net_arch!r}")
+    require(a, ("iterations", "num_envs_per_env_runner", "train_batch_size", "checkpoint_every", "eval_every"),
+            lambda v: v > 0, "> 0")
+    require(a, ("num_env_runners", "num_cpus"), lambda v: v >= 0, ">= 0")
 
 
 def main(argv: list[str] | None = None) -> int:
