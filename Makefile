@@ -51,24 +51,22 @@ $(FLOOR_STAMP): pyproject.toml Makefile
 test-floor: $(FLOOR_STAMP)
 	$(FLOOR)/bin/python -m pytest -q -m "not slow" -p no:cacheprovider $(XDIST)
 
-# RLlib in its own venv (ray[rllib] installs gymnasium 1.2.2): training, resume, evaluation; the
-# evaluation and the studies on a Ray head started by the tests (--ray-address)
+# RLlib and BenchMARL each in its own venv, .venv-<extra> with the extras dev,<extra>: ray[rllib]
+# installs gymnasium 1.2.2, BenchMARL pins torchrl < 0.12
 RLLIB       := .venv-rllib
+BENCHMARL   := .venv-benchmarl
 RLLIB_STAMP := $(RLLIB)/.installed
-RLLIB_EXTRAS := dev,rllib
-$(RLLIB_STAMP): pyproject.toml Makefile
-	$(call torch_venv,$(RLLIB),$(RLLIB_EXTRAS))
+BENCHMARL_STAMP := $(BENCHMARL)/.installed
+comma := ,
+.venv-%/.installed: pyproject.toml Makefile
+	$(call torch_venv,.venv-$*,dev$(comma)$*)
 
+# RLlib: training, resume, evaluation; the evaluation and the studies on a Ray head started by
+# the tests (--ray-address)
 test-rllib: $(RLLIB_STAMP)
 	$(RLLIB)/bin/python -m pytest -q -p no:cacheprovider tests/test_rllib.py tests/test_ray_backend.py tests/test_pettingzoo_suite.py
 
-# BenchMARL in its own venv (it pins torchrl < 0.12): the native TorchRL env and the BenchMARL task
-BENCHMARL       := .venv-benchmarl
-BENCHMARL_STAMP := $(BENCHMARL)/.installed
-BENCHMARL_EXTRAS := dev,benchmarl
-$(BENCHMARL_STAMP): pyproject.toml Makefile
-	$(call torch_venv,$(BENCHMARL),$(BENCHMARL_EXTRAS))
-
+# BenchMARL: the native TorchRL env and the BenchMARL task
 test-benchmarl: $(BENCHMARL_STAMP)
 	$(BENCHMARL)/bin/python -m pytest -q -p no:cacheprovider tests/test_libraries.py
 
