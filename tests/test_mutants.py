@@ -1,4 +1,4 @@
-"""The mutation list of scripts/mutants.py stays applicable: every mutant's original text occurs
+"""The mutation list (scripts/mutants.toml, read by scripts/mutants.py) stays applicable: every mutant's original text occurs
 exactly once in its module (a refactor that moves it shows here, not as an 'invalid' row of the
 next mutation run), and every mutant changes something."""
 
@@ -28,3 +28,15 @@ def test_unknown_module_is_one_clear_error():
 
     with pytest.raises(SystemExit, match="has no listed mutants"):
         mutants.main(["--module", "nowhere.py"])
+
+
+def test_a_damaged_list_is_one_clear_error(tmp_path):
+    import pytest
+
+    listed = tmp_path / "mutants.toml"
+    listed.write_text('[selections]\nquick = "tests/test_env.py"\n\n[[mutant]]\nmodule = "a.py"\n'
+                      'original = "x"\nmutant = "y"\ntests = "quick"\nwhy = "z"\n')
+    assert mutants.load_mutants(listed)[0].tests == "tests/test_env.py"  # a selection's name resolves
+    listed.write_text('[[mutant]]\nmodule = "a.py"\noriginal = "x"\nmutant = "y"\ntests = "tests/t.py"\n')
+    with pytest.raises(SystemExit, match="mutant 1 needs module, original, mutant, tests and why.*why"):
+        mutants.load_mutants(listed)
