@@ -300,6 +300,23 @@ class GameArrays(NamedTuple):
     realised_costs: np.ndarray  #: I_i on the real state (= −reward), (B, N)
 
 
+class ReadOnlyView:
+    """A `BatchedEnv` attribute that is a read-only view of one of its state arrays (built once:
+    the arrays are never reallocated), documented by its `doc`."""
+
+    def __init__(self, array: str, doc: str) -> None:
+        self.array, self.__doc__, self.name = array, f"{doc} A read-only view.", array
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, engine: Any, owner: type | None = None) -> Any:
+        return self if engine is None else engine._views[self.array]
+
+    def __set__(self, engine: Any, value: Any) -> None:
+        raise AttributeError(f"{self.name} is a read-only view of the engine's state; it cannot be set")
+
+
 class BatchedEnv:
     """B worlds of one `EnvConfig` (see the module docstring).
 
@@ -760,36 +777,13 @@ class BatchedEnv:
         """Zero `contacts` (as every `step` and `advance` does first)."""
         self._contacts[:] = 0
 
-    @property
-    def contacts(self) -> np.ndarray:
-        """The contacts begun in the last `step` or `advance` (B, N, 4: robot, target, obstacle,
-        wall), a read-only view."""
-        return self._views["_contacts"]
-
-    @property
-    def finished(self) -> np.ndarray:
-        """Whether each world's target has reached its route's end (B,), a read-only view."""
-        return self._views["_finished"]
-
-    @property
-    def observations(self) -> np.ndarray:
-        """The current observations (B, N, D), a read-only view (`step` returns copies)."""
-        return self._views["_obs"]
-
-    @property
-    def costs(self) -> np.ndarray:
-        """Each robot's realised cost I_i (B, N), a read-only view."""
-        return self._views["_costs"]
-
-    @property
-    def terms(self) -> np.ndarray:
-        """The realised cost terms I1..I4 (B, N, 4), a read-only view."""
-        return self._views["_terms"]
-
-    @property
-    def distance(self) -> np.ndarray:
-        """Each robot's distance to the target (B, N), a read-only view."""
-        return self._views["_distance"]
+    contacts = ReadOnlyView("_contacts", "The contacts begun in the last `step` or `advance` (B, N, 4: robot, "
+                                         "target, obstacle, wall).")
+    finished = ReadOnlyView("_finished", "Whether each world's target has reached its route's end (B,).")
+    observations = ReadOnlyView("_obs", "The current observations (B, N, D) (`step` returns copies).")
+    costs = ReadOnlyView("_costs", "Each robot's realised cost I_i (B, N).")
+    terms = ReadOnlyView("_terms", "The realised cost terms I1..I4 (B, N, 4).")
+    distance = ReadOnlyView("_distance", "Each robot's distance to the target (B, N).")
 
     @property
     def has_space(self) -> np.ndarray:

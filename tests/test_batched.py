@@ -187,6 +187,22 @@ def test_infos_and_spaces():
     assert not truncated.any() and np.array_equal(infos["episode_step"], [1] * 4)
 
 
+def test_the_state_views_are_read_only_and_current():
+    batch = batched_env(2, scenario="random", n_robots=3, max_cycles=5)
+    obs, infos = batch.reset(seed=0)
+    obs, _, _, _, infos = batch.step(np.ones((2, 3), dtype=np.int64))
+    views = {"observations": obs, "costs": infos["cost"], "distance": infos["distance_to_target"],
+             "terms": np.stack([infos[f"I{k}"] for k in range(1, 5)], axis=-1), "finished": np.zeros(2, bool),
+             "contacts": np.stack([infos[f"collisions_{k}"] for k in CONTACT_KINDS], axis=-1)}
+    for name, expected in views.items():
+        view = getattr(batch, name)
+        assert np.array_equal(view, expected), name  # the engine's state now, not a stale copy
+        assert not view.flags.writeable, name
+        with pytest.raises(AttributeError, match=f"{name} is a read-only view"):
+            setattr(batch, name, view)
+    assert "(B, N)" in type(batch).costs.__doc__  # the class attribute keeps its documentation
+
+
 def test_unseeded_worlds_differ():
     batch = batched_env(3, scenario="random")
     batch.reset()
