@@ -276,22 +276,13 @@ def command_velocities(w: int, turns: np.ndarray, s: WorldArrays, omegas: np.nda
         work.new_head[i] = (h1 + w1 * tail + math.pi) % (2 * math.pi) - math.pi
 
 
-@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
-def target_velocities(w: int, s: WorldArrays, r: Routes, c: Physics, sub: Substeps,
+@njit(cache=True)
+def corner_velocities(w: int, s: WorldArrays, r: Routes, c: Physics, sub: Substeps,
                       work: Work) -> tuple[float, float]:  # pragma: no cover - compiled
-    """`World.target_velocities`: the target's velocity in each substep into `work.tv` —
-    constant along a leg; a corner period follows the polyline — and its arc length and leg
-    advanced; returns where the period ends on the route."""
+    """`World.target_velocities` in a period that turns a route corner: the target follows the
+    polyline, its velocity in each substep into `work.tv`; its arc length and leg advanced.
+    Returns where the period ends on the route."""
     n_sub = sub.durations.shape[0]
-    j = s.leg[w]
-    s1 = s.target_s[w] + c.vg * c.dt
-    if s1 < r.cumulative[w, j + 1]:
-        s.target_s[w] = s1
-        t = s1 - r.cumulative[w, j]
-        ux, uy = r.units[w, j, 0], r.units[w, j, 1]
-        for k in range(n_sub):
-            work.tv[k, 0], work.tv[k, 1] = c.vg * ux, c.vg * uy
-        return r.waypoints[w, j, 0] + t * ux, r.waypoints[w, j, 1] + t * uy
     p = r.n_points[w]
     tx, ty = work.tx, work.ty
     for k in range(n_sub + 1):
@@ -311,24 +302,13 @@ def target_velocities(w: int, s: WorldArrays, r: Routes, c: Physics, sub: Subste
     return tx[n_sub], ty[n_sub]
 
 
-@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
-def integrate(w: int, e: Engine, work: Work, end_x: float, end_y: float, clear: bool) -> None:  # pragma: no cover
-    """`World.integrate`: in free space the bodies' own motion, else the world's pymunk
-    substeps; the target pinned at (`end_x`, `end_y`) on its route; t_n becomes t_{n-1}.
-    `clear`: `no_contact_possible` in this period."""
-    s, ch, sub = e.worlds, e.chipmunk, e.substeps
+@njit(cache=True)
+def pymunk_substeps(w: int, s: WorldArrays, ch: Chipmunk, sub: Substeps, work: Work, end_x: float, end_y: float,
+                    was_free: bool) -> None:  # pragma: no cover - compiled
+    """`World.integrate` in a period in which a contact is possible: the world's pymunk
+    substeps (the bodies first moved to the arrays' positions if the world ran in free space),
+    the target pinned at (`end_x`, `end_y`) on its route; the new positions read back."""
     n = s.pos.shape[1]
-    was_free = s.free[w]
-    s.free[w] = clear and s.clear_before[w]
-    s.clear_before[w] = clear
-    for i in range(n):
-        s.prev_pos[w, i, 0], s.prev_pos[w, i, 1] = s.pos[w, i, 0], s.pos[w, i, 1]
-    s.prev_tgt[w, 0], s.prev_tgt[w, 1] = s.tgt[w, 0], s.tgt[w, 1]
-    if s.free[w]:
-        free_substeps(w, s.pos, work.phase_v, sub.phase_steps, sub.durations)
-        s.tgt[w, 0], s.tgt[w, 1] = end_x, end_y  # pinned on the route, as in pymunk
-        s.has_last_tv[w] = False  # the target body's velocity goes stale
-        return
     robots, target, tv, pos = ch.robot_bodies, ch.target_bodies[w], work.tv, s.pos
     if was_free:  # the bodies have stood still while the world ran in free space
         for i in range(n):
@@ -377,19 +357,57 @@ def step_worlds(lo: int, hi: int, e: Engine) -> None:  # pragma: no cover - comp
     A world without a space (`e.chipmunk.spaces[w]` 0) steps while it runs in free space; in a
     period that needs pymunk it is left untouched and flagged in `e.chipmunk.needs_space`, for
     the caller to build its space and step it again (`BatchedEnv._step_kernel`)."""
-    s = e.worlds
-    work = work_arrays(s.pos.shape[1], e.scene.obstacles.shape[1], e.substeps.durations.shape[0])
+    # Every group and array the loop uses is taken out of `e` once, here, and
+    # `World.target_velocities` and `World.integrate` are written out below, their rare paths
+    # (corners, contacts) calls: numba counts a reference to every array of a group taken out
+    # of a tuple or passed to an inlined stage (an atomic add and subtract each) and prunes
+    # those counts only where no call comes between; as inlined stages holding calls they made
+    # a period ~20 % slower at B = 64-256 (measured)
+    s, r, c, sub, ch, scene, team, reports = (e.worlds, e.routes, e.physics, e.substeps, e.chipmunk, e.scene, e.team,
+                                              e.reports)
+    turns, omegas, spaces, needs_space = e.turns, team.omegas, ch.spaces, ch.needs_space
+    obstacles, arena = scene.obstacles, scene.arena
+    pos, prev_pos, tgt, prev_tgt, target_s, leg = s.pos, s.prev_pos, s.tgt, s.prev_tgt, s.target_s, s.leg
+    free, clear_before, has_last_tv = s.free, s.clear_before, s.has_last_tv
+    cumulative, units, waypoints = r.cumulative, r.units, r.waypoints
+    vg, dt, phase_steps, durations = c.vg, c.dt, sub.phase_steps, sub.durations
+    n = pos.shape[1]
+    work = work_arrays(n, obstacles.shape[1], durations.shape[0])
+    tv = work.tv
     for w in range(lo, hi):
-        # positions and target are the period's start until `integrate`: the check can come first
-        clear = no_contact_possible(s.pos[w], s.tgt[w], e.scene.obstacles[w], e.scene.arena[w], e.physics)
-        if e.chipmunk.spaces[w] == 0 and not (clear and s.clear_before[w]):
-            e.chipmunk.needs_space[w] = True
+        # positions and target are the period's start until they are integrated: check first
+        clear = no_contact_possible(pos[w], tgt[w], obstacles[w], arena[w], c)
+        if spaces[w] == 0 and not (clear and clear_before[w]):
+            needs_space[w] = True
             continue
-        command_velocities(w, e.turns, s, e.team.omegas, e.physics, work)
-        end_x, end_y = target_velocities(w, s, e.routes, e.physics, e.substeps, work)
-        integrate(w, e, work, end_x, end_y, clear)
-        record(w, s, e.routes, work)
-        observe(w, s, e.routes, e.scene, e.team, e.physics, work, e.reports)
+        command_velocities(w, turns, s, omegas, c, work)
+        # target velocities: constant along a leg; a corner period follows the polyline
+        j = leg[w]
+        s1 = target_s[w] + vg * dt
+        if s1 < cumulative[w, j + 1]:
+            target_s[w] = s1
+            t = s1 - cumulative[w, j]
+            ux, uy = units[w, j, 0], units[w, j, 1]
+            end_x, end_y = waypoints[w, j, 0] + t * ux, waypoints[w, j, 1] + t * uy
+            for k in range(tv.shape[0]):
+                tv[k, 0], tv[k, 1] = vg * ux, vg * uy
+        else:
+            end_x, end_y = corner_velocities(w, s, r, c, sub, work)
+        # integrate: in free space the bodies' own motion, else the world's pymunk substeps
+        was_free = free[w]
+        free[w] = clear and clear_before[w]
+        clear_before[w] = clear
+        for i in range(n):  # t_n becomes t_{n-1}
+            prev_pos[w, i, 0], prev_pos[w, i, 1] = pos[w, i, 0], pos[w, i, 1]
+        prev_tgt[w, 0], prev_tgt[w, 1] = tgt[w, 0], tgt[w, 1]
+        if free[w]:
+            free_substeps(w, pos, work.phase_v, phase_steps, durations)
+            tgt[w, 0], tgt[w, 1] = end_x, end_y  # pinned on the route, as in pymunk
+            has_last_tv[w] = False  # the target body's velocity goes stale
+        else:
+            pymunk_substeps(w, s, ch, sub, work, end_x, end_y, was_free)
+        record(w, s, r, work)
+        observe(w, s, r, scene, team, c, work, reports)
 
 
 @njit(cache=True, nogil=True, parallel=True)
