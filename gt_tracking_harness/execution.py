@@ -5,6 +5,8 @@ SIGTERM, see `cli.sigterm_as_ctrl_c`) stopping the rest and keeping what finishe
 
 from __future__ import annotations
 
+import contextlib
+
 import importlib
 import multiprocessing
 import os
@@ -224,4 +226,9 @@ def _run_on_ray(fn: Callable[..., Any], tasks: Sequence[tuple[tuple, Any]], fini
         # gets a KeyboardInterrupt in Python, which our episodes reach within a control period
         for ref in pending:
             ray.cancel(ref)
+        # and let the cancelled tasks end while the driver still runs: a task's reply arriving
+        # while Ray shuts down at exit made Ray 2.61's driver abort there now and then (exit 1)
+        with contextlib.suppress(Exception):  # the interruption is what the caller reports
+            if pending:
+                ray.wait(list(pending), num_returns=len(pending), timeout=10)
         raise

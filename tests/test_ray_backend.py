@@ -85,17 +85,13 @@ def test_the_evaluation_on_ray_gives_the_local_rows(head, local_rows, tmp_path, 
     assert rows_of(tmp_path / "metrics.csv") == local_rows
 
 
-def test_an_interrupted_ray_evaluation_keeps_its_rows_cancels_the_rest_and_resumes(head, tmp_path):
-    """SIGINT after the first rows: exit 130 within seconds, finished rows kept, the cluster's
-    CPUs free again (the outstanding tasks cancelled); --resume finishes with the rows of an
-    uninterrupted run."""
-    args = ["--policies", "nash,switching", "--seeds", ",".join(map(str, range(8))), "--max-cycles", "400",
-            "--no-figures", "--ray-address", head]
+def _interrupt_after_the_first_row(args: list[str], out: Path) -> tuple[int, str, float]:
+    """Run the evaluation into `out`, SIGINT it once a row is written: (status, stderr, seconds to exit)."""
     proc = subprocess.Popen([sys.executable, "-m", "gt_tracking_harness.commands.evaluate_baselines", *args,
-                             "--out", str(tmp_path / "a")], cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL,
+                             "--out", str(out)], cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        metrics = tmp_path / "a" / "metrics.csv"
+        metrics = out / "metrics.csv"
         deadline = time.monotonic() + 300
         while not (metrics.exists() and len(rows_of(metrics)) >= 1):
             assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()[-2000:]
@@ -103,15 +99,33 @@ def test_an_interrupted_ray_evaluation_keeps_its_rows_cancels_the_rest_and_resum
         os.killpg(proc.pid, signal.SIGINT)
         start = time.monotonic()
         _, err = proc.communicate(timeout=60)
-        assert proc.returncode == 130 and time.monotonic() - start < 20, (proc.returncode, err[-2000:])
-        assert "interrupted" in err and "rerun with --resume" in err and "Traceback" not in err, err[-2000:]
+        return proc.returncode, err, time.monotonic() - start
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_an_interrupted_ray_evaluation_keeps_its_rows_cancels_the_rest_and_resumes(head, tmp_path):
+    """SIGINT after the first rows: exit 130 within seconds, finished rows kept, the cluster's
+    CPUs free again (the outstanding tasks cancelled); --resume finishes with the rows of an
+    uninterrupted run."""
+    args = ["--policies", "nash,switching", "--seeds", ",".join(map(str, range(8))), "--max-cycles", "400",
+            "--no-figures", "--ray-address", head]
+    for attempt in range(2):
+        out = tmp_path / f"a{attempt}"
+        status, err, seconds = _interrupt_after_the_first_row(args, out)
+        # Ray 2.61's driver crashed now and then in its own C++ code on the way out (status 1 and
+        # a C++ stack, seen in CI once in about six runs): its bug, retried once
+        if not (status == 1 and "libc.so" in err):
+            break
+        _wait_for_free_cpus(head)
+    assert status == 130 and seconds < 20, (status, err[-2000:])
+    assert "interrupted" in err and "rerun with --resume" in err and "Traceback" not in err, err[-2000:]
+    metrics = out / "metrics.csv"
     kept = rows_of(metrics)
     assert 1 <= len(kept) < 18
     _wait_for_free_cpus(head)
-    command("evaluate_baselines", *args, "--quiet", "--resume", "--out", str(tmp_path / "a"))
+    command("evaluate_baselines", *args, "--quiet", "--resume", "--out", str(out))
     command("evaluate_baselines", *args, "--quiet", "--out", str(tmp_path / "b"))
     resumed = rows_of(metrics)
     assert all(row in resumed for row in kept)  # what finished before the interruption stays as it was
