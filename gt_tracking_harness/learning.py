@@ -1,5 +1,6 @@
-"""What the actor-training scripts (`scripts/train_imitation.py`, `scripts/train_mappo.py`)
-share and is not their algorithm: arguments from a dataclass (with `--resume` rules), the
+"""What the trainers share and is not their algorithm: the arguments every trainer (`RunArgs`),
+the PPO trainers (`PPOArgs`) and the actor trainers (`ActorArgs`: `scripts/train_imitation.py`,
+`scripts/train_mappo.py`) have, parsed from a dataclass (with `--resume` rules), the
 validation episodes, the run records (evaluations.csv, learning curve), and the seeds that keep
 training and evaluation apart.
 
