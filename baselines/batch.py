@@ -57,6 +57,13 @@ def team_model(engine: Any) -> _batch_kernels.TeamModel:
                                     engine.weights, engine.i1_gaps)
 
 
+def compiled_threads(n_worlds: int, n_threads: int | None = None) -> int:
+    """numba threads for a compiled call over `n_worlds` worlds: at most `n_threads` (None: all),
+    and none more than one per `MIN_WORLDS_PER_THREAD` worlds — a few worlds per thread cost
+    more to hand out than to do (as the engine's step)."""
+    return max(1, min(check_threads(n_threads), n_worlds // MIN_WORLDS_PER_THREAD))
+
+
 def joint_action_regrets(batch: Any, profiles: np.ndarray, worlds: Any = None) -> np.ndarray:
     """ρ(d) of the joint actions `profiles` (B, N) in the worlds of `batch` (default all), (B,):
     the largest predicted cost a robot could save by changing only its own action (0 at a pure
@@ -69,7 +76,7 @@ def joint_action_regrets(batch: Any, profiles: np.ndarray, worlds: Any = None) -
                          f"({batch.n_worlds}, {batch.n_robots}), got {profiles!r}")
     out = np.full(batch.n_worlds, np.nan)
     notice_compiling("the joint actions' regret", _batch_kernels.regret_worlds, seconds="5 s")
-    with using_threads(max(1, min(check_threads(None), chosen.size // MIN_WORLDS_PER_THREAD))):
+    with using_threads(compiled_threads(chosen.size)):
         _batch_kernels.regret_worlds(chosen, batch.game_arrays(), team_model(batch), d.astype(np.int64), out)
     return out
 
@@ -85,8 +92,7 @@ def exhaustive_game_view(batch: Any, profiles: np.ndarray, worlds: np.ndarray,
     out = {"regret": np.full(b, np.nan), "same_nash": np.zeros(b, bool), "same_switching": np.zeros(b, bool)}
     chosen = np.asarray(worlds, dtype=np.int64)
     notice_compiling("the game view of the played actions", _batch_kernels.view_worlds, seconds="10 s")
-    # as the compiled controllers: a few worlds per thread cost more to hand out than to do
-    with using_threads(max(1, min(check_threads(None), chosen.size // MIN_WORLDS_PER_THREAD))):
+    with using_threads(compiled_threads(chosen.size)):
         _batch_kernels.view_worlds(chosen, batch.game_arrays(), team_model(batch), np.asarray(profiles, dtype=np.int64),
                                    switching, out["regret"], out["same_nash"], out["same_switching"])
     return out
@@ -236,9 +242,7 @@ class BatchPolicy:
         rule, g, m, d = self.compiled_rule(batch.params), batch.game_arrays(), team_model(batch), self.decisions
         kernel = _batch_kernels.decide_worlds if method == "exhaustive" else _batch_kernels.search_worlds
         notice_compiling(f"the batched controllers ({method})", kernel, seconds="10 s")
-        # a few worlds per thread cost more to hand out than to decide (as the engine's step)
-        threads = max(1, min(self.n_threads, chosen.size // MIN_WORLDS_PER_THREAD))
-        with using_threads(threads):
+        with using_threads(compiled_threads(chosen.size, self.n_threads)):
             if method == "exhaustive":
                 _batch_kernels.decide_worlds(chosen, rule, g, m, d)
                 d.sweeps[rows] = 0
