@@ -15,8 +15,9 @@ kernel moves the bodies as chipmunk would (the same bits) instead of running the
 space steps. A world builds its space in the first period that needs pymunk (the kernel skips
 it and `_step_kernel` builds the space, then steps it), not at its start: a space costs ~190 KiB
 at N = 3 and ~2 ms of Python to build, and a world that stays in free space (every world of the
-paper scenario) never needs one — 6-8 KiB a world then instead of ~196. The single env (`parallel_env`) is this engine with one world, so the seeding
-rule holds bit for bit: `reset(seed=s)` gives world k what
+paper scenario) never needs one — 6-8 KiB a world then instead of ~196. The single env
+(`parallel_env`) is this engine with one world, so the seeding rule holds bit for bit:
+`reset(seed=s)` gives world k what
 `parallel_env(**config).reset(seed=s + k)` gives, and the same actions give the same
 trajectory. Against the readable physics (`World` stepping pymunk at every substep) the
 engine is bit-identical in free space; after contacts chipmunk's internal order (its broad

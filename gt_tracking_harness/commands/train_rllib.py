@@ -39,7 +39,6 @@ class Args(PPOArgs):
     resume: bool = redeclare(PPOArgs, "resume", False, "continue from the newest checkpoint in --out with its args.json")
     env: EnvConfig = redeclare(PPOArgs, "env", TRAIN_ENV)
     batch_size: int = redeclare(PPOArgs, "batch_size", 1000)
-    gamma: float = redeclare(PPOArgs, "gamma", 0.98, "discount")
     iterations: int = arg(50, "training iterations (each samples --train-batch-size env steps)")
     # Ray
     address: str = arg("", "join this Ray cluster (e.g. 'auto' or 'ray://head:10001'); empty: start Ray here")
