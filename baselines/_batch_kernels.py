@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from gt_tracking_env._batch_kernels import Engine, formation_slots, step_worlds
+from gt_tracking_env._batch_kernels import Engine, formation_slots, step_worlds, work_arrays
 from gt_tracking_env.batched import GameArrays
 from gt_tracking_env._kernels import joint_costs, predict_positions, profile_costs
 
@@ -587,6 +587,7 @@ def rollout_worlds(horizon: int, rules: np.ndarray, first: int, rule: Rule, form
     pos, tgt, leg, leg_headings, offsets = s.pos, s.tgt, s.leg, e.routes.leg_headings, m.offsets
     b, n = turns.shape
     slots = np.empty((n, 2))
+    work = work_arrays(n, e.scene.obstacles.shape[1], e.substeps.durations.shape[0])
     for t in range(horizon):
         if t >= first:
             for w in range(b):
@@ -595,7 +596,7 @@ def rollout_worlds(horizon: int, rules: np.ndarray, first: int, rule: Rule, form
                 leader = realised_leader_of(costs, w) if rule.realised_leader else -1
                 flat = decide_flat(c, rules[w], rule.threshold, leader, rule.leader_ties)[0]
                 _unravel(flat, n, m.omegas.shape[0], turns[w])
-        step_worlds(0, b, e)
+        step_worlds(0, b, e, work)
         for w in range(b):
             top = costs[w, 0]
             for i in range(1, n):

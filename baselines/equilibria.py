@@ -301,7 +301,8 @@ def _regrets(c: np.ndarray, players: tuple[int, ...] | list[int] | None = None) 
     """`regrets` on an already validated tensor and players (the decision rules validate once)."""
     n = c.shape[0]
     shape = c.shape[1:]
-    chosen = _int_array(tuple(range(n)) if players is None else tuple(players))
+    # writable, as the compiled rules' np.arange: one specialisation of the kernel for both
+    chosen = np.array(tuple(range(n)) if players is None else tuple(players), dtype=np.int64)
     return _kernels.regrets(np.ascontiguousarray(c).reshape(n, -1), _int_array(shape), chosen).reshape(shape)
 
 

@@ -21,8 +21,9 @@ seen fewer steps) can differ from `World`'s always-stepped space by about 1e-15 
 (measured; the bound the tests hold is 1e-9 m).
 
 Timing (B = 1,024, N = 3, one core): a world's ten pymunk substeps cost ~7 µs; in free space
-its whole period, reports included, ~2 µs. Called from Python each chipmunk call would cost
-~1 µs more.
+its whole period, reports included, ~1.6 µs (2.0-2.3 µs with numba's reference counts, which
+`step_worlds` and `observe_worlds` are compiled without). Called from Python each chipmunk call
+would cost ~1 µs more.
 """
 
 from __future__ import annotations
@@ -192,7 +193,8 @@ class Engine(NamedTuple):
 
 
 class Work(NamedTuple):
-    """Scratch arrays of one thread's periods, allocated once per call (`work_arrays`)."""
+    """Scratch arrays of one thread's periods (`work_arrays`): `BatchedEnv` keeps one, each
+    parallel range and each rollout call allocates its own."""
 
     phase_v: np.ndarray  #: each phase's chord velocities (2, N, 2)
     new_head: np.ndarray  #: headings at the period's end (N,)
@@ -344,10 +346,11 @@ def record(w: int, s: WorldArrays, r: Routes, work: Work) -> None:  # pragma: no
     s.finished[w] = s.target_s[w] >= r.length[w] - 1e-12
 
 
-@njit(cache=True, nogil=True)
-def step_worlds(lo: int, hi: int, e: Engine) -> None:  # pragma: no cover - compiled; tested against the single env
+@njit(cache=True, nogil=True, _nrt=False)
+def step_worlds(lo: int, hi: int, e: Engine, work: Work) -> None:  # pragma: no cover - compiled; tested against the single env
     """One control period of worlds lo..hi−1 (see the module docstring), in place: the stages
-    of `physics.World.step`, then the reports of the new state (`observe`).
+    of `physics.World.step`, then the reports of the new state (`observe_worlds`); `work`
+    is the calling thread's scratch arrays (`work_arrays`).
 
     `e.worlds.speed` holds Eq. 9's speeds of the current state and `g_hat` its ĝ, both updated
     for the new state; `clear_before` whether no contact was possible in the world's previous
@@ -357,12 +360,14 @@ def step_worlds(lo: int, hi: int, e: Engine) -> None:  # pragma: no cover - comp
     A world without a space (`e.chipmunk.spaces[w]` 0) steps while it runs in free space; in a
     period that needs pymunk it is left untouched and flagged in `e.chipmunk.needs_space`, for
     the caller to build its space and step it again (`BatchedEnv._step_kernel`)."""
-    # Every group and array the loop uses is taken out of `e` once, here, and
-    # `World.target_velocities` and `World.integrate` are written out below, their rare paths
-    # (corners, contacts) calls: numba counts a reference to every array of a group taken out
-    # of a tuple or passed to an inlined stage (an atomic add and subtract each) and prunes
-    # those counts only where no call comes between; as inlined stages holding calls they made
-    # a period ~20 % slower at B = 64-256 (measured)
+    # Compiled without numba's reference counts (`_nrt=False`): numba counts a reference to
+    # every array taken out of a group, every view and every array argument of a call (an
+    # atomic add and subtract each) and prunes those counts only where no call comes between
+    # — ~150 atomics a world, a quarter of a period (perf). The arrays belong to the caller for
+    # the whole call and nothing here allocates (the scratch arrays come in `work`; a callee
+    # that returned a new array would leak it: none does). Every group is taken apart once,
+    # here; `World.target_velocities` and `World.integrate` are written out below, their rare
+    # paths (corners, contacts) calls.
     s, r, c, sub, ch, scene, team, reports = (e.worlds, e.routes, e.physics, e.substeps, e.chipmunk, e.scene, e.team,
                                               e.reports)
     turns, omegas, spaces, needs_space = e.turns, team.omegas, ch.spaces, ch.needs_space
@@ -372,7 +377,6 @@ def step_worlds(lo: int, hi: int, e: Engine) -> None:  # pragma: no cover - comp
     cumulative, units, waypoints = r.cumulative, r.units, r.waypoints
     vg, dt, phase_steps, durations = c.vg, c.dt, sub.phase_steps, sub.durations
     n = pos.shape[1]
-    work = work_arrays(n, obstacles.shape[1], durations.shape[0])
     tv = work.tv
     for w in range(lo, hi):
         # positions and target are the period's start until they are integrated: check first
@@ -407,7 +411,7 @@ def step_worlds(lo: int, hi: int, e: Engine) -> None:  # pragma: no cover - comp
         else:
             pymunk_substeps(w, s, ch, sub, work, end_x, end_y, was_free)
         record(w, s, r, work)
-        observe(w, s, r, scene, team, c, work, reports)
+    observe_worlds(lo, hi, needs_space, ALL_REPORTS, s, r, scene, team, c, work, reports)
 
 
 @njit(cache=True, nogil=True, parallel=True)
@@ -428,6 +432,7 @@ def step_worlds_parallel(n_ranges: int, e: Engine) -> None:  # pragma: no cover 
     obs, terms, costs, distance = e.reports
     n_worlds = turns.shape[0]
     for t in prange(n_ranges):
+        work = work_arrays(pos.shape[1], obstacles.shape[1], durations.shape[0])
         step_worlds(t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges, Engine(
             turns, Chipmunk(space_step, set_velocity, set_position, spaces, robot_bodies, target_bodies, needs_space),
             WorldArrays(pos, prev_pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, target_s, leg, last_tv,
@@ -435,63 +440,64 @@ def step_worlds_parallel(n_ranges: int, e: Engine) -> None:  # pragma: no cover 
             Routes(waypoints, cumulative, units, leg_headings, n_points, length), Scene(obstacles, arena),
             Team(omegas, offsets, iref3, weights, gaps, obs_fields),
             Physics(vg, vmax, dr, kf, gain, t0, dt, omega_max, r_obstacle, r_wall),
-            Substeps(phase_steps, durations, ends), Reports(obs, terms, costs, distance)))
+            Substeps(phase_steps, durations, ends), Reports(obs, terms, costs, distance)), work)
 
 
 # --- the reports of a world's state ----------------------------------------------------------
 
 
-@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
-def observe(w: int, s: WorldArrays, r: Routes, scene: Scene, team: Team, c: Physics, work: Work,
-            out: Reports) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
-    """World w's reports at its current state: `realised_costs` then `observations`."""
-    realised_costs(w, s, r, scene, team, work, out)
-    observations(w, s, r, scene, team, c, work, out)
+#: `observe_worlds`' parts: both. A numpy integer, not a Python one: numba types a literal int
+#: argument as its own type (Literal[int](3)) and would compile `observe_worlds` once more for it
+ALL_REPORTS = np.int64(3)
 
 
-@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
-def realised_costs(w: int, s: WorldArrays, r: Routes, scene: Scene, team: Team, work: Work,
-                   out: Reports) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
-    """The model's part: world w's realised cost terms and costs (about the real target and its
-    route heading) and each robot's distance to the target."""
-    pos, tgt = s.pos, s.tgt
-    formation_slots(tgt[w, 0], tgt[w, 1], r.leg_headings[w, s.leg[w]], team.offsets, work.slots)
-    cost_terms(pos[w:w + 1], tgt[w], scene.obstacles[w], work.slots, team.iref3, team.gaps, out.terms[w:w + 1])
-    t = out.terms
-    for i in range(pos.shape[1]):
-        out.costs[w, i] = weighted_cost(team.weights, i, t[w, i, 0], t[w, i, 1], t[w, i, 2], t[w, i, 3])
-        out.distance[w, i] = math.hypot(pos[w, i, 0] - tgt[w, 0], pos[w, i, 1] - tgt[w, 1])
-
-
-@njit(cache=True, inline="always")  # inlined: no call, no copy of the groups per world
-def observations(w: int, s: WorldArrays, r: Routes, scene: Scene, team: Team, c: Physics, work: Work,
-                 out: Reports) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
-    """The observations' part: Eq. 9's speeds and ĝ for the next step, then world w's
-    observations (slots about ĝ)."""
-    commanded_speeds(s.pos[w], s.tgt[w], s.prev_tgt[w], c.dt, c.gain, c.kf, c.dr, c.vmax, s.g_hat[w], s.speed[w])
-    dx, dy = s.g_hat[w, 0] - s.tgt[w, 0], s.g_hat[w, 1] - s.tgt[w, 1]
-    slot_heading = r.leg_headings[w, s.leg[w]] if math.hypot(dx, dy) < 1e-9 else math.atan2(dy, dx)
-    formation_slots(s.g_hat[w, 0], s.g_hat[w, 1], slot_heading, team.offsets, work.slots)
+@njit(cache=True, nogil=True, _nrt=False)
+def observe_worlds(lo: int, hi: int, skip: np.ndarray, parts: int, s: WorldArrays, r: Routes, scene: Scene,
+                   team: Team, c: Physics, work: Work, out: Reports) -> None:  # pragma: no cover - compiled; tested bit-identical to the single env
+    """The reports of worlds lo..hi−1 at their current state, but those with `skip[w]`: the
+    model's realised cost terms and costs (about the real target and its route heading) and
+    each robot's distance to the target (`parts` & 1), then Eq. 9's speeds and ĝ for the next
+    step and the observations, slots about ĝ (`parts` & 2)."""
+    # one loop over the worlds, compiled once for the reset and the step (an inlined stage
+    # compiles into each caller), without reference counts as `step_worlds` is
+    pos, head, tgt, prev_tgt, leg, g_hat, speed = s.pos, s.head, s.tgt, s.prev_tgt, s.leg, s.g_hat, s.speed
+    prev_v, prev_w, leg_headings, obstacles = s.prev_v, s.prev_w, r.leg_headings, scene.obstacles
+    offsets, iref3, gaps, weights, obs_fields = team.offsets, team.iref3, team.gaps, team.weights, team.obs_fields
+    obs, terms, costs, distance = out.obs, out.terms, out.costs, out.distance
+    slots, taken = work.slots, work.taken
     v_norm, w_norm, s_norm = work.scratch[0], work.scratch[1], work.scratch[2]
-    for i in range(s.pos.shape[1]):
-        v_norm[i], w_norm[i], s_norm[i] = s.prev_v[w, i] / c.vmax, s.prev_w[w, i] / c.omega_max, s.speed[w, i] / c.vmax
-    out.obs[w] = 0.0
-    work.taken[:] = False
-    fill_observations_using(out.obs[w], s.pos[w], s.head[w], v_norm, w_norm, s_norm, s.tgt[w], s.g_hat[w],
-                            work.slots, scene.obstacles[w], team.obs_fields, work.taken)
+    n = pos.shape[1]
+    for w in range(lo, hi):
+        if skip[w]:
+            continue
+        if parts & 1:  # `model.realised_cost_terms`, Eq. 14
+            formation_slots(tgt[w, 0], tgt[w, 1], leg_headings[w, leg[w]], offsets, slots)
+            cost_terms(pos[w:w + 1], tgt[w], obstacles[w], slots, iref3, gaps, terms[w:w + 1])
+            for i in range(n):
+                t = terms[w, i]
+                costs[w, i] = weighted_cost(weights, i, t[0], t[1], t[2], t[3])
+                distance[w, i] = math.hypot(pos[w, i, 0] - tgt[w, 0], pos[w, i, 1] - tgt[w, 1])
+        if parts & 2:  # `model.estimate` (Eqs. 5, 6, 9), then `observations.build_observations`
+            commanded_speeds(pos[w], tgt[w], prev_tgt[w], c.dt, c.gain, c.kf, c.dr, c.vmax, g_hat[w], speed[w])
+            dx, dy = g_hat[w, 0] - tgt[w, 0], g_hat[w, 1] - tgt[w, 1]
+            slot_heading = leg_headings[w, leg[w]] if math.hypot(dx, dy) < 1e-9 else math.atan2(dy, dx)
+            formation_slots(g_hat[w, 0], g_hat[w, 1], slot_heading, offsets, slots)
+            for i in range(n):
+                v_norm[i], w_norm[i], s_norm[i] = prev_v[w, i] / c.vmax, prev_w[w, i] / c.omega_max, speed[w, i] / c.vmax
+            obs[w] = 0.0
+            taken[:] = False
+            fill_observations_using(obs[w], pos[w], head[w], v_norm, w_norm, s_norm, tgt[w], g_hat[w], slots,
+                                    obstacles[w], obs_fields, taken)
 
 
 @njit(cache=True)
 def time_reports(part: int, e: Engine) -> None:  # pragma: no cover - compiled; the benchmark's time breakdown
-    """`realised_costs` (part 0) or `observations` (part 1) for every world, as a step computes
-    them: for the benchmark's split of a step's time."""
+    """The realised costs (part 0) or the observations (part 1) of every world, as a step
+    computes them: for the benchmark's split of a step's time."""
     s = e.worlds
     work = work_arrays(s.pos.shape[1], e.scene.obstacles.shape[1], e.substeps.durations.shape[0])
-    for w in range(s.pos.shape[0]):
-        if part == 0:
-            realised_costs(w, s, e.routes, e.scene, e.team, work, e.reports)
-        else:
-            observations(w, s, e.routes, e.scene, e.team, e.physics, work, e.reports)
+    observe_worlds(0, s.pos.shape[0], e.chipmunk.needs_space, 1 << part, s, e.routes, e.scene, e.team, e.physics,
+                   work, e.reports)
 
 
 # --- snapshots: one world's state packed into one float64 row and back ---------------------
@@ -500,7 +506,7 @@ def time_reports(part: int, e: Engine) -> None:  # pragma: no cover - compiled; 
 # dynamic state (positions, previous positions, headings, previous commands v and ω, target,
 # previous target, the target's arc length and leg, the episode step, finished, clear_before,
 # free), then the reports derived from it (Eq. 9's speeds, ĝ, observations, cost terms, costs,
-# distances), copied rather than recomputed: a copy is cheaper than `observe`. Integers, flags
+# distances), copied rather than recomputed: a copy is cheaper than `observe_worlds`. Integers, flags
 # and float32 observations are exact in float64.
 
 

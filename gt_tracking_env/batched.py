@@ -363,7 +363,7 @@ class BatchedEnv:
         self.state_space = self.single_state_space = self.state_layout.space(bound)
         self._batched_spaces: tuple[spaces.Box, spaces.MultiDiscrete] | None = None
         self.n_threads = check_threads(n_threads)
-        kernels = [_batch_kernels.step_worlds, _batch_kernels.observe]
+        kernels = [_batch_kernels.step_worlds, _batch_kernels.observe_worlds]
         if self.n_threads > 1 and self.n_worlds >= 2 * MIN_WORLDS_PER_THREAD:
             kernels.append(_batch_kernels.step_worlds_parallel)
         notice_compiling("the engine's kernels", *kernels, seconds="10 s")
@@ -409,6 +409,7 @@ class BatchedEnv:
         self._robots = np.zeros((b, n), dtype=np.uintp)
         self._targets = np.zeros(b, dtype=np.uintp)
         self._needs_space = np.zeros(b, dtype=np.bool_)
+        self._skip_none = np.zeros(b, dtype=np.bool_)  # `observe_worlds`' mask when one world is observed
         self._steps = np.zeros(b, dtype=np.int64)
         self._obs = np.zeros((b, n, self.observation_layout.size), dtype=np.float32)
         self._terms, self._costs, self._distance = np.zeros((b, n, 4)), np.zeros((b, n)), np.zeros((b, n))
@@ -483,7 +484,8 @@ class BatchedEnv:
         """World w's reports (Eq. 9's speeds, ĝ, realised costs, observations) of its state."""
         groups = (self._world_arrays, self._route_arrays, self._scene, self._team, self._physics, self._work,
                   self._reports)
-        self._entry(_batch_kernels.observe, w, *groups)(w, *groups)
+        args = (w, w + 1, self._skip_none, _batch_kernels.ALL_REPORTS, *groups)
+        self._entry(_batch_kernels.observe_worlds, *args)(*args)
 
     def _attach_world(self, w: int, scenario: Any) -> None:
         """`scenario` (route, obstacles, walls) into world w's arrays; its pymunk space, if it had
@@ -719,9 +721,9 @@ class BatchedEnv:
     def _step_kernel(self, turns: np.ndarray) -> None:
         ranges = min(self.n_threads, self.n_worlds // MIN_WORLDS_PER_THREAD)
         engine = self._groups(np.ascontiguousarray(turns, dtype=np.int64))  # the types compiled for
-        step = self._entry(_batch_kernels.step_worlds, 0, 0, engine)
+        step = self._entry(_batch_kernels.step_worlds, 0, 0, engine, self._work)
         if ranges <= 1:
-            step(0, self.n_worlds, engine)
+            step(0, self.n_worlds, engine, self._work)
         else:
             with using_threads(self.n_threads):
                 self._entry(_batch_kernels.step_worlds_parallel, ranges, engine)(ranges, engine)
@@ -730,7 +732,7 @@ class BatchedEnv:
             self._needs_space[waiting] = False
             self._build_missing_spaces(waiting)
             for w in waiting.tolist():
-                step(w, w + 1, engine)
+                step(w, w + 1, engine, self._work)
         self._check_costs(self._costs)
 
     def _check_costs(self, costs: np.ndarray, first: int = 0) -> None:
@@ -755,8 +757,9 @@ class BatchedEnv:
         """The engine's arrays in `_batch_kernels.Engine`'s named groups, with `turns` (B, N)
         int64 as the actions: what `_batch_kernels.step_worlds` steps, and what compiled code
         that steps the worlds itself, many periods in one call, takes
-        (`baselines._batch_kernels.rollout_worlds`); it then calls `kernel_steps_done`. Every
-        world gets its pymunk space first (such code cannot stop to build one)."""
+        (`baselines._batch_kernels.rollout_worlds`, with its own `_batch_kernels.work_arrays`);
+        it then calls `kernel_steps_done`. Every world gets its pymunk space first (such code
+        cannot stop to build one)."""
         self._require_open("kernel_arguments()")
         self._build_missing_spaces(np.flatnonzero(self._spaces == 0))
         return self._groups(turns)

@@ -533,3 +533,49 @@ def test_state_from_the_arrays_is_build_state_of_each_world(config):
         np.testing.assert_array_equal(batch.state(), np.stack([build_state(s) for s in batch.game_states()]))
         batch.step(rng.integers(0, 3, (4, batch.n_robots)))
     assert batch.state().dtype == np.float32 and batch.state().shape == (4, batch.state_layout.size)
+
+
+_ONE_SPECIALISATION_PROBE = """
+import gc, json, numpy as np
+import gt_tracking_env
+from numba.core.registry import CPUDispatcher
+from baselines.batch import BatchPolicy
+from baselines.policies import make_policy
+env = gt_tracking_env.TargetTrackingEnv()
+obs, _ = env.reset(seed=0)
+for name in ("nash", "stackelberg", "switching", "team_optimum"):
+    policy = make_policy(name)
+    for _ in range(3):
+        obs, *_ = env.step(policy.act(obs, env))
+rng = np.random.default_rng(0)
+for b, threads in ((1, 1), (64, 2)):  # one thread and numba's parallel ranges, contacts, auto-resets
+    batch = gt_tracking_env.batched_env(b, n_threads=threads, scenario="random", n_obstacles=12, formation=0.2,
+                                        max_cycles=6)
+    observations, _ = batch.reset(seed=0)
+    for name in ("nash", "switching"):
+        policy = BatchPolicy(name, b, n_threads=threads)
+        for _ in range(4):
+            observations, *_ = batch.step(rng.integers(0, 3, (b, 3)))
+            observations, *_ = batch.step(policy.act(observations, batch))
+print(json.dumps({f"{d.py_func.__module__}.{d.__name__}": [str(s) for s in d.overloads]
+                  for d in gc.get_objects() if isinstance(d, CPUDispatcher) and len(d.overloads) > 1}))
+"""
+
+#: kernels that take their arrays both from a read-only `GameState` and from the engine's own
+#: (writable) arrays: numba compiles one specialisation for each
+_TWO_SPECIALISATIONS = {"gt_tracking_env._kernels.nearest_static"}
+
+
+def test_each_kernel_compiles_for_one_set_of_types():
+    """A single env's episode with each controller's decisions, and batched steps (one and two
+    threads, contacts, auto-resets, compiled decisions) compile each kernel once: a second
+    specialisation (a literal argument, a read-only array where another caller passes a
+    writable one) costs seconds of a cold start for the same machine code."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _ONE_SPECIALISATION_PROBE], capture_output=True, text=True,
+                         check=True, timeout=600)
+    repeated = json.loads(out.stdout.strip().splitlines()[-1])
+    assert set(repeated) <= _TWO_SPECIALISATIONS, repeated
