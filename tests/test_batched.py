@@ -259,7 +259,8 @@ def test_bad_construction_and_order():
     ("stackelberg(leader_from=realised)", CONFIGS["random-8"]),
 ])
 def test_batch_policy_equals_per_world_policies(name, cfg):
-        from baselines.policies import make_policy
+    from baselines.batch import BatchPolicy
+    from baselines.policies import make_policy
 
     batch = batched_env(3, **cfg)
     controller = BatchPolicy(name, 3)
@@ -451,7 +452,8 @@ def test_route_corners_follow_the_readable_physics():
     98 of the random scenario has the shortest two first legs, 4.3 m, ~2,540 steps): target,
     robots and observations as `World` and the model give them at every step, including the
     corner periods, where the target follows the polyline within the period."""
-    
+    from baselines.batch import BatchPolicy
+
     cfg = dict(scenario="random", n_robots=3, n_obstacles=0, obs_obstacles=0, init_noise=0.05)
     batch = batched_env(1, **cfg)
     obs, _ = batch.reset(seed=98)
