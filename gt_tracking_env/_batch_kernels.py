@@ -177,6 +177,19 @@ class Reports(NamedTuple):
     distance: np.ndarray  #: each robot's distance to the target (B, N)
 
 
+class Outputs(NamedTuple):
+    """What `BatchedEnv.step` returns of each world, in arrays new every step (the caller keeps
+    them): the parallel step writes them world by world on the thread that stepped the world
+    (`publish_worlds`), where copying the reports after it was a serial share of the step."""
+
+    obs: np.ndarray  #: observations (B, N, D) float32
+    rewards: np.ndarray  #: −I_i (B, N)
+    costs: np.ndarray  #: I_i (B, N)
+    terms: np.ndarray  #: I1..I4, one (B, N) plane each (4, B, N)
+    contacts: np.ndarray  #: the contacts begun, one (B, N) plane per kind (4, B, N) int64
+    distance: np.ndarray  #: each robot's distance to the target (B, N)
+
+
 class Engine(NamedTuple):
     """Everything a control period reads and writes: the actions `turns` (B, N) int64 and the
     groups above (`BatchedEnv.kernel_arguments`)."""
@@ -414,11 +427,27 @@ def step_worlds(lo: int, hi: int, e: Engine, work: Work) -> None:  # pragma: no 
     observe_worlds(lo, hi, needs_space, ALL_REPORTS, s, r, scene, team, c, work, reports)
 
 
+@njit(cache=True, nogil=True, _nrt=False)
+def publish_worlds(lo: int, hi: int, r: Reports, contacts: np.ndarray, out: Outputs) -> None:  # pragma: no cover - compiled
+    """Worlds lo..hi−1's reports and contacts begun (B, N, 4) copied into `out`."""
+    obs, terms, costs, distance = r.obs, r.terms, r.costs, r.distance
+    n, d = obs.shape[1], obs.shape[2]
+    for w in range(lo, hi):
+        for i in range(n):
+            for j in range(d):
+                out.obs[w, i, j] = obs[w, i, j]
+            out.costs[w, i], out.rewards[w, i], out.distance[w, i] = costs[w, i], -costs[w, i], distance[w, i]
+            for k in range(4):
+                out.terms[k, w, i] = terms[w, i, k]
+                out.contacts[k, w, i] = contacts[w, i, k]
+
+
 @njit(cache=True, nogil=True, parallel=True)
-def step_worlds_parallel(n_ranges: int, e: Engine) -> None:  # pragma: no cover - compiled
+def step_worlds_parallel(n_ranges: int, e: Engine, contacts: np.ndarray, out: Outputs) -> None:  # pragma: no cover - compiled
     """`step_worlds` of every world, split into `n_ranges` contiguous ranges run on numba's
-    threads (`prange`). The same result for any split: worlds are independent, each its own
-    chipmunk space."""
+    threads (`prange`), each range's outputs then published into `out` on its thread
+    (`publish_worlds`; `out` empty: none). The same result for any split: worlds are
+    independent, each its own chipmunk space."""
     # numba's parallel loops take arrays and scalars, not tuples of arrays (they fail to compile,
     # or lose writes): the groups go in field by field and each range rebuilds them
     turns, (space_step, set_velocity, set_position, spaces, robot_bodies, target_bodies, needs_space) = e.turns, e.chipmunk
@@ -430,10 +459,12 @@ def step_worlds_parallel(n_ranges: int, e: Engine) -> None:  # pragma: no cover 
     vg, vmax, dr, kf, gain, t0, dt, omega_max, r_obstacle, r_wall = e.physics
     phase_steps, durations, ends = e.substeps
     obs, terms, costs, distance = e.reports
+    out_obs, out_rewards, out_costs, out_terms, out_contacts, out_distance = out
     n_worlds = turns.shape[0]
     for t in prange(n_ranges):
         work = work_arrays(pos.shape[1], obstacles.shape[1], durations.shape[0])
-        step_worlds(t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges, Engine(
+        lo, hi = t * n_worlds // n_ranges, (t + 1) * n_worlds // n_ranges
+        step_worlds(lo, hi, Engine(
             turns, Chipmunk(space_step, set_velocity, set_position, spaces, robot_bodies, target_bodies, needs_space),
             WorldArrays(pos, prev_pos, head, prev_v, prev_w, speed, tgt, prev_tgt, g_hat, target_s, leg, last_tv,
                         has_last_tv, clear_before, free, finished),
@@ -441,6 +472,9 @@ def step_worlds_parallel(n_ranges: int, e: Engine) -> None:  # pragma: no cover 
             Team(omegas, offsets, iref3, weights, gaps, obs_fields),
             Physics(vg, vmax, dr, kf, gain, t0, dt, omega_max, r_obstacle, r_wall),
             Substeps(phase_steps, durations, ends), Reports(obs, terms, costs, distance)), work)
+        if out_obs.shape[0] > 0:
+            publish_worlds(lo, hi, Reports(obs, terms, costs, distance), contacts,
+                           Outputs(out_obs, out_rewards, out_costs, out_terms, out_contacts, out_distance))
 
 
 # --- the reports of a world's state ----------------------------------------------------------

@@ -363,7 +363,7 @@ class BatchedEnv:
         self.state_space = self.single_state_space = self.state_layout.space(bound)
         self._batched_spaces: tuple[spaces.Box, spaces.MultiDiscrete] | None = None
         self.n_threads = check_threads(n_threads)
-        kernels = [_batch_kernels.step_worlds, _batch_kernels.observe_worlds]
+        kernels = [_batch_kernels.step_worlds, _batch_kernels.observe_worlds, _batch_kernels.publish_worlds]
         if self.n_threads > 1 and self.n_worlds >= 2 * MIN_WORLDS_PER_THREAD:
             kernels.append(_batch_kernels.step_worlds_parallel)
         notice_compiling("the engine's kernels", *kernels, seconds="10 s")
@@ -425,6 +425,7 @@ class BatchedEnv:
             self._finished)
         self._scene = _batch_kernels.Scene(self._obstacles, self._arena)
         self._reports = _batch_kernels.Reports(self._obs, self._terms, self._costs, self._distance)
+        self._no_outputs = self._new_outputs(0)  # `advance`: a parallel step that publishes nothing
         self._chipmunk = _batch_kernels.Chipmunk(*_FUNCTIONS, self._spaces, self._robots, self._targets,
                                                  self._needs_space)
         self._packed_size = sum(a[0].size for a in self._state_arrays) + 2 * n  # + the bodies' bias velocities
@@ -666,7 +667,8 @@ class BatchedEnv:
         self._contacts[:] = 0
         for w in range(self.n_worlds):
             self._start(w)
-        return self._obs.copy(), self._infos(np.zeros(self.n_worlds, dtype=np.bool_), None)
+        out = self._published()
+        return out.obs, self._infos(out, np.zeros(self.n_worlds, dtype=np.bool_))
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """One control period of every world with `actions` (B, N) integers in {0, 1, 2}."""
@@ -676,21 +678,19 @@ class BatchedEnv:
         turns = self._check_actions(actions)
         self._contacts[:] = 0
         self._states = None
-        self._step_kernel(turns)
+        out = self._new_outputs(self.n_worlds)
+        self._step_kernel(turns, out)  # `out`: the step's reports, contacts and rewards
         self._steps += 1
         terminated = self._finished.copy()
         truncated = ~terminated & (self._steps >= self.config.max_cycles)
-        rewards = -self._costs
         ended = terminated | truncated
-        final = None
-        if ended.any():
-            final = self._obs[ended].copy()
-        infos = self._infos(ended, final)  # the ended step's costs and contacts, before any reset
+        infos = self._infos(out, ended)  # the ended step's costs and contacts, kept through the resets
         self._states = None
         self.final_game_states = {int(w): self.game_state(int(w)) for w in np.flatnonzero(ended)}
         for w in np.flatnonzero(ended):
             self._start(int(w))
-        return self._obs.copy(), rewards, terminated, truncated, infos
+            out.obs[w] = self._obs[w]  # the next episode's first observation (auto-reset)
+        return out.obs, out.rewards, terminated, truncated, infos
 
     def reset_worlds(self, worlds: Any) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Restart the episodes of `worlds` (an index, indices or a boolean mask of B), each from
@@ -705,7 +705,8 @@ class BatchedEnv:
         self._states = None
         for w in chosen.tolist():
             self._start(w)
-        return self._obs.copy(), self._infos(np.zeros(self.n_worlds, dtype=np.bool_), None)
+        out = self._published()
+        return out.obs, self._infos(out, np.zeros(self.n_worlds, dtype=np.bool_))
 
     def advance(self, turns: np.ndarray) -> np.ndarray:
         """One control period of every world with checked actions `turns` (B, N) int64 and no
@@ -714,26 +715,50 @@ class BatchedEnv:
         self._require_open("advance()")
         self._contacts[:] = 0
         self._states = None
-        self._step_kernel(turns)
+        self._step_kernel(turns, self._no_outputs)
         self._steps += 1
         return self._contacts
 
-    def _step_kernel(self, turns: np.ndarray) -> None:
+    def _step_kernel(self, turns: np.ndarray, out: _batch_kernels.Outputs) -> None:
+        """One period of every world; its outputs published into `out` (empty: none)."""
         ranges = min(self.n_threads, self.n_worlds // MIN_WORLDS_PER_THREAD)
         engine = self._groups(np.ascontiguousarray(turns, dtype=np.int64))  # the types compiled for
         step = self._entry(_batch_kernels.step_worlds, 0, 0, engine, self._work)
+        publishing = out.obs.shape[0] > 0
         if ranges <= 1:
             step(0, self.n_worlds, engine, self._work)
+            if publishing:
+                self._publish(0, self.n_worlds, out)
         else:
             with using_threads(self.n_threads):
-                self._entry(_batch_kernels.step_worlds_parallel, ranges, engine)(ranges, engine)
+                self._entry(_batch_kernels.step_worlds_parallel, ranges, engine, self._contacts, out)(
+                    ranges, engine, self._contacts, out)
         if self._needs_space.any():  # worlds that left free space without a space: build it, step them
             waiting = np.flatnonzero(self._needs_space)
             self._needs_space[waiting] = False
             self._build_missing_spaces(waiting)
             for w in waiting.tolist():
                 step(w, w + 1, engine, self._work)
+                if publishing:
+                    self._publish(w, w + 1, out)
         self._check_costs(self._costs)
+
+    def _new_outputs(self, n_worlds: int) -> _batch_kernels.Outputs:
+        """Uninitialised output arrays of `n_worlds` worlds (a step's: all of them)."""
+        b, n, kinds = n_worlds, self.n_robots, len(CONTACT_KINDS)
+        return _batch_kernels.Outputs(np.empty((b, n, self.observation_layout.size), dtype=np.float32), np.empty((b, n)),
+                                      np.empty((b, n)), np.empty((4, b, n)), np.empty((kinds, b, n), dtype=np.int64),
+                                      np.empty((b, n)))
+
+    def _publish(self, lo: int, hi: int, out: _batch_kernels.Outputs) -> None:
+        self._entry(_batch_kernels.publish_worlds, lo, hi, self._reports, self._contacts, out)(
+            lo, hi, self._reports, self._contacts, out)
+
+    def _published(self) -> _batch_kernels.Outputs:
+        """Every world's current reports in new output arrays (what `reset` returns)."""
+        out = self._new_outputs(self.n_worlds)
+        self._publish(0, self.n_worlds, out)
+        return out
 
     def _check_costs(self, costs: np.ndarray, first: int = 0) -> None:
         """The realised costs (of worlds `first`, ... in `costs`) are finite, or a ValueError
@@ -820,7 +845,7 @@ class BatchedEnv:
             t0 = time.perf_counter()
             self.step(turns)
             t1 = time.perf_counter()
-            self._step_kernel(turns)
+            self._step_kernel(turns, self._new_outputs(self.n_worlds))
             t2 = time.perf_counter()
             self._time_reports(0)
             t3 = time.perf_counter()
@@ -847,22 +872,23 @@ class BatchedEnv:
             raise ValueError(f"actions must be in {{0, 1, 2}}, got {bad} (shape {expected})")
         return np.ascontiguousarray(a, dtype=np.int64)
 
-    def _infos(self, ended: np.ndarray, final: np.ndarray | None) -> dict[str, np.ndarray]:
-        infos: dict[str, np.ndarray] = {"cost": self._costs.copy()}
+    def _infos(self, out: _batch_kernels.Outputs, ended: np.ndarray) -> dict[str, np.ndarray]:
+        """The infos of `out` (published, before any reset of the `ended` worlds)."""
+        infos: dict[str, np.ndarray] = {"cost": out.costs}
         for k, name in enumerate(COST_TERM_NAMES):
-            infos[name] = self._terms[:, :, k].copy()
+            infos[name] = out.terms[k]
         for k, kind in enumerate(CONTACT_KINDS):
-            infos[f"collisions_{kind}"] = self._contacts[:, :, k].copy()
-        infos["distance_to_target"] = self._distance.copy()
+            infos[f"collisions_{kind}"] = out.contacts[k]
+        infos["distance_to_target"] = out.distance
         infos["episode_step"] = self._steps.copy()
-        if final is None:  # no world ended: one shared read-only array of zeros (no 4 kB per world to clear)
+        if not ended.any():  # no world ended: one shared read-only array of zeros (no 4 kB per world to clear)
             if getattr(self, "_no_final_obs", None) is None:
                 self._no_final_obs = np.zeros_like(self._obs)
                 self._no_final_obs.flags.writeable = False
             final_obs = self._no_final_obs
         else:
             final_obs = np.zeros_like(self._obs)
-            final_obs[ended] = final
+            final_obs[ended] = out.obs[ended]
         infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
         return infos
 

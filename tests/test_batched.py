@@ -342,14 +342,52 @@ def test_threads_give_the_same_worlds_bit_for_bit():
         out = [obs]
         for _ in range(300):
             obs, rewards, terminated, truncated, infos = batch.step(rng.integers(0, 3, (70, 3)))
-            contacts = sum(infos[f"collisions_{kind}"] for kind in ("robot", "target", "obstacle", "wall"))
-            out += [obs, rewards, terminated, truncated, contacts, batch.game_arrays().positions.copy(),
-                    np.array(batch.free_share)]
+            # every info (I1..I4, contacts by kind, distances, final observations: what each
+            # thread writes for its worlds) as well as what the step returns
+            out += [obs, rewards, terminated, truncated, *(infos[key] for key in sorted(infos)),
+                    batch.game_arrays().positions.copy(), np.array(batch.free_share)]
         assert batch.free_share < 1.0
         runs.append(out)
-    assert sum(int(a.sum()) for a in runs[0][5::7]) > 0, "the worlds should meet each other and the obstacles"
+    contacts = sum(int(infos[f"collisions_{kind}"].sum()) for kind in CONTACT_KINDS)
+    assert contacts > 0, "the worlds should meet each other and the obstacles"
     for a, b in zip(*runs):
         assert np.array_equal(a, b)
+
+
+def _arrays(returned):
+    """A step's or reset's arrays, its infos' included, in a fixed order."""
+    *arrays, infos = returned
+    return arrays + [infos[key] for key in sorted(infos)]
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_what_a_step_returns_is_the_callers(threads):
+    """The arrays a step or reset returns are new each time: later steps (with auto-resets)
+    leave them as they were, and writing into them changes neither the engine nor later steps.
+    70 worlds: with two threads, the parallel step writes them."""
+    from gt_tracking_env.threads import MAX_THREADS
+
+    if threads > MAX_THREADS:
+        pytest.skip("one core")
+    cfg = dict(CONFIGS["random-3-crowded"], max_cycles=7)
+    scribbled, kept = (batched_env(70, n_threads=threads, **cfg) for _ in range(2))
+    rng = np.random.default_rng(3)
+    scribbled.reset(seed=5)
+    held = [_arrays(kept.reset(seed=5))]
+    copies = [[a.copy() for a in held[0]]]
+    for _ in range(16):  # auto-resets after steps 7 and 14
+        actions = rng.integers(0, 3, (70, 3))
+        mine, theirs = _arrays(scribbled.step(actions)), _arrays(kept.step(actions))
+        for a, b in zip(mine, theirs):
+            assert np.array_equal(a, b)
+        for a in mine:  # the caller writes into what it got: the engine must not see it
+            if a.flags.writeable:
+                a[...] = 9
+        held.append(theirs)
+        copies.append([a.copy() for a in theirs])
+    for arrays, at_the_time in zip(held, copies):
+        for a, b in zip(arrays, at_the_time):
+            assert np.array_equal(a, b)
 
 
 def test_bad_thread_counts_are_refused():
