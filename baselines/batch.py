@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -96,6 +96,24 @@ def exhaustive_game_view(batch: Any, profiles: np.ndarray, worlds: np.ndarray,
         _batch_kernels.view_worlds(chosen, batch.game_arrays(), team_model(batch), np.asarray(profiles, dtype=np.int64),
                                    switching, out["regret"], out["same_nash"], out["same_switching"])
     return out
+
+
+class InfoArrays(NamedTuple):
+    """What an evaluation reads of each world's `info` after a decision, as arrays (B,)
+    (`BatchPolicy.info_arrays`; an empty info reads as no Stackelberg step, no message, 0 s)."""
+
+    stackelberg: np.ndarray  #: the step was played as a Stackelberg game (bool)
+    messages: np.ndarray  #: messages the decision exchanged (int64)
+    decision_time: np.ndarray  #: the decision's time per world [s]
+    not_pure: np.ndarray  #: the decision is not a verified equilibrium (`info["pure"] is False`)
+
+    @classmethod
+    def of(cls, infos: Sequence[dict[str, Any]]) -> InfoArrays:
+        """The arrays of a sequence of `info` dicts (the one place their fields are read)."""
+        return cls(np.array([i.get("mode") == "stackelberg" for i in infos], dtype=np.bool_),
+                   np.array([int(i.get("messages", 0)) for i in infos], dtype=np.int64),
+                   np.array([float(i.get("decision_time", 0.0)) for i in infos], dtype=np.float64),
+                   np.array([i.get("pure") is False for i in infos], dtype=np.bool_))
 
 
 class _CompiledInfos(Sequence):
@@ -198,6 +216,19 @@ class BatchPolicy:
             infos[k] = policy.info
         self.infos = infos
         return actions
+
+    def info_arrays(self) -> InfoArrays:
+        """Every world's `info` after the last `act` as arrays (`InfoArrays.of(self.infos)`,
+        read from the compiled decisions' arrays without building a dict per world)."""
+        if not isinstance(self.infos, _CompiledInfos):
+            return InfoArrays.of(self.infos)
+        d, decided = self.decisions, self._decided
+        assert d is not None
+        n = d.profiles.shape[1]
+        stackelberg = decided & (d.modes == 1)
+        messages = np.where(stackelberg, messages_for("stackelberg", n), messages_for("nash", n))
+        return InfoArrays(stackelberg, np.where(decided, messages, 0).astype(np.int64),
+                          np.where(decided, self._decision_time, 0.0), decided & ~d.pure)
 
     def _worlds(self, worlds: Any) -> np.ndarray:
         """`worlds` as sorted unique int64 indices: None (all), a boolean mask (B,) or indices."""

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 import gt_tracking_env
-from baselines.batch import BatchPolicy
+from baselines.batch import BatchPolicy, InfoArrays
 from baselines.contract import check_env
 from baselines.policies import make_policy
 from gt_tracking_env import EnvConfig, model
@@ -132,9 +132,13 @@ class EpisodeRecorder:
 
     def view(self, regret: float, same_nash: bool, same_switching: bool) -> None:
         """The game view of the joint action about to be played (`game_view.GameView`)."""
-        self.regret.append(float(regret))
-        self.same_nash.append(bool(same_nash))
-        self.same_switching.append(bool(same_switching))
+        self.views(np.array([regret]), np.array([same_nash]), np.array([same_switching]))
+
+    def views(self, regret: np.ndarray, same_nash: np.ndarray, same_switching: np.ndarray) -> None:
+        """`view` of T steps at once, arrays (T,)."""
+        self.regret += np.asarray(regret, dtype=np.float64).tolist()
+        self.same_nash += np.asarray(same_nash, dtype=np.bool_).tolist()
+        self.same_switching += np.asarray(same_switching, dtype=np.bool_).tolist()
 
     def step(self, costs: np.ndarray, contacts: np.ndarray, distances: np.ndarray, state: Any,
              info: dict[str, Any], terminated: bool) -> None:
@@ -147,17 +151,25 @@ class EpisodeRecorder:
                     target: np.ndarray, slots: np.ndarray, info: dict[str, Any], terminated: bool) -> None:
         """`step` with the new state's robot positions (N, 2), target (2,) and realised slots
         (N, 2) given as arrays (kept as they are: pass copies)."""
-        self.i_max.append(costs.max())
-        self.mean_cost.append(costs.mean())
-        self.modes.append(info.get("mode") == "stackelberg")
-        self.messages.append(int(info.get("messages", 0)))
-        self.decision_time.append(float(info.get("decision_time", 0.0)))
-        self.no_pure.append(info.get("pure") is False)
-        self.collisions += contacts.sum(axis=0)
-        self.lost.append(bool(np.any(distances > self.lost_at)))
-        self.positions.append(positions)
-        self.targets.append(target)
-        self.slots.append(slots)
+        self.extend(costs[None], contacts[None], distances[None], positions[None], target[None], slots[None],
+                    InfoArrays.of([info]), terminated)
+
+    def extend(self, costs: np.ndarray, contacts: np.ndarray, distances: np.ndarray, positions: np.ndarray,
+               targets: np.ndarray, slots: np.ndarray, info: InfoArrays, terminated: bool) -> None:
+        """`step_arrays` of T steps at once: each argument with a leading axis of T (costs (T, N),
+        contacts (T, N, 4), ..., the policy's infos as `InfoArrays` of T); `terminated`: of the
+        last step."""
+        self.i_max += costs.max(axis=1).tolist()
+        self.mean_cost += costs.mean(axis=1).tolist()
+        self.modes += info.stackelberg.tolist()
+        self.messages += info.messages.tolist()
+        self.decision_time += info.decision_time.tolist()
+        self.no_pure += info.not_pure.tolist()
+        self.collisions += contacts.sum(axis=(0, 1))
+        self.lost += np.any(distances > self.lost_at, axis=1).tolist()
+        self.positions += list(positions)
+        self.targets += list(targets)
+        self.slots += list(slots)
         self.terminated = terminated
 
     def result(self, frames: list | None = None) -> EpisodeResult:
@@ -296,34 +308,45 @@ def _run_batch(name: str, init_noise: float, env: EnvConfig, run: list[EpisodeSp
     controller, view = BatchPolicy(name, len(run)), GameView(len(run))
     controller.reset(seed=run[0].seed)  # policy k gets seed s + k, as run_episode seeds it
     view.reset(seed=run[0].seed)
-    recorders = [EpisodeRecorder(spec, env.formation_offsets, env.params, batch.scenario(k))
-                 for k, spec in enumerate(run)]
+    scenarios = [batch.scenario(k) for k in range(len(run))]  # the episodes' (an auto-reset draws the next)
+    columns: dict[str, list[np.ndarray]] = {name: [] for name in _COLUMNS}  # per step, every world's
     out: list[EpisodeResult | None] = [None] * len(run)
     active = np.ones(len(run), dtype=bool)
     while active.any():
-        actions = controller.act(obs, batch, worlds=np.flatnonzero(active))
-        seen = view.observe(batch, actions, np.flatnonzero(active))
-        for k in np.flatnonzero(active):
-            recorders[k].view(seen["regret"][k], seen["same_nash"][k], seen["same_switching"][k])
+        live = np.flatnonzero(active)
+        actions = controller.act(obs, batch, worlds=live)
+        seen = view.observe(batch, actions, live)
+        info = controller.info_arrays()
         obs, rewards, terminated, truncated, infos = batch.step(actions)
-        contacts = np.stack([infos[f"collisions_{kind}"] for kind in CONTACT_KINDS], axis=-1)
         g = batch.game_arrays()
+        positions, target = g.positions.copy(), g.target.copy()
         slots = model.realised_slots_of_worlds(g.target, g.route_heading, env.formation_offsets)
-        for k in np.flatnonzero(active):
-            ended = bool(terminated[k] or truncated[k])
-            if ended:  # the world has started its next episode: its last state was kept
-                state = batch.final_game_states[k]
-                recorders[k].step(-rewards[k], contacts[k], infos["distance_to_target"][k], state,
-                                  controller.infos[k], bool(terminated[k]))
-            else:
-                recorders[k].step_arrays(-rewards[k], contacts[k], infos["distance_to_target"][k],
-                                         g.positions[k].copy(), g.target[k].copy(), slots[k], controller.infos[k],
-                                         False)
-            if ended:
-                active[k] = False
-                out[k] = recorders[k].result()
+        ended = np.flatnonzero((terminated | truncated) & active)
+        for k in ended:  # the world has started its next episode: its last state was kept
+            state = batch.final_game_states[k]
+            positions[k], target[k], slots[k] = state.positions, state.target, model.realised_slots(state)
+        step = {"costs": -rewards, "contacts": np.stack([infos[f"collisions_{kind}"] for kind in CONTACT_KINDS], -1),
+                "distances": infos["distance_to_target"], "positions": positions, "targets": target, "slots": slots,
+                **info._asdict(), **{name: seen[name] for name in ("regret", "same_nash", "same_switching")}}
+        for name, values in step.items():
+            columns[name].append(values)
+        stacked = {name: np.stack(values) for name, values in columns.items()} if ended.size else {}
+        for k in ended:  # world k's rows: the steps so far (every world started at step 0)
+            mine = {name: values[:, k] for name, values in stacked.items()}
+            recorder = EpisodeRecorder(run[k], env.formation_offsets, env.params, scenarios[k])
+            recorder.views(mine.pop("regret"), mine.pop("same_nash"), mine.pop("same_switching"))
+            recorder.extend(**{name: mine.pop(name) for name in _STEP_COLUMNS},
+                            info=InfoArrays(**mine), terminated=bool(terminated[k]))
+            active[k] = False
+            out[k] = recorder.result()
     batch.close()
     return [r for r in out if r is not None]
+
+
+#: What `_run_batch` records of every world each step: `EpisodeRecorder.extend`'s arrays, the
+#: policy's `InfoArrays` and the game view's.
+_STEP_COLUMNS = ("costs", "contacts", "distances", "positions", "targets", "slots")
+_COLUMNS = (*_STEP_COLUMNS, *InfoArrays._fields, "regret", "same_nash", "same_switching")
 
 
 def run_many(

@@ -44,6 +44,31 @@ def _drive(name, cfg, steps, n_worlds=3, seed=1, shake_every=5, n_threads=None):
     _drive.contacts = contacts
 
 
+@pytest.mark.parametrize("name", ["switching", "team_optimum", "nash(method=best_response)"])
+def test_info_arrays_read_what_the_info_dicts_say(name):
+    """`BatchPolicy.info_arrays()` (read from the compiled decisions' arrays) against
+    `InfoArrays.of` the info dicts, with only some worlds decided at a step and a world reset
+    (its info then empty) — switching plays Stackelberg steps (messages) in the crowded config."""
+    from baselines.batch import InfoArrays
+
+    batch = batched_env(4, **CONFIGS["crowded-3"])
+    obs, _ = batch.reset(seed=2)
+    policy = BatchPolicy(name, 4)
+    policy.reset(seed=2)
+    stackelberg = 0
+    for t in range(60):
+        worlds = [0, 1, 2, 3] if t % 3 else [1, 3]
+        actions = policy.act(obs, batch, worlds=worlds)
+        if t == 30:
+            policy.reset(worlds=[2])
+        mine, theirs = policy.info_arrays(), InfoArrays.of(list(policy.infos))
+        for field in InfoArrays._fields:
+            assert np.array_equal(getattr(mine, field), getattr(theirs, field)), (t, field)
+        stackelberg += int(mine.stackelberg.sum())
+        obs, *_ = batch.step(actions)
+    assert name != "switching" or stackelberg > 0, "switching should play some Stackelberg steps here"
+
+
 @pytest.mark.parametrize("name", RULES)
 @pytest.mark.parametrize("cfg", list(CONFIGS), ids=list(CONFIGS))
 def test_compiled_decisions_equal_the_per_world_policies(name, cfg):

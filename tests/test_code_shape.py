@@ -41,8 +41,12 @@ def sources(*packages: str) -> list[tuple[str, ast.Module]]:
     return found
 
 
+#: A named tuple's public methods and attributes (underscored so as not to clash with fields).
+NAMEDTUPLE_API = {"_fields", "_field_defaults", "_asdict", "_replace", "_make"}
+
+
 def is_private(name: str) -> bool:
-    return name.startswith("_") and not name.startswith("__")
+    return name.startswith("_") and not name.startswith("__") and name not in NAMEDTUPLE_API
 
 
 def is_compiled(function: ast.FunctionDef) -> bool:
@@ -149,6 +153,7 @@ def test_the_checks_find_what_they_look_for():
     assert private_reaches(harness, ast.parse("from baselines.batch import _worlds\n"))
     assert private_reaches(harness, ast.parse("from baselines import batch\nbatch._CompiledInfos\n"))
     assert private_reaches(harness, ast.parse("import numba\nnumba._internal\n"))
+    assert not private_reaches(harness, ast.parse("from baselines import batch\nbatch.InfoArrays._fields\n"))
     assert private_reaches("baselines/_kernels.py", ast.parse("from gt_tracking_env._kernels import _chosen\n"))
     assert not private_reaches("baselines/_kernels.py", ast.parse("from gt_tracking_env._kernels import chosen\n"))
     assert not private_reaches("baselines/batch.py", ast.parse("from . import _batch_kernels\n"))
