@@ -40,7 +40,9 @@ random generator, as `reset()` without a seed does in the single env.
 **Infos** (a dict of arrays): `cost` (B, N) (= −reward), `I1` … `I4` (B, N), contacts begun
 in the step by kind `collisions_robot`, `collisions_target`, `collisions_obstacle`,
 `collisions_wall` (B, N), `distance_to_target` (B, N), `episode_step` (B,) and the final
-observations above.
+observations above. Every array a `step` or `reset` returns is new, the caller's to keep: later
+steps do not change it, and writing into it changes nothing in the engine (the parallel step
+writes them itself, world by world, `_batch_kernels.publish_worlds`).
 """
 
 from __future__ import annotations
