@@ -75,7 +75,7 @@ venvs: $(FLOOR_STAMP) $(RLLIB_STAMP) $(BENCHMARL_STAMP)
 
 # the shipped PPO model and the shipped actor get their own rows beside the baselines (same seeds)
 demo: $(STAMP)
-	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo baselines/models/ppo_n3.zip --actor baselines/models/actor_n3.pt --out results/paper --overwrite --batched
+	$(BIN)/python scripts/evaluate_baselines.py --scenario paper --ppo baselines/models/ppo_n3.zip --actor baselines/models/actor_n3.pt --actor baselines/models/actor_n3_rollout.pt --out results/paper --overwrite --batched
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -e ".[bench]"

@@ -281,8 +281,10 @@ POLICIES: dict[str, Callable[[], Any]] = {
 LEARNED = {"ppo": LearnedPolicy, "rllib": RLlibPolicy, "actor": ActorPolicy}
 
 #: The models shipped inside the package (baselines/models), by the name that follows the prefix:
-#: "ppo:shipped-n3" and "actor:shipped-n3" work from any folder, clone or wheel.
-SHIPPED_MODELS = {("ppo", "shipped-n3"): "ppo_n3.zip", ("actor", "shipped-n3"): "actor_n3.pt"}
+#: "ppo:shipped-n3", "actor:shipped-n3" and "actor:shipped-rollout-n3" (DAgger on the rollout
+#: planner's labels) work from any folder, clone or wheel.
+SHIPPED_MODELS = {("ppo", "shipped-n3"): "ppo_n3.zip", ("actor", "shipped-n3"): "actor_n3.pt",
+                  ("actor", "shipped-rollout-n3"): "actor_n3_rollout.pt"}
 
 
 def learned_model_path(kind: str, path: str) -> str:

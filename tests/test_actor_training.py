@@ -488,6 +488,23 @@ def test_shipped_actor_gives_its_recorded_logits():
     np.testing.assert_allclose(logits, recorded, rtol=0, atol=2e-6)
 
 
+def test_shipped_rollout_actor_records_its_teacher_and_gives_its_recorded_logits():
+    """baselines/models/actor_n3_rollout.pt: DAgger on the rollout planner's labels (seed 1,
+    its best validated round), a 3-robot actor whose fixed-input logits are those recorded when
+    it was shipped."""
+    path = ROOT / "baselines" / "models" / "actor_n3_rollout.pt"
+    actor, data = load_actor(path)
+    meta = data["meta"]
+    assert meta["n_robots"] == 3 and meta["teacher"].startswith("rollout(horizon=10")
+    run = json.loads((ROOT / "baselines" / "models" / "actor_n3_rollout.run.json").read_text())
+    assert run["best_round"] == meta["round"] and run["best_validation"]["timesteps"] == meta["timesteps"]
+    x = np.linspace(-1, 1, data["observation_size"], dtype=np.float32)
+    with torch.no_grad():
+        logits = actor(torch.from_numpy(np.stack([x, np.zeros_like(x), np.cos(3 * x)]))).numpy()
+    recorded = [[4.750776, -3.111601, -3.881349], [2.786911, -4.918876, 1.533422], [-0.754078, -1.134224, 3.191394]]
+    np.testing.assert_allclose(logits, recorded, rtol=0, atol=2e-6)
+
+
 class _RunsCode:
     """A pickle payload: unpickling it would call `open(marker, "w")`."""
 

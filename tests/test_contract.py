@@ -26,7 +26,7 @@ def test_every_shipped_controller_passes(name):
 
 
 @pytest.mark.skipif(not HAS_TORCH, reason="needs torch (train extra)")
-@pytest.mark.parametrize("name", ["ppo:shipped-n3", "actor:shipped-n3"])
+@pytest.mark.parametrize("name", ["ppo:shipped-n3", "actor:shipped-n3", "actor:shipped-rollout-n3"])
 def test_the_shipped_learned_policies_pass(name):
     passed = policy_api_test(name, SHORT, steps=8)
     assert "act_worlds" in passed  # one call for every world of a batch

@@ -201,7 +201,8 @@ def test_the_wheel_installed_outside_the_checkout_evaluates_a_shipped_model(tmp_
     names = zipfile.ZipFile(wheel).namelist()
     assert {n.split("/")[0] for n in names if not n.startswith("gt_tracking_env-")} == {
         "gt_tracking_env", "baselines", "gt_tracking_harness"}
-    assert {"baselines/models/actor_n3.pt", "baselines/models/ppo_n3.zip", "gt_tracking_env/py.typed"} <= set(names)
+    assert {"baselines/models/actor_n3.pt", "baselines/models/actor_n3_rollout.pt", "baselines/models/ppo_n3.zip",
+            "gt_tracking_env/py.typed"} <= set(names)
 
     fresh = tmp_path / "venv"
     venv.create(fresh, with_pip=False)

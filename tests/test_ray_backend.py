@@ -111,11 +111,12 @@ def test_an_interrupted_ray_evaluation_keeps_its_rows_cancels_the_rest_and_resum
     uninterrupted run."""
     args = ["--policies", "nash,switching", "--seeds", ",".join(map(str, range(8))), "--max-cycles", "400",
             "--no-figures", "--ray-address", head]
-    for attempt in range(2):
+    for attempt in range(3):
         out = tmp_path / f"a{attempt}"
         status, err, seconds = _interrupt_after_the_first_row(args, out)
         # Ray 2.61's driver crashed now and then in its own C++ code on the way out (status 1 and
-        # a C++ stack, seen in CI once in about six runs): its bug, retried once
+        # a C++ stack, seen in CI once in about six runs, and twice in a row once on a loaded
+        # machine): its bug, retried twice
         if not (status == 1 and "libc.so" in err):
             break
         _wait_for_free_cpus(head)

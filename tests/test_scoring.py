@@ -141,7 +141,7 @@ def test_bad_policies_and_names_are_refused(user_folder):
 
 
 def test_shipped_models_are_named(user_folder):
-    with pytest.raises(ValueError, match=r"no shipped actor model named 'shipped-n8'; shipped: \['shipped-n3'\]"):
+    with pytest.raises(ValueError, match=r"no shipped actor model named 'shipped-n8'; shipped: \['shipped-n3', 'shipped-rollout-n3'\]"):
         make_policy("actor:shipped-n8")
 
 
