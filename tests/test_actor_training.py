@@ -492,7 +492,10 @@ def test_shipped_rollout_actor_records_its_teacher_and_gives_its_recorded_logits
     """baselines/models/actor_n3_rollout.pt: DAgger on the rollout planner's labels (seed 1,
     its best validated round), a 3-robot actor whose fixed-input logits are those recorded when
     it was shipped."""
+    from baselines.policies import learned_model_path
+
     path = ROOT / "baselines" / "models" / "actor_n3_rollout.pt"
+    assert Path(learned_model_path("actor", "shipped-rollout-n3")) == path  # the name users pass
     actor, data = load_actor(path)
     meta = data["meta"]
     assert meta["n_robots"] == 3 and meta["teacher"].startswith("rollout(horizon=10")
