@@ -10,7 +10,7 @@ export SDL_VIDEODRIVER ?= dummy
 export SDL_AUDIODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test test-floor test-rllib test-benchmarl venvs docs bench mutants train train-actor clean
+.PHONY: demo test test-floor test-rllib test-benchmarl venvs docs bench mutants train train-actor train-actor-rollout clean
 
 # the oldest versions pyproject.toml declares, for `make test-floor`
 FLOOR       := .venv-floor
@@ -98,6 +98,12 @@ train: $(STAMP)
 train-actor: $(STAMP)
 	$(BIN)/python scripts/train_imitation.py --seed 2 --out runs/actor-n3/imitation
 	$(BIN)/python scripts/train_mappo.py --critic local --seed 2 --init runs/actor-n3/imitation/actor.pt --out runs/actor-n3/ppo
+
+# the rollout-teacher actor (baselines/models/actor_n3_rollout.pt): DAgger on the rollout planner's
+# labels, seed 1; its round 4 is the shipped file (weights bit for bit, checked; ~30-50 min)
+train-actor-rollout: $(STAMP)
+	$(BIN)/python scripts/train_imitation.py --seed 1 --out runs/actor-n3-rollout \
+	    --teacher "rollout(horizon=10,candidates=deviations,formation_weight=50)"
 
 clean:
 	rm -rf $(VENV) $(FLOOR) $(RLLIB) $(BENCHMARL) results site .pytest_cache
