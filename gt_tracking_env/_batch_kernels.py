@@ -442,6 +442,29 @@ def publish_worlds(lo: int, hi: int, r: Reports, contacts: np.ndarray, out: Outp
                 out.contacts[k, w, i] = contacts[w, i, k]
 
 
+@njit(cache=True, nogil=True, _nrt=False)
+def end_step(finished: np.ndarray, steps: np.ndarray, max_cycles: int, costs: np.ndarray, terminated: np.ndarray,
+             truncated: np.ndarray, episode_step: np.ndarray) -> tuple[int, int]:  # pragma: no cover - compiled
+    """After a step of every world: its step counted (`steps` += 1, copied into `episode_step`),
+    whether its episode ended — terminated (the target finished its route) or truncated
+    (`max_cycles` steps reached first) — and the check of its realised costs. Returns how many
+    episodes ended and the first world whose costs are not finite (−1: none). One loop where
+    seven numpy calls cost a small batch's step a tenth of its time."""
+    ended, bad = 0, -1
+    for w in range(finished.shape[0]):
+        steps[w] += 1
+        episode_step[w] = steps[w]
+        terminated[w] = finished[w]
+        truncated[w] = not finished[w] and steps[w] >= max_cycles
+        if terminated[w] or truncated[w]:
+            ended += 1
+        if bad < 0:
+            for i in range(costs.shape[1]):
+                if not np.isfinite(costs[w, i]):
+                    bad = w
+    return ended, bad
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def step_worlds_parallel(n_ranges: int, e: Engine, contacts: np.ndarray, out: Outputs) -> None:  # pragma: no cover - compiled
     """`step_worlds` of every world, split into `n_ranges` contiguous ranges run on numba's

@@ -82,9 +82,12 @@ except ImportError:  # pragma: no cover - gymnasium 1.0
 MAX_WORLDS = 65_536
 #: The cost terms' names in infos (Eqs. 15-18).
 COST_TERM_NAMES = ("I1", "I2", "I3", "I4")
+#: The infos' keys of the contacts begun, one per kind.
+_COLLISION_KEYS = tuple(f"collisions_{kind}" for kind in CONTACT_KINDS)
 #: Fewest worlds per thread worth a parallel step (below, the step runs on the calling thread:
-#: waking numba's threads costs more than a few worlds' periods).
-MIN_WORLDS_PER_THREAD = 32
+#: handing out a range costs more than a few worlds' periods). Measured 2026-12-22 on a quiet
+#: machine, two threads against one, paper scenario: 0.86-1.05x at B = 64, 1.20-1.23x at 128.
+MIN_WORLDS_PER_THREAD = 64
 _FUNCTIONS = tuple(_chipmunk.function_address(f) for f in ("cpSpaceStep", "cpBodySetVelocity", "cpBodySetPosition"))
 
 
@@ -365,7 +368,8 @@ class BatchedEnv:
         self.state_space = self.single_state_space = self.state_layout.space(bound)
         self._batched_spaces: tuple[spaces.Box, spaces.MultiDiscrete] | None = None
         self.n_threads = check_threads(n_threads)
-        kernels = [_batch_kernels.step_worlds, _batch_kernels.observe_worlds, _batch_kernels.publish_worlds]
+        kernels = [_batch_kernels.step_worlds, _batch_kernels.observe_worlds, _batch_kernels.publish_worlds,
+                   _batch_kernels.end_step]
         if self.n_threads > 1 and self.n_worlds >= 2 * MIN_WORLDS_PER_THREAD:
             kernels.append(_batch_kernels.step_worlds_parallel)
         notice_compiling("the engine's kernels", *kernels, seconds="10 s")
@@ -680,18 +684,25 @@ class BatchedEnv:
         turns = self._check_actions(actions)
         self._contacts[:] = 0
         self._states = None
-        out = self._new_outputs(self.n_worlds)
+        b = self.n_worlds
+        out = self._new_outputs(b)
         self._step_kernel(turns, out)  # `out`: the step's reports, contacts and rewards
-        self._steps += 1
-        terminated = self._finished.copy()
-        truncated = ~terminated & (self._steps >= self.config.max_cycles)
-        ended = terminated | truncated
-        infos = self._infos(out, ended)  # the ended step's costs and contacts, kept through the resets
+        terminated, truncated, episode_step = np.empty(b, dtype=np.bool_), np.empty(b, dtype=np.bool_), np.empty(b, dtype=np.int64)
+        n_ended, bad = self._entry(_batch_kernels.end_step, self._finished, self._steps, self.config.max_cycles,
+                                   self._costs, terminated, truncated, episode_step)(
+            self._finished, self._steps, self.config.max_cycles, self._costs, terminated, truncated, episode_step)
+        if bad >= 0:  # rare: the whole check names the world and the weights
+            self._check_costs(self._costs)
+        ended = (terminated | truncated) if n_ended else np.zeros(b, dtype=np.bool_)
+        infos = self._infos(out, ended, episode_step, n_ended > 0)  # the ended step's, kept through the resets
         self._states = None
-        self.final_game_states = {int(w): self.game_state(int(w)) for w in np.flatnonzero(ended)}
-        for w in np.flatnonzero(ended):
-            self._start(int(w))
-            out.obs[w] = self._obs[w]  # the next episode's first observation (auto-reset)
+        self.final_game_states = {}
+        if n_ended:
+            worlds = np.flatnonzero(ended).tolist()
+            self.final_game_states = {w: self.game_state(w) for w in worlds}
+            for w in worlds:
+                self._start(w)
+                out.obs[w] = self._obs[w]  # the next episode's first observation (auto-reset)
         return out.obs, out.rewards, terminated, truncated, infos
 
     def reset_worlds(self, worlds: Any) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -718,6 +729,7 @@ class BatchedEnv:
         self._contacts[:] = 0
         self._states = None
         self._step_kernel(turns, self._no_outputs)
+        self._check_costs(self._costs)
         self._steps += 1
         return self._contacts
 
@@ -743,7 +755,6 @@ class BatchedEnv:
                 step(w, w + 1, engine, self._work)
                 if publishing:
                     self._publish(w, w + 1, out)
-        self._check_costs(self._costs)
 
     def _new_outputs(self, n_worlds: int) -> _batch_kernels.Outputs:
         """Uninitialised output arrays of `n_worlds` worlds (a step's: all of them)."""
@@ -869,21 +880,23 @@ class BatchedEnv:
             raise ValueError(f"actions must have shape (n_worlds, n_robots) = {expected}, got shape {a.shape}")
         if a.dtype.kind not in "iu":  # not bool, float, timedelta64 (a numpy integer subtype) or objects
             raise ValueError(f"actions must be integers in {{0, 1, 2}} of shape {expected}, got dtype {a.dtype}")
-        if a.size and (a.min() < 0 or a.max() > 2):
+        turns = np.ascontiguousarray(a, dtype=np.int64)
+        # one pass: as unsigned, a negative action (or a uint64 past int64's range) exceeds 2 too
+        if turns.size and turns.view(np.uint64).max() > 2:
             bad = a[(a < 0) | (a > 2)][0]
             raise ValueError(f"actions must be in {{0, 1, 2}}, got {bad} (shape {expected})")
-        return np.ascontiguousarray(a, dtype=np.int64)
+        return turns
 
-    def _infos(self, out: _batch_kernels.Outputs, ended: np.ndarray) -> dict[str, np.ndarray]:
-        """The infos of `out` (published, before any reset of the `ended` worlds)."""
+    def _infos(self, out: _batch_kernels.Outputs, ended: np.ndarray, episode_step: np.ndarray | None = None,
+               any_ended: bool = False) -> dict[str, np.ndarray]:
+        """The infos of `out` (published, before any reset of the `ended` worlds, `any_ended`
+        says whether there are any); `episode_step` new (default: a copy of the steps)."""
         infos: dict[str, np.ndarray] = {"cost": out.costs}
-        for k, name in enumerate(COST_TERM_NAMES):
-            infos[name] = out.terms[k]
-        for k, kind in enumerate(CONTACT_KINDS):
-            infos[f"collisions_{kind}"] = out.contacts[k]
+        infos.update(zip(COST_TERM_NAMES, out.terms))
+        infos.update(zip(_COLLISION_KEYS, out.contacts))
         infos["distance_to_target"] = out.distance
-        infos["episode_step"] = self._steps.copy()
-        if not ended.any():  # no world ended: one shared read-only array of zeros (no 4 kB per world to clear)
+        infos["episode_step"] = self._steps.copy() if episode_step is None else episode_step
+        if not any_ended:  # no world ended: one shared read-only array of zeros (no 4 kB per world to clear)
             if getattr(self, "_no_final_obs", None) is None:
                 self._no_final_obs = np.zeros_like(self._obs)
                 self._no_final_obs.flags.writeable = False

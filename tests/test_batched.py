@@ -217,6 +217,8 @@ def test_unseeded_worlds_differ():
     (np.ones((2, 3), dtype=bool), "dtype bool"),
     (np.full((2, 3), 3), r"in \{0, 1, 2\}, got 3"),
     (np.full((2, 3), -1), r"got -1"),
+    (np.array([[0, 1, 2], [2, 1, -128]], dtype=np.int8), r"got -128"),
+    (np.full((2, 3), 2**64 - 1, dtype=np.uint64), r"got 18446744073709551615"),  # -1 once cast to int64
     ([[0, 1, "x"], [0, 1, 2]], "dtype <U21"),
     (np.ones((2, 3), dtype="timedelta64[s]"), "dtype timedelta64"),
     (np.ma.masked_array(np.ones((2, 3), dtype=int), mask=[[1, 0, 0], [0, 0, 0]]), "got a masked array"),
@@ -333,15 +335,18 @@ def test_threads_give_the_same_worlds_bit_for_bit():
     contacts and auto-resets, in a crowded config where pymunk resolves contacts every step;
     and the same periods run in free space (the engine's own flags, whose mix-up would move
     nothing a step reports in most periods)."""
+    from gt_tracking_env.batched import MIN_WORLDS_PER_THREAD
+
+    assert 130 // MIN_WORLDS_PER_THREAD >= 2, "the test's worlds should make two ranges"
     cfg = dict(CONFIGS["random-3-crowded"], max_cycles=120)
     runs = []
     for threads in (1, 2):
-        batch = batched_env(70, n_threads=threads, **cfg)  # 70 worlds: two uneven ranges of 35
+        batch = batched_env(130, n_threads=threads, **cfg)  # 130 worlds: two uneven ranges of 65
         obs, _ = batch.reset(seed=11)
         rng = np.random.default_rng(0)
         out = [obs]
         for _ in range(300):
-            obs, rewards, terminated, truncated, infos = batch.step(rng.integers(0, 3, (70, 3)))
+            obs, rewards, terminated, truncated, infos = batch.step(rng.integers(0, 3, (130, 3)))
             # every info (I1..I4, contacts by kind, distances, final observations: what each
             # thread writes for its worlds) as well as what the step returns
             out += [obs, rewards, terminated, truncated, *(infos[key] for key in sorted(infos)),
@@ -364,19 +369,21 @@ def _arrays(returned):
 def test_what_a_step_returns_is_the_callers(threads):
     """The arrays a step or reset returns are new each time: later steps (with auto-resets)
     leave them as they were, and writing into them changes neither the engine nor later steps.
-    70 worlds: with two threads, the parallel step writes them."""
+    130 worlds: with two threads, the parallel step writes them (two ranges of 65)."""
+    from gt_tracking_env.batched import MIN_WORLDS_PER_THREAD
     from gt_tracking_env.threads import MAX_THREADS
 
     if threads > MAX_THREADS:
         pytest.skip("one core")
+    assert 130 // MIN_WORLDS_PER_THREAD >= 2, "the test's worlds should make two ranges"
     cfg = dict(CONFIGS["random-3-crowded"], max_cycles=7)
-    scribbled, kept = (batched_env(70, n_threads=threads, **cfg) for _ in range(2))
+    scribbled, kept = (batched_env(130, n_threads=threads, **cfg) for _ in range(2))
     rng = np.random.default_rng(3)
     scribbled.reset(seed=5)
     held = [_arrays(kept.reset(seed=5))]
     copies = [[a.copy() for a in held[0]]]
     for _ in range(16):  # auto-resets after steps 7 and 14
-        actions = rng.integers(0, 3, (70, 3))
+        actions = rng.integers(0, 3, (130, 3))
         mine, theirs = _arrays(scribbled.step(actions)), _arrays(kept.step(actions))
         for a, b in zip(mine, theirs):
             assert np.array_equal(a, b)
@@ -522,6 +529,27 @@ def test_overflowing_cost_weights_are_refused_not_passed_on():
             env.reset(seed=0)
 
 
+def test_costs_that_overflow_in_a_step_are_refused_naming_the_world():
+    """K1 = 1.15e308 keeps the costs finite at the start (K1·I1 = 1.5e308) but not once a robot
+    turns for 160 periods (I1 grows 1.28x): the step that overflows refuses, naming the one world
+    whose robots turned (world 2; the others go straight), as the single env's step does."""
+    cfg = dict(scenario="paper", init_noise=0.0, params={"K1": 1.15e308})
+    batch = batched_env(3, **cfg)
+    batch.reset(seed=0)
+    actions = np.ones((3, 3), dtype=np.int64)
+    actions[2] = 0
+    done = 0
+    with pytest.raises(ValueError, match=r"world 2: the realised costs .* are not finite; the cost weights K1=1\.15e\+308"):
+        for done in range(200):
+            batch.step(actions)
+    assert done == 160, "the 161st step should overflow (and no earlier one)"
+    single = gt_tracking_env.parallel_env(**cfg)
+    single.reset(seed=0)
+    with pytest.raises(ValueError, match=r"world 0: the realised costs .* are not finite"):
+        for _ in range(200):
+            single.step({a: 0 for a in single.agents})
+
+
 def test_a_batch_that_would_not_fit_in_memory_is_refused(monkeypatch):
     from gt_tracking_env import batched
 
@@ -585,7 +613,8 @@ for name in ("nash", "stackelberg", "switching", "team_optimum"):
     for _ in range(3):
         obs, *_ = env.step(policy.act(obs, env))
 rng = np.random.default_rng(0)
-for b, threads in ((1, 1), (64, 2)):  # one thread and numba's parallel ranges, contacts, auto-resets
+assert 128 // gt_tracking_env.batched.MIN_WORLDS_PER_THREAD >= 2  # the parallel step runs
+for b, threads in ((1, 1), (128, 2)):  # one thread and numba's parallel ranges, contacts, auto-resets
     batch = gt_tracking_env.batched_env(b, n_threads=threads, scenario="random", n_obstacles=12, formation=0.2,
                                         max_cycles=6)
     batch.reset(seed=0)
