@@ -30,7 +30,6 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from gt_tracking_env import model
-from gt_tracking_env.batched import MIN_WORLDS_PER_THREAD
 from gt_tracking_env.compile_notice import notice_compiling
 from gt_tracking_env.threads import check_threads, using_threads
 from gt_tracking_env.validation import check_int
@@ -57,11 +56,16 @@ def team_model(engine: Any) -> _batch_kernels.TeamModel:
                                     engine.weights, engine.i1_gaps)
 
 
+#: Fewest worlds per thread worth a parallel decision: a decision costs several steps' periods
+#: (switching at N = 3, 2026-12-22: 5.8 us a world on one thread, 4.5 on two at B = 64).
+MIN_DECISIONS_PER_THREAD = 32
+
+
 def compiled_threads(n_worlds: int, n_threads: int | None = None) -> int:
     """numba threads for a compiled call over `n_worlds` worlds: at most `n_threads` (None: all),
-    and none more than one per `MIN_WORLDS_PER_THREAD` worlds — a few worlds per thread cost
-    more to hand out than to do (as the engine's step)."""
-    return max(1, min(check_threads(n_threads), n_worlds // MIN_WORLDS_PER_THREAD))
+    and none more than one per `MIN_DECISIONS_PER_THREAD` worlds — a few worlds per thread cost
+    more to hand out than to decide."""
+    return max(1, min(check_threads(n_threads), n_worlds // MIN_DECISIONS_PER_THREAD))
 
 
 def joint_action_regrets(batch: Any, profiles: np.ndarray, worlds: Any = None) -> np.ndarray:
@@ -137,6 +141,12 @@ class _CompiledInfos(Sequence):
                          float(d.regret[k]), d.costs[k].tolist(), float(o._decision_time[k]), bool(d.pure[k]),
                          float(d.epsilon[k]), None if np.isnan(i_max) else i_max,
                          tuple(int(x) for x in d.profiles[k]), o._methods[k], int(d.sweeps[k]))
+
+
+def _step_messages(stackelberg: np.ndarray, n: int) -> np.ndarray:
+    """The messages of one compiled decision per world (int64): a Stackelberg step's where
+    `stackelberg`, else a Nash step's (`messages_for`)."""
+    return np.where(stackelberg, messages_for("stackelberg", n), messages_for("nash", n)).astype(np.int64)
 
 
 class BatchPolicy:
@@ -226,8 +236,7 @@ class BatchPolicy:
         assert d is not None
         n = d.profiles.shape[1]
         stackelberg = decided & (d.modes == 1)
-        messages = np.where(stackelberg, messages_for("stackelberg", n), messages_for("nash", n))
-        return InfoArrays(stackelberg, np.where(decided, messages, 0).astype(np.int64),
+        return InfoArrays(stackelberg, np.where(decided, _step_messages(stackelberg, n), 0),
                           np.where(decided, self._decision_time, 0.0), decided & ~d.pure)
 
     def _worlds(self, worlds: Any) -> np.ndarray:
@@ -291,8 +300,7 @@ class BatchPolicy:
         stackelberg = d.modes[rows] == 1
         self.steps[rows] += 1
         self.stackelberg_steps[rows] += stackelberg
-        self.messages[rows] += stackelberg * (messages_for("stackelberg", n) - messages_for("nash", n)) + \
-            messages_for("nash", n)
+        self.messages[rows] += _step_messages(stackelberg, n)
         actions[rows] = d.profiles[rows]
         return actions
 

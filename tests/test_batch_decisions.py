@@ -110,11 +110,19 @@ def test_searched_decisions_equal_the_per_world_policies(name, cfg):
 
 
 def test_compiled_decisions_do_not_depend_on_the_thread_count():
+    """70 worlds: two threads decide two ranges (`compiled_threads`: at least
+    `MIN_DECISIONS_PER_THREAD` worlds a thread), each with its own scratch arrays."""
+    from baselines.batch import compiled_threads
+    from gt_tracking_env.threads import MAX_THREADS
+
+    if MAX_THREADS < 2:
+        pytest.skip("one core")
+    assert compiled_threads(70, 2) == 2
     runs = []
     for threads in (1, 2):
-        batch = batched_env(16, **CONFIGS["crowded-3"])
+        batch = batched_env(70, **CONFIGS["crowded-3"])
         obs, _ = batch.reset(seed=0)
-        policy = BatchPolicy("switching", 16, n_threads=threads)
+        policy = BatchPolicy("switching", 70, n_threads=threads)
         out = []
         for _ in range(40):
             actions = policy.act(obs, batch)
