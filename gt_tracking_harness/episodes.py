@@ -270,9 +270,11 @@ def run_batched(
     """`run_episode` for many specs on the batched engine: the specs of one policy, start
     jitter and env config whose seeds are consecutive run as the worlds of one `batched_env`
     (its seeding rule makes world k the episode of seed s + k), decided by one `BatchPolicy`,
-    each world until its first episode ends; each batch is one task of `runner` (so batches
-    spread over its workers or Ray cluster). The rows equal `run_episode`'s, the decision time
-    aside (tested). Results in the order of `specs`."""
+    each world until its first episode ends; a spec alone in its run (e.g. the canonical
+    episode: no jitter) joins the largest batch of its policy and env config as one more world,
+    started from a one-world engine's snapshot (its own seed and jitter); each batch is one task
+    of `runner` (so batches spread over its workers or Ray cluster). The rows equal
+    `run_episode`'s, the decision time aside (tested). Results in the order of `specs`."""
     results: list[EpisodeResult | None] = [None] * len(specs)
     finish_one, todo, close = _collect(specs, results, on_done, runner)
     groups: dict[tuple, list[int]] = {}
@@ -289,6 +291,15 @@ def run_batched(
             else:
                 runs.append([k])
         batches.extend((name, init_noise, env, run) for run in runs)
+    batches.sort(key=lambda batch: -len(batch[3]))
+    hosts: list[tuple[str, float, EnvConfig, list[int]]] = []
+    for batch in batches:  # a lone spec rides along in the largest batch of its policy and env
+        host = next((h for h in hosts if (h[0], h[2]) == (batch[0], batch[2])), None) if len(batch[3]) == 1 else None
+        if host is None:
+            hosts.append(batch)
+        else:
+            host[3].append(batch[3][0])
+    batches = hosts
 
     def finish(run: list[int], batch_results: list[EpisodeResult]) -> None:
         for k, result in zip(run, batch_results):
@@ -307,7 +318,15 @@ def _run_batch(name: str, init_noise: float, env: EnvConfig, run: list[EpisodeSp
     obs, _ = batch.reset(seed=run[0].seed)
     controller, view = BatchPolicy(name, len(run)), GameView(len(run))
     controller.reset(seed=run[0].seed)  # policy k gets seed s + k, as run_episode seeds it
-    view.reset(seed=run[0].seed)
+    view.reset(seed=run[0].seed)  # its references are compiled rules: no per-world seed to give
+    for k, spec in enumerate(run):
+        if (spec.seed, spec.init_noise) != (run[0].seed + k, init_noise):  # a world that rides along
+            one = gt_tracking_env.batched_env(1, **env.replace(init_noise=spec.init_noise).kwargs())
+            one.reset(seed=spec.seed)
+            batch.restore(one.snapshot(0), k)  # its start, scenario and generator, as its own env's
+            one.close()
+            controller.reset(seed=spec.seed - k, worlds=[k])  # policy k gets seed + k: spec.seed
+            obs = batch.observations.copy()
     scenarios = [batch.scenario(k) for k in range(len(run))]  # the episodes' (an auto-reset draws the next)
     columns: dict[str, list[np.ndarray]] = {name: [] for name in _COLUMNS}  # per step, every world's
     out: list[EpisodeResult | None] = [None] * len(run)

@@ -282,17 +282,25 @@ def test_batch_policy_equals_per_world_policies(name, cfg):
         BatchPolicy(name, 2).act(obs, batch)
 
 
-def test_batched_evaluation_rows_equal_the_sequential_ones():
+def test_batched_evaluation_rows_equal_the_sequential_ones(monkeypatch):
     from dataclasses import replace
 
+    from gt_tracking_harness import episodes
     from gt_tracking_harness.episodes import EpisodeSpec, run_batched, run_episode
     from gt_tracking_env import EnvConfig
 
     env = EnvConfig(scenario="random", n_robots=3, n_obstacles=6, max_cycles=250)
-    specs = [EpisodeSpec(p, f"seed-{k}", k, 0.05, env) for p in ("nash", "random") for k in (3, 4, 5, 7)]
+    policies = ("nash", "random", "actor:shipped-n3")  # a rule, one generator per world, observations
+    specs = [EpisodeSpec(p, f"seed-{k}", k, 0.05, env) for p in policies for k in (3, 4, 5, 7)]
+    # seed 7 and the canonical episodes (no jitter, seed 0) ride along in the seeds 3-5 batch of
+    # their policy, the last canonical alone (its env differs)
+    specs += [EpisodeSpec(p, "canonical", 0, 0.0, env, record=True) for p in policies]
     specs.append(EpisodeSpec("switching", "canonical", 0, 0.0, replace(env, max_cycles=120), record=True))
+    sizes, run_batch = [], episodes._run_batch
+    monkeypatch.setattr(episodes, "_run_batch", lambda *task: sizes.append(len(task[-1])) or run_batch(*task))
     done = []
     batched = run_batched(specs, on_done=lambda spec, result: done.append(spec))
+    assert sorted(sizes) == [1, 5, 5, 5], "each policy's lone specs should ride along in its batch"
     assert len(done) == len(specs)
     for spec, result in zip(specs, batched):
         expected = run_episode(spec)
