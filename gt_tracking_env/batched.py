@@ -329,8 +329,8 @@ class BatchedEnv:
     Args:
         n_worlds: B, 1 to `MAX_WORLDS`.
         n_threads: threads stepping the worlds (default: all of numba's, i.e. every core);
-            the results do not depend on it. Batches under 32 worlds per thread run on the
-            calling thread.
+            the results do not depend on it. Batches under `MIN_WORLDS_PER_THREAD` (64)
+            worlds per thread run on the calling thread.
         **config: the keys of `EnvConfig` (as `parallel_env` takes them); `render_mode` must
             be None (render one world with `parallel_env` instead).
 
