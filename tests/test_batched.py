@@ -290,7 +290,10 @@ def test_batched_evaluation_rows_equal_the_sequential_ones(monkeypatch):
     from gt_tracking_env import EnvConfig
 
     env = EnvConfig(scenario="random", n_robots=3, n_obstacles=6, max_cycles=250)
-    policies = ("nash", "random", "actor:shipped-n3")  # a rule, one generator per world, observations
+    import importlib.util
+
+    # a rule, one generator per world, and (where torch is: not in the floor venv) observations
+    policies = ("nash", "random") + (("actor:shipped-n3",) if importlib.util.find_spec("torch") else ())
     specs = [EpisodeSpec(p, f"seed-{k}", k, 0.05, env) for p in policies for k in (3, 4, 5, 7)]
     # seed 7 and the canonical episodes (no jitter, seed 0) ride along in the seeds 3-5 batch of
     # their policy, the last canonical alone (its env differs)
@@ -300,7 +303,7 @@ def test_batched_evaluation_rows_equal_the_sequential_ones(monkeypatch):
     monkeypatch.setattr(episodes, "_run_batch", lambda *task: sizes.append(len(task[-1])) or run_batch(*task))
     done = []
     batched = run_batched(specs, on_done=lambda spec, result: done.append(spec))
-    assert sorted(sizes) == [1, 5, 5, 5], "each policy's lone specs should ride along in its batch"
+    assert sorted(sizes) == [1] + [5] * len(policies), "each policy's lone specs should ride along in its batch"
     assert len(done) == len(specs)
     for spec, result in zip(specs, batched):
         expected = run_episode(spec)
