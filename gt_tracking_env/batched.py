@@ -688,9 +688,8 @@ class BatchedEnv:
         out = self._new_outputs(b)
         self._step_kernel(turns, out)  # `out`: the step's reports, contacts and rewards
         terminated, truncated, episode_step = np.empty(b, dtype=np.bool_), np.empty(b, dtype=np.bool_), np.empty(b, dtype=np.int64)
-        n_ended, bad = self._entry(_batch_kernels.end_step, self._finished, self._steps, self.config.max_cycles,
-                                   self._costs, terminated, truncated, episode_step)(
-            self._finished, self._steps, self.config.max_cycles, self._costs, terminated, truncated, episode_step)
+        ending = (self._finished, self._steps, self.config.max_cycles, self._costs, terminated, truncated, episode_step)
+        n_ended, bad = self._entry(_batch_kernels.end_step, *ending)(*ending)
         if bad >= 0:  # rare: the whole check names the world and the weights
             self._check_costs(self._costs)
         ended = (terminated | truncated) if n_ended else np.zeros(b, dtype=np.bool_)
@@ -888,15 +887,16 @@ class BatchedEnv:
         return turns
 
     def _infos(self, out: _batch_kernels.Outputs, ended: np.ndarray, episode_step: np.ndarray | None = None,
-               any_ended: bool = False) -> dict[str, np.ndarray]:
-        """The infos of `out` (published, before any reset of the `ended` worlds, `any_ended`
-        says whether there are any); `episode_step` new (default: a copy of the steps)."""
+               any_ended: bool | None = None) -> dict[str, np.ndarray]:
+        """The infos of `out` (published, before any reset of the `ended` worlds; `any_ended`,
+        whether there are any, when the caller knows it); `episode_step` new (default: a copy
+        of the steps)."""
         infos: dict[str, np.ndarray] = {"cost": out.costs}
         infos.update(zip(COST_TERM_NAMES, out.terms))
         infos.update(zip(_COLLISION_KEYS, out.contacts))
         infos["distance_to_target"] = out.distance
         infos["episode_step"] = self._steps.copy() if episode_step is None else episode_step
-        if not any_ended:  # no world ended: one shared read-only array of zeros (no 4 kB per world to clear)
+        if not (ended.any() if any_ended is None else any_ended):  # no world ended: one shared read-only array of zeros (no 4 kB per world to clear)
             if getattr(self, "_no_final_obs", None) is None:
                 self._no_final_obs = np.zeros_like(self._obs)
                 self._no_final_obs.flags.writeable = False
