@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from gt_tracking_env.model import N_ACTIONS
+from gt_tracking_env.threads import set_torch_threads
 from gt_tracking_env.validation import first_line
 
 from .learned import LearnedPolicy
@@ -216,9 +217,9 @@ class ActorPolicy(LearnedPolicy):
 
     @classmethod
     def load(cls, path: str | Path, deterministic: bool = True, torch_threads: int | None = 1) -> ActorPolicy:
-        torch = _torch()
+        _torch()  # there, or a clear error
         if torch_threads is not None:
-            torch.set_num_threads(torch_threads)
+            set_torch_threads(torch_threads)
         actor, data = load_actor(path)
         n = data.get("meta", {}).get("n_robots") if isinstance(data.get("meta"), dict) else None
         n = n if isinstance(n, int) and not isinstance(n, bool) and n >= 1 else None

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from gt_tracking_env.threads import set_torch_threads
 from gt_tracking_env.validation import first_line
 
 from .contract import Policy, policy_info
@@ -97,8 +98,17 @@ def read_ppo_zip(path: str | Path) -> SavedModel:
     return model
 
 
+class _NoOptimizer:
+    """What an inference-only network is built with in place of SB3's Adam: constructing any
+    torch optimizer imports torch._dynamo (1.1 s measured, 2026-12-22) for nothing here."""
+
+    def __init__(self, params: Any, lr: float = 0.0, **kwargs: Any) -> None:
+        pass
+
+
 def load_policy_network(path: str | Path) -> Any:
-    """The actor-critic network of a saved PPO model, rebuilt from plain values and weights."""
+    """The actor-critic network of a saved PPO model, rebuilt from plain values and weights
+    (for inference: without an optimizer)."""
     import torch
     from gymnasium import spaces
     from stable_baselines3.common.policies import ActorCriticPolicy
@@ -108,7 +118,7 @@ def load_policy_network(path: str | Path) -> Any:
     try:
         policy = ActorCriticPolicy(
             spaces.Box(-np.inf, np.inf, saved.observation_shape, np.float32), spaces.Discrete(saved.n_actions),
-            lr_schedule=lambda _: 0.0, **kwargs,
+            lr_schedule=lambda _: 0.0, optimizer_class=_NoOptimizer, **kwargs,
         )
         policy.load_state_dict(saved.weights)
     except (RuntimeError, TypeError, ValueError) as err:
@@ -161,6 +171,10 @@ class LearnedPolicy(Policy):
         self.n_robots = n_robots
         self.info: dict[str, Any] = {}
         self._checked_env: int | None = None
+        #: The model is a network `load` built (in eval mode, on the CPU): `act_worlds` runs its
+        #: forward pass without `predict`'s per-call mode switch and checks (1.1 s of 3.4 s in
+        #: one demo batch's 5,502 calls, measured) — the same distribution, the same actions.
+        self._own_network = False
 
     @classmethod
     def load(cls, path: str | Path, deterministic: bool = True, torch_threads: int | None = 1) -> LearnedPolicy:
@@ -172,12 +186,14 @@ class LearnedPolicy(Policy):
         """
         try:
             import stable_baselines3  # noqa: F401
-            import torch
+            import torch  # noqa: F401 - the train extra's check
         except ImportError as err:  # pragma: no cover - depends on the install
             raise ValueError("loading a PPO model needs the train extra: pip install -e '.[train]'") from err
         if torch_threads is not None:
-            torch.set_num_threads(torch_threads)
-        return cls(load_policy_network(path), deterministic, label=f"ppo:{path}", n_robots=trained_team_size(path))
+            set_torch_threads(torch_threads)
+        policy = cls(load_policy_network(path), deterministic, label=f"ppo:{path}", n_robots=trained_team_size(path))
+        policy._own_network = True
+        return policy
 
     def reset(self, seed: int | None = None) -> None:
         self.info = {}
@@ -212,6 +228,12 @@ class LearnedPolicy(Policy):
 
     def act_worlds(self, observations: np.ndarray) -> np.ndarray:
         """Actions (M,) for observations (M, D) of any robots of any worlds, in one pass."""
+        if self._own_network:
+            import torch
+
+            with torch.no_grad():
+                distribution = self.model.get_distribution(torch.as_tensor(np.asarray(observations)))
+                return distribution.get_actions(deterministic=self.deterministic).numpy().ravel()
         actions, _ = self.model.predict(np.asarray(observations), deterministic=self.deterministic)
         return np.asarray(actions).ravel()
 
@@ -341,7 +363,7 @@ class RLlibPolicy(LearnedPolicy):
     @classmethod
     def load(cls, path: str | Path, deterministic: bool = True, torch_threads: int | None = 1) -> RLlibPolicy:
         try:
-            import torch
+            import torch  # noqa: F401 - ray[rllib]'s check
             from ray.rllib.algorithms.ppo import PPOConfig
             from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
         except ImportError as err:  # pragma: no cover - depends on the install
@@ -357,7 +379,7 @@ class RLlibPolicy(LearnedPolicy):
         spec.model_config = DefaultModelConfig(fcnet_hiddens=[int(x) for x in str(args["net_arch"]).split(",")])
         spec.inference_only = True
         if torch_threads is not None:
-            torch.set_num_threads(torch_threads)
+            set_torch_threads(torch_threads)
         module = spec.build()
         try:
             module.set_state({k: v for k, v in weights.items()})

@@ -33,3 +33,14 @@ def using_threads(n_threads: int) -> Iterator[None]:
     finally:
         if before != n_threads:
             numba.set_num_threads(before)
+
+
+def set_torch_threads(n_threads: int) -> None:
+    """torch's threads for this process (needs torch), set once numba's thread pool has
+    started: the pool's start sets OpenMP's thread count (torch and numba share one libgomp),
+    which undid a count set before it — torch set to 1 thread then ran on every core, its idle
+    OpenMP threads spinning after each op (an actor's demo batch took 1.6 cores, 2026-12-22)."""
+    import torch
+
+    numba.get_num_threads()  # starts numba's pool now if it has not started
+    torch.set_num_threads(check_int("n_threads", n_threads, 1))

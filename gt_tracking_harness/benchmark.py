@@ -24,6 +24,7 @@ from baselines import equilibria
 from baselines.policies import make_policy
 from gt_tracking_env import Params
 from gt_tracking_env.model import cost_tensor
+from gt_tracking_env.threads import set_torch_threads
 
 DECISION_RULES: dict[str, Callable[[np.ndarray], Any]] = {
     "nash": equilibria.nash_details,
@@ -320,7 +321,7 @@ def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
     batched engine (`BatchedVecEnv`) at the same number of worlds — and on mpe2 simple_spread
     (same PPO settings, one torch thread); empty if stable-baselines3 is not installed."""
     try:
-        import torch
+        import torch  # noqa: F401 - the section's check
         from stable_baselines3 import PPO
 
         from .training import without_log_folder
@@ -328,7 +329,7 @@ def ppo_throughput(budget: Budget) -> list[dict[str, Any]]:
     except ImportError:
         MISSING["PPO section"] = "pip install torch==2.13.0 && pip install -e '.[train]'"
         return []
-    torch.set_num_threads(1)
+    set_torch_threads(1)
     paper = functools.partial(gt_tracking_env.parallel_env, max_cycles=500)
     makers: dict[str, Callable[[], Any]] = {}
     for copies in (2, 16):
@@ -459,7 +460,7 @@ def batched_phase(n_cores: int, sizes: list[int], budget_fields: dict[str, Any])
     except ImportError:
         missing["VMAS"] = f"pip install -e '.[bench]' (vmas=={PEER_VERSIONS['vmas']}; torch first)"
     else:
-        torch.set_num_threads(n_cores)
+        set_torch_threads(n_cores)
         for b in sizes:
             runners[("VMAS simple_spread N=3", b)] = _vmas_runner(vmas, torch, "simple_spread", b, budget)
     try:
@@ -810,7 +811,7 @@ def torchrl_throughput(budget: Budget) -> list[dict[str, Any]]:
     (simple_spread, N = 3) at the same B; stepping only (the reset before is not timed); medians
     over repeats, interleaved."""
     try:
-        import torch
+        import torch  # noqa: F401 - the section's check
         from torchrl.envs.libs.pettingzoo import PettingZooWrapper
     except ImportError:
         MISSING["torchrl"] = "pip install -e '.[torchrl]' (torch first)"
@@ -819,7 +820,7 @@ def torchrl_throughput(budget: Budget) -> list[dict[str, Any]]:
 
     from gt_tracking_env.torchrl_env import TargetTrackingTorchRLEnv
 
-    torch.set_num_threads(1)
+    set_torch_threads(1)
     try:
         from torchrl.envs.libs.vmas import VmasEnv
         import vmas  # noqa: F401

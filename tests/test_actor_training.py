@@ -744,3 +744,24 @@ def test_an_args_json_older_than_a_field_resumes_with_the_value_its_run_had(tmp_
     (tmp_path / "args.json").write_text(json.dumps(stored))
     with pytest.raises(SystemExit):
         train_rllib.parse(["--out", str(tmp_path), "--resume"])
+
+
+def test_an_actor_keeps_one_torch_thread_once_the_engine_has_started_its_threads():
+    """numba's thread pool starts at the engine's first parallel call and sets OpenMP's thread
+    count (torch shares that libgomp): an actor loaded before it then ran torch on every core,
+    its idle threads spinning (1.6 cores for a demo batch). Measured in a fresh process with
+    two numba threads, where the pool has not started yet."""
+    code = (
+        "import numpy as np, torch, gt_tracking_env\n"
+        "from baselines.policies import make_policy\n"
+        "from baselines.batch import BatchPolicy\n"
+        "policy = make_policy('actor:shipped-n3')\n"
+        "batch = gt_tracking_env.batched_env(4)\n"
+        "obs, _ = batch.reset(seed=0)\n"
+        "batch.step(BatchPolicy('switching', 4).act(obs, batch))\n"  # numba's pool starts here at the latest
+        "policy.act_worlds(obs.reshape(-1, obs.shape[-1]))\n"
+        "print(torch.get_num_threads())\n"
+    )
+    env = {**__import__("os").environ, "NUMBA_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, check=True)
+    assert out.stdout.split()[-1] == "1", out.stdout + out.stderr

@@ -135,3 +135,30 @@ def test_damaged_models_are_value_errors(tmp_path, damage):
             z.writestr("policy.pth", files["policy.pth"])
     with pytest.raises(ValueError, match="not a Stable-Baselines3 PPO zip we can load"):
         LearnedPolicy.load(path)
+
+
+def test_the_loaded_network_acts_as_sb3_predict_does(tmp_path):
+    """`act_worlds` runs the loaded network's forward pass itself (no `predict`): the same
+    actions as `predict`, deterministic and sampled (same torch seed), and no optimizer built
+    (building one imports torch._dynamo)."""
+    import numpy as np
+    import torch
+    from stable_baselines3 import PPO
+    from gt_tracking_harness.training import without_log_folder
+
+    from baselines.learned import LearnedPolicy
+
+    venv = ParallelEnvVec([make(50)])
+    model = without_log_folder(PPO("MlpPolicy", venv, n_steps=32, batch_size=48, n_epochs=1, verbose=0, device="cpu"))
+    model.learn(total_timesteps=96)
+    model.save(tmp_path / "m.zip")
+    obs = np.random.default_rng(0).normal(0, 2, (500, venv.observation_space.shape[0])).astype(np.float32)
+    for deterministic in (True, False):
+        policy = LearnedPolicy.load(tmp_path / "m.zip", deterministic=deterministic)
+        assert policy.model.optimizer is None or not isinstance(policy.model.optimizer, torch.optim.Optimizer)
+        torch.manual_seed(3)
+        mine = policy.act_worlds(obs)
+        torch.manual_seed(3)
+        theirs, _ = policy.model.predict(obs, deterministic=deterministic)
+        assert mine.tolist() == theirs.ravel().tolist()
+        assert len(set(mine.tolist())) > 1  # the observations reach more than one action

@@ -38,6 +38,7 @@ import numpy as np
 from gt_tracking_harness.cli import seed_list
 from gt_tracking_harness.learning import ActorArgs, arg, dataclass_parser, parse_run_args, redeclare, require
 from gt_tracking_env import EnvConfig
+from gt_tracking_env.threads import set_torch_threads
 
 #: Random scenarios, episodes longer than a round (a round's worlds start afresh), jittered starts.
 TRAIN_ENV = EnvConfig(scenario="random", max_cycles=10_000, init_noise=0.05)
@@ -222,7 +223,7 @@ def _main(argv: list[str] | None = None) -> int:
     data_dir = out / "data"
     data_dir.mkdir(exist_ok=True)
 
-    torch.set_num_threads(args.torch_threads)
+    set_torch_threads(args.torch_threads)
     torch.manual_seed(args.seed)
     envs = args.envs()
     batches = [gt_tracking_env.batched_env(args.n_envs, **env.kwargs()) for env in envs]

@@ -39,6 +39,7 @@ import numpy as np
 
 from gt_tracking_harness.learning import ActorArgs, PPOArgs, arg, dataclass_parser, parse_run_args, redeclare, require
 from gt_tracking_env import EnvConfig
+from gt_tracking_env.threads import set_torch_threads
 
 TRAIN_ENV = EnvConfig(scenario="random", max_cycles=3000, init_noise=0.05)
 
@@ -172,7 +173,7 @@ def _main(argv: list[str] | None = None) -> int:
 
     out = Path(args.out)
     checkpoint = start_run_folder(ap, args) / "checkpoint.pt"
-    torch.set_num_threads(args.torch_threads)
+    set_torch_threads(args.torch_threads)
     torch.manual_seed(args.seed)
 
     batch = gt_tracking_env.batched_env(args.n_envs, **args.env.kwargs())

@@ -27,6 +27,7 @@ from pathlib import Path
 from gt_tracking_harness.cli import OneLineParser, positive_int, seed_list
 from gt_tracking_harness.learning import PPOArgs, arg, args_json, dataclass_parser, parse_run_args, redeclare, require
 from gt_tracking_env import EnvConfig
+from gt_tracking_env.threads import set_torch_threads
 
 #: The training env's defaults: random scenarios, shorter episodes, jittered starts.
 TRAIN_ENV = EnvConfig(scenario="random", max_cycles=1000, init_noise=0.05)
@@ -129,7 +130,7 @@ def _main(argv: list[str] | None = None) -> int:
     except OSError as err:
         fail(f"cannot write the run folder {str(out)!r}: {err}")
 
-    torch.set_num_threads(args.torch_threads)
+    set_torch_threads(args.torch_threads)
     venv = training.make_vec_env(args.env, args.n_envs, args.n_workers, args.reward_scale, args.batched)
     tensorboard_log = str(out / "tensorboard") if args.tensorboard and run_records.tensorboard_available() else None
     model = PPO(
