@@ -61,6 +61,13 @@ def team_model(engine: Any) -> _batch_kernels.TeamModel:
 MIN_DECISIONS_PER_THREAD = 32
 
 
+def decided_compiled(name: str) -> bool:
+    """Whether the policy `name` is decided by the compiled kernels (`BatchPolicy`: Nash,
+    Stackelberg, switching, the team optimum); False for a model's or a module's name (with a
+    colon: nothing is loaded to tell) and for every policy that acts world by world."""
+    return ":" not in name and type(make_policy(name)) in _COMPILED_RULES
+
+
 def compiled_threads(n_worlds: int, n_threads: int | None = None) -> int:
     """numba threads for a compiled call over `n_worlds` worlds: at most `n_threads` (None: all),
     and none more than one per `MIN_DECISIONS_PER_THREAD` worlds — a few worlds per thread cost
@@ -215,7 +222,7 @@ class BatchPolicy:
         if self.shared is not None:
             return self._act_shared(observations, batch, chosen.tolist(), actions)
         if self.rule is not None:
-            rows = slice(None) if worlds is None else chosen  # every world: slices, not gathers
+            rows = slice(None) if chosen.size == self.n_worlds else chosen  # every world: slices, not gathers
             return self._act_compiled(batch, chosen, rows, actions, self.template.method_for(batch.n_robots))
         agents = batch.possible_agents
         infos = self.infos if isinstance(self.infos, list) else [{} for _ in range(self.n_worlds)]
@@ -245,6 +252,9 @@ class BatchPolicy:
         if worlds is None:
             return np.arange(b)
         w = np.asarray(worlds)
+        if w.dtype == np.int64 and w.ndim == 1 and w.size and w.flags.c_contiguous and w.flags.writeable and \
+                0 <= w[0] and w[-1] < b and (w.size == 1 or (w[1:] > w[:-1]).all()):
+            return w  # sorted unique indices of the type compiled for (an evaluation's live worlds, every step)
         if w.dtype == np.bool_:
             if w.shape != (b,):
                 raise ValueError(f"worlds as a mask must have shape ({b},), got shape {w.shape}")

@@ -434,11 +434,37 @@ def realised_slots_of_worlds(targets: np.ndarray, headings: np.ndarray, offsets:
     """`realised_slots` of B worlds at once from their targets (B, 2) and route headings (B,),
     (B, N, 2): `formation_slots`' operations (C's cos and sin per world, the rotation written
     out), so the same bits."""
+    return np.asarray(targets)[:, None, :] + formation_turns_of_worlds(headings, offsets)
+
+
+def formation_turns_of_worlds(headings: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """The formation offsets (N, 2) turned by each world's route heading (B,), (B, N, 2): the
+    slots' part that changes only at a route's corners."""
     c = np.array([math.cos(h) for h in np.asarray(headings).tolist()])[:, None]
     s = np.array([math.sin(h) for h in np.asarray(headings).tolist()])[:, None]
     f = np.asarray(offsets, dtype=float)
-    turned = np.stack([f[:, 0] * c - f[:, 1] * s, f[:, 0] * s + f[:, 1] * c], axis=-1)
-    return np.asarray(targets)[:, None, :] + turned
+    return np.stack([f[:, 0] * c - f[:, 1] * s, f[:, 0] * s + f[:, 1] * c], axis=-1)
+
+
+class SlotsOfWorlds:
+    """`realised_slots_of_worlds` step after step, each world's turned offsets kept until its
+    route heading changes (a corner): the same bits at a fifth of the time (B = 11)."""
+
+    def __init__(self, offsets: np.ndarray) -> None:
+        self.offsets = np.asarray(offsets, dtype=float)
+        self._headings: np.ndarray | None = None
+        self._turns = np.empty((0, len(self.offsets), 2))
+
+    def __call__(self, targets: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        h = np.asarray(headings, dtype=float)
+        if self._headings is None or self._headings.shape != h.shape:
+            self._headings, self._turns = h.copy(), formation_turns_of_worlds(h, self.offsets)
+        else:
+            changed = np.flatnonzero(h != self._headings)  # NaN != NaN: such a world every step
+            if changed.size:
+                self._headings[changed] = h[changed]
+                self._turns[changed] = formation_turns_of_worlds(h[changed], self.offsets)
+        return np.asarray(targets)[:, None, :] + self._turns
 
 
 def realised_cost_terms(state: GameState) -> np.ndarray:

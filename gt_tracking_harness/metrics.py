@@ -10,12 +10,12 @@ measured alike.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from gt_tracking_env.model import FORMATION_RADIUS
 from gt_tracking_env.physics import CONTACT_KINDS
@@ -146,10 +146,25 @@ def order_reversed(positions: np.ndarray, slots: np.ndarray, tol: float = 1e-9) 
     # where every robot's own slot is its nearest, the identity totals the row minima, a lower
     # bound of every assignment: nothing beats it, no assignment needs solving
     own = np.diagonal(costs, axis1=1, axis2=2)
-    for t in np.flatnonzero((own > costs.min(axis=2)).any(axis=1)):
+    unsure = np.flatnonzero((own > costs.min(axis=2)).any(axis=1))
+    n = positions.shape[1]
+    if n <= PERMUTED_MAX_N:  # every assignment of those steps at once (N! of them), summed in row order as below
+        perms = np.array(list(itertools.permutations(range(n))))
+        best = costs[unsure][:, np.arange(n), perms].sum(axis=2).min(axis=1)
+        out[unsure] = best < np.trace(costs[unsure], axis1=1, axis2=2) - tol
+        return out
+    from scipy.optimize import linear_sum_assignment  # here: scipy.optimize takes 0.3 s to import
+
+    for t in unsure:
         rows, cols = linear_sum_assignment(costs[t])
         out[t] = costs[t][rows, cols].sum() < np.trace(costs[t]) - tol
     return out
+
+
+#: Largest team whose best assignment `order_reversed` finds over all N! permutations (a
+#: step's 6 at N = 3), vectorised over the steps, rather than by the Hungarian method step by
+#: step (a demo batch's 11 episodes: 0.2 s of its 2.6).
+PERMUTED_MAX_N = 5
 
 
 #: Steps in a row the robots' angular order must differ from their slots' to count (1 s).

@@ -146,6 +146,33 @@ def test_only_the_chosen_worlds_are_decided():
     assert np.array_equal(policy.act(obs, batch, worlds=[2, 0]), actions)
 
 
+def test_worlds_given_in_any_int64_layout_reach_the_kernel_as_its_one_type():
+    """Sorted int64 indices pass straight through (an evaluation's live worlds, every step); a
+    read-only, strided or unsorted array is copied first: the same decisions, and the kernel
+    compiles no second specialisation for it."""
+    from baselines import _batch_kernels
+
+    batch = batched_env(6, **CONFIGS["paper-3"])
+    obs, _ = batch.reset(seed=0)
+    want = BatchPolicy("switching", 6).act(obs, batch, worlds=[1, 3, 4])
+    kernels = [_batch_kernels.decide_worlds]
+    before = [len(k.signatures) for k in kernels]
+    read_only = np.array([1, 3, 4], dtype=np.int64)
+    read_only.flags.writeable = False
+    strided = np.array([1, 0, 3, 0, 4], dtype=np.int64)[::2]
+    for worlds in (read_only, strided, np.array([4, 1, 3]), np.array([1, 3, 4], dtype=np.int64)):
+        assert np.array_equal(BatchPolicy("switching", 6).act(obs, batch, worlds=worlds), want)
+    assert [len(k.signatures) for k in kernels] == before
+
+
+def test_decided_compiled_names_the_compiled_rules_and_loads_nothing():
+    from baselines.batch import decided_compiled
+
+    assert all(decided_compiled(n) for n in ("nash", "stackelberg", "switching(threshold=8)", "team_optimum"))
+    assert not any(decided_compiled(n) for n in ("random", "straight", "rollout(horizon=2)", "actor:no/such/file.pt",
+                                                 "ppo:no/such/file.zip", "my_module:greedy"))
+
+
 @pytest.mark.parametrize("worlds, message", [
     ([1.7], "worlds must be world indices"),
     ([-1], "worlds must be indices in 0..3, got -1"),

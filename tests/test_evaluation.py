@@ -32,6 +32,38 @@ def test_order_reversal_by_hand():
     assert ev.order_reversed(pos, slots).tolist() == [False, True, False]
 
 
+def reversed_by_hungarian(pos, slots, tol=1e-9):
+    """The definition: per step, the Hungarian method's best assignment beats the identity by > tol."""
+    from scipy.optimize import linear_sum_assignment
+
+    out = []
+    for p, s in zip(pos, slots):
+        costs = np.linalg.norm(p[:, None, :] - s[None, :, :], axis=-1)
+        rows, cols = linear_sum_assignment(costs)
+        out.append(bool(costs[rows, cols].sum() < np.trace(costs) - tol))
+    return out
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 6])
+def test_order_reversal_equals_the_hungarian_method_at_every_team_size(n):
+    rng = np.random.default_rng(n)
+    slots = rng.normal(0, 1, (300, n, 2))
+    pos = slots + rng.normal(0, 0.8, (300, n, 2))  # many steps with a nearer slot than one's own
+    # crafted: robots 0 and 1 on each other's slots (reversed); all at one point (every
+    # assignment ties: not reversed); robots 0 and 1 both halfway between their slots (the
+    # identity and the swap tie: not reversed), the others on their own slots
+    swapped = slots[:3].copy()
+    swapped[0, [0, 1]] = swapped[0, [1, 0]]
+    swapped[1] = 0.0
+    swapped[2, 0] = swapped[2, 1] = (slots[2, 0] + slots[2, 1]) / 2
+    pos = np.concatenate([pos, swapped])
+    slots = np.concatenate([slots, slots[:3]])
+    expected = reversed_by_hungarian(pos, slots)
+    assert expected[-3:] == [True, False, False]
+    assert ev.order_reversed(pos, slots).tolist() == expected
+    assert 0 < sum(expected) < len(expected)  # both kinds of step are there
+
+
 def test_min_clearance_by_hand():
     pos = np.array([[[0.0, 0.0], [0.5, 0.0]]])
     target = np.array([[0.0, 1.0]])

@@ -218,3 +218,28 @@ def test_realised_slots_of_worlds_equal_the_per_world_slots_bit_for_bit():
     many = model.realised_slots_of_worlds(targets, headings, offsets)
     for k in range(50):
         assert np.array_equal(many[k], model.formation_slots(targets[k], float(headings[k]), offsets))
+
+
+def test_slots_of_worlds_step_after_step_equal_the_slots_computed_afresh():
+    """`SlotsOfWorlds` keeps each world's turned offsets until its heading changes: over steps
+    where some worlds turn a corner (one of them back to an earlier heading), one heading is
+    NaN and then the number of worlds changes, the same bits as `realised_slots_of_worlds` every step."""
+    from gt_tracking_env import model
+
+    rng = np.random.default_rng(1)
+    offsets = model.default_formation(4, 0.78)
+    slots_of = model.SlotsOfWorlds(offsets)
+    headings = rng.uniform(-np.pi, np.pi, 6)
+    first = headings.copy()
+    for step in range(8):
+        if step == 3:
+            headings[[1, 4]] += 0.5  # two corners
+        if step == 5:
+            headings[1] = first[1]  # back to its first heading
+            headings[2] = np.nan
+        targets = rng.normal(0, 3, (6, 2))
+        got = slots_of(targets, headings)
+        want = model.realised_slots_of_worlds(targets, headings, offsets)
+        assert np.array_equal(got, want, equal_nan=True), step
+    fewer = slots_of(np.zeros((2, 2)), np.zeros(2))
+    assert np.array_equal(fewer, model.realised_slots_of_worlds(np.zeros((2, 2)), np.zeros(2), offsets))
