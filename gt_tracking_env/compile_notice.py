@@ -8,7 +8,6 @@ this numba for this source file."""
 
 from __future__ import annotations
 
-import os
 import sys
 from typing import Any
 
@@ -16,14 +15,13 @@ _CHECKED: set[str] = set()  # checked once per process: the check reads files, `
 
 
 def is_cached(kernel: Any) -> bool:
-    """Whether numba's cache holds an index for `kernel` (a `cache=True` dispatcher) that is
-    at least as new as its source file; True when that cannot be told."""
+    """Whether numba's cache holds compiled code for `kernel` (a `cache=True` dispatcher) that
+    numba would load: its index, read by numba's own check (written by this numba for this
+    source — numba stamps it with the source's contents, so a checkout that only renewed the
+    file's time keeps it). True when that cannot be told."""
     try:
-        cache_file = kernel._cache._cache_file
-        index = cache_file._index_path
-        source = kernel.py_func.__code__.co_filename
-        return os.path.exists(index) and os.path.getmtime(index) >= os.path.getmtime(source)
-    except (AttributeError, OSError):  # another numba layout, or no cache: say nothing
+        return bool(kernel._cache._cache_file._load_index())
+    except (AttributeError, OSError, EOFError, ValueError):  # another numba layout, an unreadable index: say nothing
         return True
 
 

@@ -656,3 +656,32 @@ def test_each_kernel_compiles_for_one_set_of_types():
                          check=True, timeout=600)
     repeated = json.loads(out.stdout.strip().splitlines()[-1])
     assert set(repeated) <= _TWO_SPECIALISATIONS, repeated
+
+
+def test_the_compile_notice_reads_numbas_cache_as_numba_does(tmp_path, monkeypatch):
+    """`is_cached`: False before a kernel's first compilation, True after it, still True once
+    the source file's time is renewed with the same contents (a checkout: numba stamps its
+    index with the source's contents and loads it), False once the contents change."""
+    import importlib
+    import os
+
+    source = tmp_path / "tiny_kernel.py"
+    source.write_text("from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    from gt_tracking_env.compile_notice import is_cached
+
+    def fresh():
+        import sys
+
+        sys.modules.pop("tiny_kernel", None)
+        return importlib.import_module("tiny_kernel").twice
+
+    kernel = fresh()
+    assert not is_cached(kernel)
+    assert kernel(2) == 4
+    assert is_cached(fresh())
+    later = source.stat().st_mtime + 100
+    os.utime(source, (later, later))
+    assert is_cached(fresh())
+    source.write_text(source.read_text().replace("2 * x", "3 * x"))
+    assert not is_cached(fresh())

@@ -26,7 +26,7 @@ FOREIGN_PRIVATE = {
     ("gt_tracking_env/_chipmunk.py", "_shape"): "pymunk's cffi handle of a shape",
     ("gt_tracking_env/compile_notice.py", "_cache"): "numba's cache of a dispatcher (is it compiled?)",
     ("gt_tracking_env/compile_notice.py", "_cache_file"): "numba's cache file of a dispatcher",
-    ("gt_tracking_env/compile_notice.py", "_index_path"): "numba's cache index path",
+    ("gt_tracking_env/compile_notice.py", "_load_index"): "numba's own reading of a cache index (is it fresh?)",
     ("gt_tracking_harness/commands/train_ppo.py", "_n_updates"): "SB3 saves but does not restore it",
     ("gt_tracking_harness/execution.py", "_exit"): "os._exit: public despite its name (leave without cleanup)",
 }
