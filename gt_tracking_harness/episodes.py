@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 import gt_tracking_env
-from baselines.batch import BatchPolicy, InfoArrays
+from baselines.batch import BatchPolicy, InfoArrays, decided_compiled
 from baselines.contract import check_env
 from baselines.policies import make_policy
 from gt_tracking_env import EnvConfig, model
@@ -83,6 +83,12 @@ def check_policy_name(name: str, env: EnvConfig | None = None) -> None:
     # not reset: the spaces and agents are there before any episode, and a config that fails
     # at its first step (e.g. overflowing weights) fails in the run, naming its policies
     check_env(policy, gt_tracking_env.parallel_env(**(env or EnvConfig()).kwargs()))
+
+
+def learned_libraries(names: Sequence[str]) -> tuple[str, ...]:
+    """The libraries the models among the policy `names` load ("torch" for a PPO model, an
+    actor or an RLlib checkpoint): what a worker may import before its first task."""
+    return ("torch",) if any(name.split(":", 1)[0] in ("ppo", "actor", "rllib") for name in names) else ()
 
 
 def split_policy_names(text: str) -> tuple[str, ...]:
@@ -305,7 +311,11 @@ def run_batched(
         for k, result in zip(run, batch_results):
             finish_one(k, result)
 
-    batches.sort(key=lambda batch: -len(batch[3]))  # the largest first: the workers finish together
+    # the dearest first, so that the workers finish together: a model's (its worker loads its
+    # library; a forward pass a step) or a module's policy, then those acting world by world in
+    # Python, then the compiled rules; the largest first within each
+    cost_class = {name: 0 if ":" in name else 2 if decided_compiled(name) else 1 for name, *_ in batches}
+    batches.sort(key=lambda batch: (cost_class[batch[0]], -len(batch[3])))
     tasks = [((name, init_noise, env, [specs[k] for k in run]), run) for name, init_noise, env, run in batches]
     with close:
         run_tasks(_run_batch, tasks, finish, runner,
@@ -331,6 +341,7 @@ def _run_batch(name: str, init_noise: float, env: EnvConfig, run: list[EpisodeSp
     columns: dict[str, list[np.ndarray]] = {name: [] for name in _COLUMNS}  # per step, every world's
     out: list[EpisodeResult | None] = [None] * len(run)
     active = np.ones(len(run), dtype=bool)
+    slots_of = model.SlotsOfWorlds(env.formation_offsets)
     while active.any():
         live = np.flatnonzero(active)
         actions = controller.act(obs, batch, worlds=live)
@@ -339,7 +350,7 @@ def _run_batch(name: str, init_noise: float, env: EnvConfig, run: list[EpisodeSp
         obs, rewards, terminated, truncated, infos = batch.step(actions)
         g = batch.game_arrays()
         positions, target = g.positions.copy(), g.target.copy()
-        slots = model.realised_slots_of_worlds(g.target, g.route_heading, env.formation_offsets)
+        slots = slots_of(g.target, g.route_heading)
         ended = np.flatnonzero((terminated | truncated) & active)
         for k in ended:  # the world has started its next episode: its last state was kept
             state = batch.final_game_states[k]

@@ -92,11 +92,38 @@ def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple[tuple, Any]], finish
 
 # --- a local process pool ------------------------------------------------------------------------
 
+#: Local pools started ahead of their tasks (`start_workers`), by worker count.
+_STARTED: dict[int, ProcessPoolExecutor] = {}
+
+
+def start_workers(workers: int, preload: Sequence[str] = ()) -> None:
+    """Start `workers` local worker processes now for the next `run_tasks` with as many: each
+    imports the harness and the modules `preload` names (e.g. "torch") while this process goes
+    on, e.g. checking the policies (a worker's start took 0.5 s, torch 1.3 s more, 2026-12-22).
+    Nothing for one worker. `stop_started_workers` ends them unused."""
+    if workers <= 1 or workers in _STARTED:
+        return
+    pool = _new_pool(workers, tuple(preload))
+    for _ in range(workers):  # the executor starts one process per task no idle worker can take
+        pool.submit(os.getpid)
+    _STARTED[workers] = pool
+
+
+def stop_started_workers() -> None:
+    """End the workers `start_workers` started that no `run_tasks` has used (e.g. a check failed)."""
+    while _STARTED:
+        _stop_pool(_STARTED.popitem()[1])
+
+
+def _new_pool(workers: int, preload: tuple[str, ...]) -> ProcessPoolExecutor:
+    # spawn, not fork: a forked child of a process that has loaded torch (PPO) can hang
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_pool_worker, initargs=(os.getpid(), preload))
+
+
 def _run_in_pool(fn: Callable[..., Any], tasks: Sequence[tuple[tuple, Any]], finish: Callable[[Any, Any], None],
                  failed: Callable[[Any, BaseException], None], workers: int) -> None:
-    # spawn, not fork: a forked child of a process that has loaded torch (PPO) can hang
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_pool_worker, initargs=(os.getpid(),))
+    pool = _STARTED.pop(workers, None) or _new_pool(workers, ())
     try:
         futures = {pool.submit(fn, *args): key for args, key in tasks}
         for fut in as_completed(futures):
@@ -109,7 +136,7 @@ def _run_in_pool(fn: Callable[..., Any], tasks: Sequence[tuple[tuple, Any]], fin
     except BaseException:
         _stop_pool(pool)
         raise
-    pool.shutdown(wait=True)
+    pool.shutdown(wait=False)  # every result is in: the workers' exits (0.6 s with torch) overlap what follows
 
 
 def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:
@@ -125,13 +152,17 @@ def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def _pool_worker(parent_pid: int) -> None:
-    """Pool-worker initializer: Ctrl-C is the parent's to handle (it ends the workers), and the
-    worker ends itself when the parent dies (`exit_with_parent`)."""
+def _pool_worker(parent_pid: int, preload: tuple[str, ...] = ()) -> None:
+    """Pool-worker initializer: Ctrl-C is the parent's to handle (it ends the workers), the
+    worker ends itself when the parent dies (`exit_with_parent`), and it imports `preload`
+    (one that is not installed is left to fail, with its message, in the task that needs it)."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     exit_with_parent(parent_pid)
+    for module in preload:
+        with contextlib.suppress(ImportError):
+            importlib.import_module(module)
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:

@@ -118,3 +118,33 @@ def test_a_refused_overwrite_keeps_the_kept_episodes(tmp_path):
                           "--overwrite", "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert res.returncode == 2 and "--sizes must be team sizes" in res.stderr, res.stderr
     assert kept.exists()
+
+
+def _worker_state(module: str) -> tuple[int, bool]:
+    return __import__("os").getpid(), module in sys.modules
+
+
+def test_started_workers_preload_and_serve_the_next_run_then_go():
+    """`start_workers` starts the pool the next `run_tasks` with as many workers runs on, each
+    worker having imported the preloaded modules before its first task; once used, a second
+    run starts its own; `stop_started_workers` ends a pool no run took."""
+    import multiprocessing
+
+    from gt_tracking_harness import execution
+
+    execution.start_workers(2, preload=("json.tool",))  # a module nothing else imports
+    started = {p.pid for p in multiprocessing.active_children()}
+    seen: dict[int, tuple[int, bool]] = {}
+    tasks = [(("json.tool",), k) for k in range(6)]
+    execution.run_tasks(_worker_state, tasks, seen.__setitem__, Runner(workers=2), lambda k: ("probe", [k]))
+    pids = {pid for pid, _ in seen.values()}
+    assert pids <= started and all(loaded for _, loaded in seen.values())
+    assert not execution._STARTED  # taken by that run: the next starts its own, without preloading
+    again: dict[int, tuple[int, bool]] = {}
+    execution.run_tasks(_worker_state, tasks[:2], again.__setitem__, Runner(workers=2), lambda k: ("probe", [k]))
+    assert not {pid for pid, _ in again.values()} & pids and not any(loaded for _, loaded in again.values())
+    execution.start_workers(2)
+    unused = dict(execution._STARTED[2]._processes)  # pid: process (the executor keeps no public list)
+    assert len(unused) == 2
+    execution.stop_started_workers()
+    assert not execution._STARTED and not any(p.is_alive() for p in unused.values())

@@ -20,7 +20,8 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.policies import POLICIES
     from gt_tracking_harness.cli import (OneLineParser, add_env_arguments, add_runner_arguments, env_config,
                                          env_overrides, interruptions_reported, positive_int, runner_from, seed_list)
-    from gt_tracking_harness.episodes import check_policy_name, split_policy_names
+    from gt_tracking_harness.episodes import check_policy_name, learned_libraries, split_policy_names
+    from gt_tracking_harness.execution import start_workers, stop_started_workers
     from gt_tracking_harness.files import check_writable_folder, read_metrics_csv
     from gt_tracking_harness.evaluation import EvaluationConfig, ResultSetError, run_evaluation
     from gt_tracking_harness.summaries import console_summary
@@ -75,8 +76,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume and args.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
         env = env_config(defaults.env, env_overrides(vars(args)))
-        for name in policies:
-            check_policy_name(name, env)
         if not 0 <= args.init_noise <= 1:
             raise ValueError(f"--init-noise must be in [0, 1] m, got {args.init_noise}")
         check_writable_folder(args.out)
@@ -85,7 +84,12 @@ def main(argv: list[str] | None = None) -> int:
                 import imageio_ffmpeg  # noqa: F401
             except ImportError:
                 raise ValueError("--mp4 needs the video extra: pip install -e '.[video]'") from None
+        if args.ray_address is None and args.seeds != ():  # the workers start while the policies are checked
+            start_workers(args.workers, preload=learned_libraries(policies))
+        for name in policies:
+            check_policy_name(name, env)
     except (ValueError, OSError) as err:
+        stop_started_workers()
         ap.error(str(err))
     if args.seeds == ():
         ap.error("--seeds is empty")
