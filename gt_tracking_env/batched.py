@@ -328,7 +328,8 @@ class BatchedEnv:
 
     Args:
         n_worlds: B, 1 to `MAX_WORLDS`.
-        n_threads: threads stepping the worlds (default: all of numba's, i.e. every core);
+        n_threads: threads stepping the worlds (default: numba's count, i.e. every core unless
+            the process set fewer, as the evaluation's worker processes do);
             the results do not depend on it. Batches under `MIN_WORLDS_PER_THREAD` (64)
             worlds per thread run on the calling thread.
         **config: the keys of `EnvConfig` (as `parallel_env` takes them); `render_mode` must
@@ -391,6 +392,7 @@ class BatchedEnv:
         self._worlds: list[World | None] = [None] * self.n_worlds
         self._scenarios: list[Any] = [None] * self.n_worlds
         self._states: list[GameState] | None = None
+        self._arrays: GameArrays | None = None  # `game_arrays()`, built once per state
         #: The terminal `GameState` of each world that ended in the last `step` (before its reset).
         self.final_game_states: dict[int, GameState] = {}
         self._rngs: list[np.random.Generator] = []
@@ -500,7 +502,7 @@ class BatchedEnv:
         self._worlds[w], self._scenarios[w] = None, scenario
         self._spaces[w] = self._targets[w] = 0
         self._robots[w] = 0
-        self._states = None
+        self._states = self._arrays = None
         self._put_route(w, scenario.route)
         self._obstacles[w] = scenario.obstacles
         self._arena[w] = scenario.arena
@@ -589,7 +591,7 @@ class BatchedEnv:
         for j in rows if len(rows) < 8 else (rows,):  # a few worlds: plain indexing is faster
             self._has_last_tv[j] = False  # the target body's velocity is set at the next step
             self._contacts[j] = 0
-        self._states = None
+        self._states = self._arrays = None
         for j in rows:
             if self._worlds[j] is None:  # no space (none was needed): built when it is
                 continue
@@ -683,7 +685,7 @@ class BatchedEnv:
             raise RuntimeError("step() called before reset(); call env.reset() first")
         turns = self._check_actions(actions)
         self._contacts[:] = 0
-        self._states = None
+        self._states = self._arrays = None
         b = self.n_worlds
         out = self._new_outputs(b)
         self._step_kernel(turns, out)  # `out`: the step's reports, contacts and rewards
@@ -694,7 +696,7 @@ class BatchedEnv:
             self._check_costs(self._costs)
         ended = (terminated | truncated) if n_ended else np.zeros(b, dtype=np.bool_)
         infos = self._infos(out, ended, episode_step, n_ended > 0)  # the ended step's, kept through the resets
-        self._states = None
+        self._states = self._arrays = None
         self.final_game_states = {}
         if n_ended:
             worlds = np.flatnonzero(ended).tolist()
@@ -714,7 +716,7 @@ class BatchedEnv:
             raise RuntimeError("reset_worlds() called before reset(); call env.reset() first")
         chosen = self._world_indices(worlds)
         self._contacts[chosen] = 0
-        self._states = None
+        self._states = self._arrays = None
         for w in chosen.tolist():
             self._start(w)
         out = self._published()
@@ -726,7 +728,7 @@ class BatchedEnv:
         What the single env steps its one-world engine with."""
         self._require_open("advance()")
         self._contacts[:] = 0
-        self._states = None
+        self._states = self._arrays = None
         self._step_kernel(turns, self._no_outputs)
         self._check_costs(self._costs)
         self._steps += 1
@@ -811,7 +813,7 @@ class BatchedEnv:
         the contacts begun over those periods; zero it first with `clear_contacts`)."""
         self._require_open("kernel_steps_done()")
         self._steps += periods
-        self._states = None
+        self._states = self._arrays = None
         self._check_costs(self._costs)
 
     def clear_contacts(self) -> None:
@@ -923,11 +925,13 @@ class BatchedEnv:
         self._require_open("game_arrays()")
         if self._scenarios[0] is None:  # no episode yet (`reset` starts every world, the single env its one)
             raise RuntimeError("game_arrays() called before reset(); call env.reset() first")
-        v = self._views
-        heading = self._leg_headings[np.arange(self.n_worlds), self._leg]
-        heading.flags.writeable = False
-        return GameArrays(v["_pos"], v["_prev_pos"], v["_head"], v["_prev_v"], v["_prev_w"], v["_speed"], v["_tgt"],
-                          v["_prev_tgt"], v["_g_hat"], heading, v["_obstacles"], v["_costs"])
+        if self._arrays is None:  # an evaluation reads them three times a step
+            v = self._views
+            heading = self._leg_headings[np.arange(self.n_worlds), self._leg]
+            heading.flags.writeable = False
+            self._arrays = GameArrays(v["_pos"], v["_prev_pos"], v["_head"], v["_prev_v"], v["_prev_w"], v["_speed"],
+                                      v["_tgt"], v["_prev_tgt"], v["_g_hat"], heading, v["_obstacles"], v["_costs"])
+        return self._arrays
 
     def game_state(self, w: int) -> GameState:
         """World w's `GameState` at t_n (a new snapshot; `game_states()` shares them)."""
@@ -974,7 +978,7 @@ class BatchedEnv:
         self._robots[:] = 0
         self._targets[:] = 0
         self._needs_space[:] = False
-        self._states = None
+        self._states = self._arrays = None
 
     def _require_open(self, call: str) -> None:
         if self._closed:
@@ -1029,5 +1033,5 @@ def _read_only(a: np.ndarray) -> np.ndarray:
 
 def batched_env(n_worlds: int, n_threads: int | None = None, **config: Any) -> BatchedEnv:
     """B worlds of one config stepped together (`BatchedEnv`) on `n_threads` threads (default:
-    every core); the config keys are `parallel_env`'s."""
+    numba's count, every core unless the process set fewer); the config keys are `parallel_env`'s."""
     return BatchedEnv(n_worlds, n_threads=n_threads, **config)

@@ -685,3 +685,37 @@ def test_the_compile_notice_reads_numbas_cache_as_numba_does(tmp_path, monkeypat
     assert is_cached(fresh())
     source.write_text(source.read_text().replace("2 * x", "3 * x"))
     assert not is_cached(fresh())
+
+
+def test_the_game_arrays_kept_for_a_state_are_renewed_whenever_the_state_changes():
+    """`game_arrays()` is built once per state (an evaluation reads it three times a step):
+    after a step, an auto-reset, `reset`, `reset_worlds` and `restore` it equals the arrays
+    of a fresh engine brought to the same state (the route heading is a copy, not a view)."""
+    def same(a, b):
+        return all(np.array_equal(x, y) for x, y in zip(a, b))
+
+    config = dict(scenario="random", n_obstacles=2, max_cycles=3)
+    batch = gt_tracking_env.batched_env(3, **config)
+    batch.reset(seed=5)
+    first = batch.game_arrays()
+    assert batch.game_arrays() is first  # kept
+    other = gt_tracking_env.batched_env(3, **config)
+    other.reset(seed=9)
+    batch.reset(seed=9)  # another scenario in every world: another route heading
+    assert same(batch.game_arrays(), other.game_arrays())
+    assert not np.array_equal(first.route_heading, batch.game_arrays().route_heading)
+    turns = np.ones((3, batch.n_robots), dtype=np.int64)
+    for _ in range(3):  # the third step ends every episode: auto-resets
+        batch.game_arrays()
+        batch.step(turns)
+        other.step(turns)
+        assert same(batch.game_arrays(), other.game_arrays())
+    snap = batch.snapshot(1)
+    batch.game_arrays()
+    batch.reset_worlds([1])
+    other.reset_worlds([1])
+    assert same(batch.game_arrays(), other.game_arrays())
+    batch.game_arrays()
+    batch.restore(snap, 1)
+    other.restore(snap, 1)
+    assert same(batch.game_arrays(), other.game_arrays())
