@@ -163,8 +163,8 @@ class BatchPolicy:
         policy: a policy name for `make_policy` (e.g. "switching", "nash(method=best_response)",
             "ppo:baselines/models/ppo_n3.zip") or a constructor returning a fresh policy.
         n_worlds: the batch's B.
-        n_threads: threads of the compiled decisions (default: all of numba's, i.e. every
-            core); the decisions do not depend on it.
+        n_threads: threads of the compiled decisions (default: numba's count, i.e. every
+            core unless the process set fewer); the decisions do not depend on it.
 
     Attributes:
         policies: the per-world policies; `infos` their `info` after the last `act`.

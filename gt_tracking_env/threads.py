@@ -16,9 +16,11 @@ MAX_THREADS = numba.config.NUMBA_NUM_THREADS
 
 
 def check_threads(n_threads: int | None) -> int:
-    """`n_threads` as an int in 1..`MAX_THREADS`; None → `MAX_THREADS`."""
+    """`n_threads` as an int in 1..`MAX_THREADS`; None → numba's count for this process (every
+    core, unless the process set fewer with `numba.set_num_threads`, as the evaluation's
+    worker processes do: they share the cores)."""
     if n_threads is None:
-        return MAX_THREADS
+        return numba.get_num_threads()
     return check_int("n_threads", n_threads, 1, MAX_THREADS)
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from gt_tracking_env.threads import MAX_THREADS
 from gt_tracking_env.validation import first_line
 
 #: The packages a Ray cluster's workers import our tasks from; `connect_ray(ship_code=True)`
@@ -117,8 +118,9 @@ def stop_started_workers() -> None:
 
 def _new_pool(workers: int, preload: tuple[str, ...]) -> ProcessPoolExecutor:
     # spawn, not fork: a forked child of a process that has loaded torch (PPO) can hang
+    threads = max(1, MAX_THREADS // workers)  # the workers share the cores
     return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_pool_worker, initargs=(os.getpid(), preload))
+                               initializer=_pool_worker, initargs=(os.getpid(), preload, threads))
 
 
 def _run_in_pool(fn: Callable[..., Any], tasks: Sequence[tuple[tuple, Any]], finish: Callable[[Any, Any], None],
@@ -152,14 +154,19 @@ def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def _pool_worker(parent_pid: int, preload: tuple[str, ...] = ()) -> None:
+def _pool_worker(parent_pid: int, preload: tuple[str, ...] = (), threads: int = 1) -> None:
     """Pool-worker initializer: Ctrl-C is the parent's to handle (it ends the workers), the
-    worker ends itself when the parent dies (`exit_with_parent`), and it imports `preload`
-    (one that is not installed is left to fail, with its message, in the task that needs it)."""
+    worker ends itself when the parent dies (`exit_with_parent`), its compiled loops use
+    `threads` threads (its share of the cores: the engine's and the decisions' default), and it
+    imports `preload` (one that is not installed is left to fail, with its message, in the
+    task that needs it)."""
     import signal
+
+    import numba
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     exit_with_parent(parent_pid)
+    numba.set_num_threads(threads)
     for module in preload:
         with contextlib.suppress(ImportError):
             importlib.import_module(module)

@@ -148,3 +148,25 @@ def test_started_workers_preload_and_serve_the_next_run_then_go():
     assert len(unused) == 2
     execution.stop_started_workers()
     assert not execution._STARTED and not any(p.is_alive() for p in unused.values())
+
+
+def _worker_threads(_: int) -> tuple[int, int]:
+    import numba
+
+    import gt_tracking_env
+
+    return numba.get_num_threads(), gt_tracking_env.batched_env(2).n_threads
+
+
+def test_pool_workers_share_the_cores_and_the_engine_defaults_to_their_share():
+    """Each of W local workers runs its compiled loops on cores / W threads (two workers with
+    two threads each would both step a large batch on every core); an engine made there
+    without `n_threads` takes that count."""
+    from gt_tracking_env.threads import MAX_THREADS
+    from gt_tracking_harness import execution
+
+    seen: dict[int, tuple[int, int]] = {}
+    execution.run_tasks(_worker_threads, [((k,), k) for k in range(2)], seen.__setitem__, Runner(workers=2),
+                        lambda k: ("probe", [k]))
+    share = max(1, MAX_THREADS // 2)
+    assert set(seen.values()) == {(share, share)}
