@@ -94,7 +94,8 @@ train: $(STAMP)
 	$(BIN)/python scripts/train_ppo.py --out runs/ppo-n3
 
 # the shipped actor's recipe (docs/learned_policies.md): DAgger on the switching controller's
-# decisions, then PPO fine-tuning (local critic); seed 2, the best validated of the three seeds (~8 min)
+# decisions, then PPO fine-tuning (local critic); seed 2, the best validated of the three seeds (~8 min;
+# its weights bit for bit on the kind of CPU it was trained on: docs/learned_policies.md)
 train-actor: $(STAMP)
 	$(BIN)/python scripts/train_imitation.py --seed 2 --out runs/actor-n3/imitation
 	$(BIN)/python scripts/train_mappo.py --critic local --seed 2 --init runs/actor-n3/imitation/actor.pt --out runs/actor-n3/ppo

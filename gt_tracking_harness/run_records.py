@@ -25,6 +25,21 @@ CURVE = "learning_curve.png"
 RUN_RECORDS = (EVALUATIONS, CURVE, "run.json")
 
 
+def cpu_name() -> str:
+    """The processor's model name (Linux's /proc/cpuinfo, else `platform.processor()`), which a
+    run's records keep: a rerun gives the same weights bit for bit on the same kind of CPU only
+    (the compiled engine and torch's kernels differ by processor)."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
 def evaluate_policy(policy: Any, env: EnvConfig, seeds: Sequence[int] = (), init_noise: float = 0.05,
                     canonical: bool = True) -> dict[str, float]:
     """The evaluation script's training metrics of `policy` on `env`, averaged over the canonical

@@ -135,6 +135,7 @@ def test_imitation_run_is_reproducible_and_resumes(tmp_path):
     assert data["observations"].dtype == np.float32 and set(np.unique(data["labels"])) <= {0, 1, 2}
     run = json.loads((a / "run.json").read_text())
     assert run["best_round"] in (0, 1) and run["teacher_validation"]["i_max_mean"] > 0
+    assert run["cpu"] and run["torch"] == torch.__version__  # a bit-for-bit rerun needs the same kind of CPU
     assert tensorboard_scalars(a, "eval/i_max_mean") == [(4 * 60 * 3, float(rows[0]["i_max_mean"])),
                                                          (2 * 4 * 60 * 3, float(rows[1]["i_max_mean"]))]
 

@@ -311,7 +311,8 @@ def _main(argv: list[str] | None = None) -> int:
     best = records.best()
     write_json(out / "run.json", {"timesteps": args.rounds * per_round, "wall_time_s": wall_before + time.perf_counter() - start,
                                   "best_round": int(best["round"]), "best_validation": best,
-                                  "teacher_validation": references[args.teacher], "torch": torch.__version__})
+                                  "teacher_validation": references[args.teacher], "torch": torch.__version__,
+                                  "cpu": run_records.cpu_name()})
     print(f"wrote {out}/actor.pt (round {int(best['round'])}: validation I_MAX {best['i_max_mean']:.2f}), "
           f"evaluations.csv, learning_curve.png, run.json")
     return 0

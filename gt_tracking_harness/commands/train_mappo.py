@@ -370,7 +370,8 @@ def _main(argv: list[str] | None = None) -> int:
     best = records.best()
     write_json(out / "run.json", {"timesteps": timesteps, "wall_time_s": wall_before + time.perf_counter() - start,
                                   "best_timesteps": int(best["timesteps"]), "best_validation": best,
-                                  "references_validation": references, "torch": torch.__version__})
+                                  "references_validation": references, "torch": torch.__version__,
+                                  "cpu": run_records.cpu_name()})
     print(f"wrote {out}/actor.pt (at {int(best['timesteps']):,} steps: validation I_MAX {best['i_max_mean']:.2f}), "
           f"evaluations.csv, learning_curve.png, run.json")
     return 0

@@ -179,7 +179,7 @@ def _main(argv: list[str] | None = None) -> int:
     run = {"timesteps": model.num_timesteps, "resumed_from": start_steps, "wall_time_s": wall,
            "agent_steps_per_s": (model.num_timesteps - start_steps) / wall,
            "eval_seconds": sum(r["eval_seconds"] for r in evaluation.rows if r["timesteps"] > start_steps),
-           "final_evaluation": final, "torch": torch.__version__}
+           "final_evaluation": final, "torch": torch.__version__, "cpu": run_records.cpu_name()}
     atomic_write(out / "run.json", json.dumps(run, indent=2) + "\n")
     print(f"trained {model.num_timesteps - start_steps:,} timesteps in {wall:.0f} s; paper scenario: "
           f"I_MAX {final['i_max_mean']:.2f}, formation error {final['formation_error_mean']:.3f} m, "
