@@ -7,6 +7,7 @@ from __future__ import annotations
 import importlib.util
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -144,10 +145,30 @@ def test_started_workers_preload_and_serve_the_next_run_then_go():
     execution.run_tasks(_worker_state, tasks[:2], again.__setitem__, Runner(workers=2), lambda k: ("probe", [k]))
     assert not {pid for pid, _ in again.values()} & pids and not any(loaded for _, loaded in again.values())
     execution.start_workers(2)
-    unused = dict(execution._STARTED[2]._processes)  # pid: process (the executor keeps no public list)
+    unused = list(execution._STARTED[2]._processes)  # their pids (the executor keeps no public list)
     assert len(unused) == 2
     execution.stop_started_workers()
-    assert not execution._STARTED and not any(p.is_alive() for p in unused.values())
+    assert not execution._STARTED
+    # `Process.is_alive` is no witness here: the executor's own thread may reap a worker first,
+    # after which `is_alive` answers True for good; ask the system instead
+    deadline = time.monotonic() + 10
+    while not all(_gone(pid) for pid in unused) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert all(_gone(pid) for pid in unused)
+
+
+def _gone(pid: int) -> bool:
+    """The process has ended: no such process, or a zombie not yet reaped."""
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(") ", 1)[1].startswith("Z")
+    except OSError:  # no /proc (not Linux): os.kill found it, so it runs
+        return False
 
 
 def _worker_threads(_: int) -> tuple[int, int]:
