@@ -659,9 +659,11 @@ def test_each_kernel_compiles_for_one_set_of_types():
 
 
 def test_the_compile_notice_reads_numbas_cache_as_numba_does(tmp_path, monkeypatch):
-    """`is_cached`: False before a kernel's first compilation, True after it, still True once
-    the source file's time is renewed with the same contents (a checkout: numba stamps its
-    index with the source's contents and loads it), False once the contents change."""
+    """`is_cached` says what numba then does — load the kernel from its cache (a cache hit) or
+    compile it: before the first compilation, after it, once the source file's time is renewed
+    with the same contents (a checkout: numba 0.68 stamps its index with the contents and loads
+    it; 0.60, the floor, stamps the time and size and compiles again), and once the contents
+    change."""
     import importlib
     import os
 
@@ -676,15 +678,20 @@ def test_the_compile_notice_reads_numbas_cache_as_numba_does(tmp_path, monkeypat
         sys.modules.pop("tiny_kernel", None)
         return importlib.import_module("tiny_kernel").twice
 
-    kernel = fresh()
-    assert not is_cached(kernel)
-    assert kernel(2) == 4
-    assert is_cached(fresh())
+    def notice_then_numba():
+        kernel = fresh()
+        said = is_cached(kernel)
+        assert kernel(2) in (4, 6)
+        return said, sum(kernel.stats.cache_hits.values()) > 0
+
+    assert notice_then_numba() == (False, False)  # nothing cached: compiled
+    assert notice_then_numba() == (True, True)  # cached: loaded
     later = source.stat().st_mtime + 100
     os.utime(source, (later, later))
-    assert is_cached(fresh())
+    said, loaded = notice_then_numba()
+    assert said == loaded
     source.write_text(source.read_text().replace("2 * x", "3 * x"))
-    assert not is_cached(fresh())
+    assert notice_then_numba() == (False, False)
 
 
 def test_the_game_arrays_kept_for_a_state_are_renewed_whenever_the_state_changes():
