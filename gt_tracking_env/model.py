@@ -452,8 +452,8 @@ class SlotsOfWorlds:
 
     def __init__(self, offsets: np.ndarray) -> None:
         self.offsets = np.asarray(offsets, dtype=float)
-        self._headings: np.ndarray | None = None
-        self._turns = np.empty((0, len(self.offsets), 2))
+        self._headings: np.ndarray | None = None  # with `_turns`, set at the first call
+        self._turns: np.ndarray | None = None
 
     def __call__(self, targets: np.ndarray, headings: np.ndarray) -> np.ndarray:
         h = np.asarray(headings, dtype=float)

@@ -21,7 +21,7 @@ import numpy as np
 import gt_tracking_env
 from baselines.batch import BatchPolicy, InfoArrays, decided_compiled
 from baselines.contract import check_env
-from baselines.policies import make_policy
+from baselines.policies import LEARNED, make_policy
 from gt_tracking_env import EnvConfig, model
 from gt_tracking_env.physics import CONTACT_KINDS
 from gt_tracking_env.validation import first_line
@@ -88,7 +88,7 @@ def check_policy_name(name: str, env: EnvConfig | None = None) -> None:
 def learned_libraries(names: Sequence[str]) -> tuple[str, ...]:
     """The libraries the models among the policy `names` load ("torch" for a PPO model, an
     actor or an RLlib checkpoint): what a worker may import before its first task."""
-    return ("torch",) if any(name.split(":", 1)[0] in ("ppo", "actor", "rllib") for name in names) else ()
+    return ("torch",) if any(name.partition(":")[0] in LEARNED for name in names) else ()
 
 
 def split_policy_names(text: str) -> tuple[str, ...]:
