@@ -45,6 +45,15 @@ def cached_contacts(space: pymunk.Space) -> int:
 CONTACT_FIELDS = ("nMass", "tMass", "bounce", "jnAcc", "jtAcc", "jBias", "bias", "hash")
 
 
+def timestamp(space: pymunk.Space) -> int:
+    """The space's clock: substeps taken (chipmunk's unsigned `cpTimestamp`)."""
+    return _lib.cpSpaceGetTimestamp(space._space)
+
+
+#: cpTimestamp is unsigned: chipmunk reads a contact's age as `space->stamp - arb->stamp`, modulo this.
+TIMESTAMP_MODULUS = 1 << (8 * _ffi.sizeof("cpTimestamp"))
+
+
 def time_step(space: pymunk.Space) -> float:
     """The space's last step length: chipmunk scales the cached impulses it warm-starts with by
     the ratio of the next step's to it."""
@@ -69,7 +78,7 @@ def contact_cache(space: pymunk.Space, shapes: list[pymunk.Shape]) -> tuple:
             for c in (arb.contacts[i] for i in range(arb.count)))
         records.append((place[address(arb.a)], place[address(arb.b)], arb.e, arb.u,
                         (arb.surface_vr.x, arb.surface_vr.y), (arb.n.x, arb.n.y), contacts, arb.swapped,
-                        now - arb.stamp, arb.state, arb.processCollision))
+                        (now - arb.stamp) % TIMESTAMP_MODULUS, arb.state, arb.processCollision))
     return tuple(records)
 
 
@@ -87,7 +96,9 @@ def add_contact_cache(space: pymunk.Space, shapes: list[pymunk.Shape], records: 
             c.r1, c.r2 = r1, r2
             for f, value in zip(CONTACT_FIELDS, values):
                 setattr(c, f, value)
-        arb.swapped, arb.stamp, arb.state, arb.processCollision = swapped, now - ticks, state, process
+        # a contact older than this space's clock (a fresh space) wraps, as chipmunk's own clock would
+        stamp = (now - ticks) % TIMESTAMP_MODULUS
+        arb.swapped, arb.stamp, arb.state, arb.processCollision = swapped, stamp, state, process
         _lib.cpSpaceAddCachedArbiter(space._space, arb)
 
 

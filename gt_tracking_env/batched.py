@@ -267,7 +267,7 @@ def _contact_records(records: Any, n_shapes: int, k: int) -> tuple:
                 raise fail("a contact of another form")
             values = [whole(x) if f == "hash" else number(x) for f, x in zip(_chipmunk.CONTACT_FIELDS, c[2:])]
             points.append((pair(c[0]), pair(c[1]), *values))
-        if state not in _ARBITER_STATES or not isinstance(ticks, int) or ticks < 0:
+        if state not in _ARBITER_STATES or not isinstance(ticks, int) or not 0 <= ticks < _chipmunk.TIMESTAMP_MODULUS:
             raise fail(f"state {state!r}, age {ticks!r}")
         out.append((a, b, number(e), number(u), pair(surface_vr), pair(normal), tuple(points), bool(swapped), ticks,
                     state, bool(process)))

@@ -349,6 +349,8 @@ def _first_contact(meta):
     (lambda a, m: _first_contact(m).__setitem__(0, 10**6), "is not one of the world's"),
     (lambda a, m: _first_contact(m).__setitem__(1, -1), "is not one of the world's"),
     (lambda a, m: _first_contact(m).__setitem__(9, 9), "state 9"),
+    (lambda a, m: _first_contact(m).__setitem__(8, -1), "age -1"),
+    (lambda a, m: _first_contact(m).__setitem__(8, 2**32), f"age {2**32}"),
     (lambda a, m: _first_contact(m).__setitem__(6, _first_contact(m)[6] * 3), "more contacts than an arbiter holds"),
     (lambda a, m: _first_contact(m)[6][0].__setitem__(2, "x"), "'x' is not a finite number"),
     (lambda a, m: m["worlds"][0].update(time_step=-1), "time step is -1"),
@@ -362,3 +364,30 @@ def test_a_damaged_snapshot_file_is_one_clear_error(change, message):
     assert message in str(err.value)
     with pytest.raises(ValueError, match="not snapshots we can restore"):
         snapshots_from_bytes(data[:len(data) // 2])
+
+
+def test_a_contact_parted_substeps_ago_restores_into_a_fresh_space():
+    """A cached contact whose bodies parted two substeps before the snapshot (chipmunk keeps it
+    three) is older than a fresh space's clock: its stamp wraps as chipmunk's unsigned clock
+    does (the rollout planner once crashed in cffi here), and the copy follows the original."""
+    batch = batched_env(2, n_threads=1, **CROWDED)
+    batch.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(3000):
+        batch.step(rng.integers(0, 3, (batch.n_worlds, batch.n_robots)))
+        snap = batch.snapshot(0)
+        if any(record[8] >= 2 for record in snap.contacts):
+            break
+    else:  # pragma: no cover
+        raise AssertionError("no contact parted two substeps before a step's end")
+    batch.restore(snap, 1)  # another scenario: a fresh space, its clock behind the contact's age
+    assert _chipmunk.timestamp(batch._worlds[1].space) < max(record[8] for record in snap.contacts)
+    carried = sorted(r[:7] + r[8:] for r in _chipmunk.contact_cache(batch._worlds[1].space, batch._worlds[1].shapes))
+    assert carried == sorted(r[:7] + r[8:] for r in snap.contacts)
+    counts = np.zeros(2)
+    for turns in rng.integers(0, 3, (50, batch.n_robots)):
+        _, _, _, _, infos = batch.step(np.repeat(turns[None], 2, axis=0))
+        counts += _contacts(infos).sum(axis=1)
+        positions = batch.game_arrays().positions
+        assert np.abs(positions[1] - positions[0]).max() < 1e-9
+    assert counts[0] == counts[1]
