@@ -72,6 +72,37 @@ def make_actor(observation_size: int, hidden: Sequence[int]):
     return mlp([int(observation_size), *map(int, hidden), N_ACTIONS])
 
 
+def ensemble_actor(actors: Sequence[Any]) -> tuple[Any, tuple[int, ...]]:
+    """(network, hidden sizes): one actor whose logits are the mean of `actors`' logits (two or
+    more networks of the same layer sizes), in the actor file's own form — their hidden layers
+    side by side with block-diagonal weights, so each member's tanh layers stay intact and the
+    last layer averages. ValueError naming the sizes when the members differ."""
+    torch = _torch()
+    sizes = [tuple(int(m.in_features) for m in a if isinstance(m, torch.nn.Linear)) for a in actors]
+    if len(actors) < 2 or len(set(sizes)) != 1:
+        raise ValueError(f"an ensemble needs two or more actors of the same layer sizes, got {sizes}")
+    k, hidden = len(actors), tuple(h * len(actors) for h in sizes[0][1:])
+    out = make_actor(sizes[0][0], hidden)
+    members = [[m for m in a if isinstance(m, torch.nn.Linear)] for a in actors]
+    layers = [m for m in out if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for depth, layer in enumerate(layers):
+            layer.weight.zero_()
+            layer.bias.zero_()
+            for j, member in enumerate(members):
+                w, b = member[depth].weight, member[depth].bias
+                rows = slice(j * w.shape[0], (j + 1) * w.shape[0]) if depth < len(layers) - 1 else slice(None)
+                cols = slice(j * w.shape[1], (j + 1) * w.shape[1]) if depth > 0 else slice(None)
+                if depth < len(layers) - 1:
+                    layer.weight[rows, cols] = w
+                    layer.bias[rows] = b
+                else:  # the logits: the members' mean
+                    layer.weight[rows, cols] = w / k
+                    layer.bias += b / k
+    out.eval()
+    return out, hidden
+
+
 def save_actor(path: str | Path, actor: Any, hidden: Sequence[int], meta: dict[str, Any]) -> Path:
     """Write an actor file atomically (see the module docstring)."""
     from .files import atomic_write

@@ -92,6 +92,56 @@ def test_actor_for_another_n_is_refused_by_the_env(tmp_path):
         make_policy(f"actor:{path}").act(obs, env)
 
 
+def test_an_ensemble_acts_by_the_mean_of_its_members_logits(tmp_path):
+    """Three actors of two hidden layers joined by ensemble_actors.py: one actor file whose
+    logits are the members' mean (the block-diagonal layers keep each member's tanh intact),
+    acting through make_policy, its meta naming the members and summing their cost."""
+    ensemble = load_script("ensemble_actors")
+    env = gt_tracking_env.parallel_env(max_cycles=20)
+    obs, _ = env.reset(seed=3)
+    size = env.observation_space(env.possible_agents[0]).shape[0]
+    paths = []
+    for k in range(3):
+        torch.manual_seed(k)
+        paths.append(str(save_actor(tmp_path / f"m{k}.pt", make_actor(size, (8, 5)), (8, 5),
+                                    {"n_robots": 3, "teacher": "switching", "timesteps": 10 * (k + 1),
+                                     "wall_time_s": 1.5})))
+    out = tmp_path / "ens.pt"
+    assert ensemble.main([*paths, "--out", str(out)]) == 0
+    joined, data = load_actor(out)
+    assert data["hidden"] == [24, 15]
+    assert data["meta"] == {"script": "ensemble_actors.py", "members": paths, "n_robots": 3, "teacher": "switching",
+                            "timesteps": 60.0, "wall_time_s": 4.5}
+    x = torch.from_numpy(np.stack(list(obs.values())))
+    x = torch.cat([x, 3 * torch.randn(64, size)])  # also far from the data: the tanh layers saturate
+    mean = sum(load_actor(p)[0](x) for p in paths) / 3
+    with torch.no_grad():
+        assert torch.allclose(joined(x), mean, atol=1e-6, rtol=0)
+    policy = make_policy(f"actor:{out}")
+    actions = policy.act(obs, env)
+    assert [actions[a] for a in env.possible_agents] == mean[:3].argmax(-1).tolist()
+
+
+@pytest.mark.parametrize("members, meta, message", [
+    ([(8, 5), (8, 4)], {}, "the same layer sizes"),
+    ([(8,)], {}, "two or more actor files"),
+    ([(8,), (8,)], {"n_robots": 5}, "the members must be trained for the same team"),
+])
+def test_an_ensemble_of_members_that_differ_is_one_line(tmp_path, members, meta, message):
+    paths = [str(save_actor(tmp_path / f"m{k}.pt", make_actor(20, h), h, {"n_robots": 3, **(meta if k else {})}))
+             for k, h in enumerate(members)]
+    assert_one_line_error("ensemble_actors.py", [*paths, "--out", str(tmp_path / "e.pt")], message)
+
+
+def test_an_ensemble_never_replaces_a_file_unasked(tmp_path):
+    paths = [str(save_actor(tmp_path / f"m{k}.pt", make_actor(20, (8,)), (8,), {})) for k in range(2)]
+    kept = tmp_path / "kept.pt"
+    kept.write_bytes(b"the user's")
+    assert_one_line_error("ensemble_actors.py", [*paths, "--out", str(kept)], "pass --overwrite")
+    assert_one_line_error("ensemble_actors.py", [*paths, "--out", paths[0], "--overwrite"], "is one of the members")
+    assert kept.read_bytes() == b"the user's"
+
+
 def test_running_norm_matches_numpy_on_the_concatenation():
     rng = np.random.default_rng(0)
     norm = mappo.RunningNorm(3)
