@@ -76,23 +76,42 @@ def evaluate(policies: Sequence[str], runner: Runner, seeds: Sequence[int] = tup
     seeded ones (the evaluation script's episodes) of `env` (default: the paper scenario), and
     the wall time of all episodes [s]."""
     env = EnvConfig() if env is None else env
+    spans = env.scenario == "paper"  # SPANS are the paper route's times
     specs = []
     for name in policies:
-        specs.append(EpisodeSpec(name, CANONICAL, 0, 0.0, env))
-        specs += [EpisodeSpec(name, f"seed-{k}", int(k), init_noise, env) for k in seeds]
+        specs.append(EpisodeSpec(name, CANONICAL, 0, 0.0, env, record=spans))
+        specs += [EpisodeSpec(name, f"seed-{k}", int(k), init_noise, env, record=spans) for k in seeds]
     start = time.perf_counter()
     results = run_many(specs, runner)
     wall = time.perf_counter() - start
     rows = []
     for name in policies:
-        mine = [r.metrics for s, r in zip(specs, results) if s.policy == name]
+        mine = [r for s, r in zip(specs, results) if s.policy == name]
         row: dict[str, Any] = {"policy": name, "episodes": len(mine)}
         for m in METRICS:
-            mean, half = ci95([float(value(x, m)) for x in mine])
+            mean, half = ci95([float(value(x.metrics, m)) for x in mine])
             row[m], row[f"{m}_ci95"] = mean, half
+        if spans:
+            row["terms_by_span"] = span_terms([r.traces for r in mine], env.params)
         row["episode_wall_s"] = wall  # the whole evaluation, every policy, on `runner`
         rows.append(row)
     return rows, wall
+
+
+def span_terms(traces: Sequence[dict[str, np.ndarray]], params: Any) -> dict[str, dict[str, float]]:
+    """Per span of the paper route (`SPANS`), the team maximum's cost terms (`max_robot_terms`)
+    over every episode's steps in it, and the mean I_MAX there: where a policy's cost comes from."""
+    out: dict[str, dict[str, float]] = {}
+    for span, window in SPANS.items():
+        parts = [(len(np.arange(len(t["i_max"]))[window]), t) for t in traces]
+        parts = [(n, t) for n, t in parts if n]
+        if not parts:
+            continue
+        weight = np.array([n for n, _ in parts], dtype=float)
+        terms = [max_robot_terms(t, params, window) for _, t in parts]
+        out[span] = {k: float(np.average([x[k] for x in terms], weights=weight)) for k in terms[0]}
+        out[span]["i_max_mean"] = float(np.average([t["i_max"][window].mean() for _, t in parts], weights=weight))
+    return out
 
 
 def best_radius(params: Any) -> float:

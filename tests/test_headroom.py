@@ -62,6 +62,26 @@ def test_max_robot_terms_add_up_to_the_recorded_i_max():
     assert d.shape == (60, 3) and 0.5 < terms["max_robot_distance"] < 1.0
 
 
+def test_span_terms_pool_the_episodes_steps_of_each_span():
+    """Two episodes of different lengths: each span's terms are the step-weighted mean over the
+    episodes' steps in it (their sum the pooled I_MAX there), and spans no episode reaches are left out."""
+    import numpy as np
+
+    from gt_tracking_harness.episodes import CANONICAL, EpisodeSpec, run_episode
+    from gt_tracking_env import EnvConfig
+
+    traces = [run_episode(EpisodeSpec("switching", ep, seed, noise, EnvConfig(max_cycles=steps), record=True)).traces
+              for ep, seed, noise, steps in ((CANONICAL, 0, 0.0, 1150), ("seed-1", 1, 0.05, 60))]
+    spans = headroom.span_terms(traces, Params())
+    assert set(spans) == {"whole", "0-110 s", "110-380 s"}
+    for span, window in (("whole", slice(None)), ("0-110 s", slice(0, 1100)), ("110-380 s", slice(1100, 3800))):
+        pooled = np.concatenate([t["i_max"][window] for t in traces])
+        assert spans[span]["i_max_mean"] == pytest.approx(float(pooled.mean()), rel=1e-12)
+        assert sum(spans[span][f"K{k}I{k}"] for k in range(1, 5)) == pytest.approx(float(pooled.mean()), rel=1e-5)
+    only = headroom.max_robot_terms(traces[0], Params(), slice(1100, 3800))  # the short episode never gets there
+    assert spans["110-380 s"]["K3I3"] == pytest.approx(only["K3I3"], rel=1e-12)
+
+
 def test_spike_mask_and_runs_on_crafted_series():
     import numpy as np
 

@@ -134,6 +134,10 @@ def run_study(args, env, weights: list[float], policies: tuple[str, ...], runner
         rows, wall = hr.evaluate(policies, runner, seeds, env=env)
         columns = ["policy", "episodes", *(c for m in hr.METRICS for c in (m, f"{m}_ci95"))]
         print(markdown(rows, columns))
+        for row in rows:  # the paper scenario: which cost term, on which part of the route
+            for span, terms in row.get("terms_by_span", {}).items():
+                print(f"  {row['policy']}, {span}: I_MAX {terms['i_max_mean']:.2f}; highest-cost robot: "
+                      + ", ".join(f"{k} {v:.2f}" for k, v in terms.items() if k != "i_max_mean"))
         where = f"Ray at {runner.ray_address}" if runner.ray_address else f"{runner.workers} workers"
         print(f"{len(policies)} policies x {len(seeds) + 1} episodes on {where}: {wall:.0f} s")
     return rows
