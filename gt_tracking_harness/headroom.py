@@ -71,15 +71,17 @@ def _settings(name: str) -> dict[str, Any]:
 
 
 def evaluate(policies: Sequence[str], runner: Runner, seeds: Sequence[int] = tuple(range(10)),
-             init_noise: float = 0.05, env: EnvConfig | None = None) -> tuple[list[dict[str, Any]], float]:
-    """Per-policy mean ± 95 % interval over the canonical episode (seed 0, no jitter) and the
-    seeded ones (the evaluation script's episodes) of `env` (default: the paper scenario), and
-    the wall time of all episodes [s]."""
+             init_noise: float = 0.05, env: EnvConfig | None = None,
+             canonical: bool = True) -> tuple[list[dict[str, Any]], float]:
+    """Per-policy mean ± 95 % interval over the canonical episode (seed 0, no jitter; unless not
+    `canonical`) and the seeded ones (the evaluation script's episodes) of `env` (default: the
+    paper scenario), and the wall time of all episodes [s]."""
     env = EnvConfig() if env is None else env
     spans = env.scenario == "paper"  # SPANS are the paper route's times
     specs = []
     for name in policies:
-        specs.append(EpisodeSpec(name, CANONICAL, 0, 0.0, env, record=spans))
+        if canonical:
+            specs.append(EpisodeSpec(name, CANONICAL, 0, 0.0, env, record=spans))
         specs += [EpisodeSpec(name, f"seed-{k}", int(k), init_noise, env, record=spans) for k in seeds]
     start = time.perf_counter()
     results = run_many(specs, runner)

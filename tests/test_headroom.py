@@ -39,6 +39,14 @@ def test_script_sweep_and_evaluate(tmp_path):
                          text=True)
     rows = json.loads((out / "evaluate.json").read_text())["rows"]
     assert [r["episodes"] for r in rows] == [2, 2] and "2 policies x 2 episodes" in res.stdout
+    seeded = subprocess.run([*run, "evaluate", "--out", str(out), "--seeds", "0,1", "--no-canonical", "--max-cycles",
+                             "30", "--workers", "1", "--policies", "switching"], check=True, cwd=ROOT,
+                            capture_output=True, text=True)
+    assert "1 policies x 2 episodes" in seeded.stdout  # seeds 0 and 1 only: no canonical episode
+    assert [r["episodes"] for r in json.loads((out / "evaluate-seeded.json").read_text())["rows"]] == [2]
+    both = subprocess.run([*run, "evaluate", "--out", str(out), "--no-canonical", "--canonical-only"], cwd=ROOT,
+                          capture_output=True, text=True)
+    assert both.returncode == 2 and "--no-canonical is for evaluate" in both.stderr
     again = subprocess.run([*run, "evaluate", "--out", str(out)], cwd=ROOT, capture_output=True, text=True)
     assert again.returncode == 2 and "--overwrite" in again.stderr  # a finished study is not replaced silently
     bad = subprocess.run([*run, "evaluate", "--out", str(out), "--policies", "rollout(horizon=-1)", "--overwrite"],

@@ -43,6 +43,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=seed_list, default=tuple(range(10)), help="evaluate, spikes: jittered episodes' "
                                                                               "seeds (default: 0..9)")
     ap.add_argument("--canonical-only", action="store_true", help="evaluate, spikes: the canonical episode only (no seeds)")
+    ap.add_argument("--no-canonical", action="store_true",
+                    help="evaluate: the seeded episodes only, e.g. the trainers' validation episodes (--scenario random "
+                         "--max-cycles 3000 --seeds 500000,500001,...)")
     ap.add_argument("--figure", type=Path, help="sweep: plot I_MAX against H here; spikes: the largest spike (PNG)")
     ap.add_argument("--mechanism-figure", type=Path, help="sweep: plot the robots' distances to the target here (PNG)")
     add_runner_arguments(ap, study=True)
@@ -52,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         ap.error(f"--weights must be comma-separated numbers, got {args.weights!r}")
     policies = split_policy_names(args.policies)
+    if args.no_canonical and (args.study != "evaluate" or args.canonical_only or not args.seeds):
+        ap.error("--no-canonical is for evaluate, with --seeds and without --canonical-only")
     if args.study == "spikes" and len(policies) != 2:
         ap.error(f"spikes compares two policies (the policy, then its reference), got --policies {args.policies!r}")
     try:
@@ -63,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(err))
     label = "" if env.scenario == "paper" and env.n_robots == 3 else f"-{env.scenario}-n{env.n_robots}"
     label += "-canonical" if args.study != "sweep" and args.canonical_only else ""
+    label += "-seeded" if args.no_canonical else ""
     if args.study == "sweep" and env.replace(max_cycles=EnvConfig().max_cycles) != EnvConfig():
         ap.error("sweep runs the canonical paper episode: of the env keys only --max-cycles applies")
     target = args.out / f"{args.study}{label}.json"
@@ -131,7 +137,7 @@ def run_study(args, env, weights: list[float], policies: tuple[str, ...], runner
             print(f"wrote {hr.spike_figure(figure, policies, env.params, args.figure)}")
     else:
         seeds = () if args.canonical_only else args.seeds
-        rows, wall = hr.evaluate(policies, runner, seeds, env=env)
+        rows, wall = hr.evaluate(policies, runner, seeds, env=env, canonical=not args.no_canonical)
         columns = ["policy", "episodes", *(c for m in hr.METRICS for c in (m, f"{m}_ci95"))]
         print(markdown(rows, columns))
         for row in rows:  # the paper scenario: which cost term, on which part of the route
@@ -139,7 +145,7 @@ def run_study(args, env, weights: list[float], policies: tuple[str, ...], runner
                 print(f"  {row['policy']}, {span}: I_MAX {terms['i_max_mean']:.2f}; highest-cost robot: "
                       + ", ".join(f"{k} {v:.2f}" for k, v in terms.items() if k != "i_max_mean"))
         where = f"Ray at {runner.ray_address}" if runner.ray_address else f"{runner.workers} workers"
-        print(f"{len(policies)} policies x {len(seeds) + 1} episodes on {where}: {wall:.0f} s")
+        print(f"{len(policies)} policies x {rows[0]['episodes']} episodes on {where}: {wall:.0f} s")
     return rows
 
 
