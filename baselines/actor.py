@@ -81,7 +81,8 @@ def ensemble_actor(actors: Sequence[Any]) -> tuple[Any, tuple[int, ...]]:
     sizes = [tuple(int(m.in_features) for m in a if isinstance(m, torch.nn.Linear)) for a in actors]
     if len(actors) < 2 or len(set(sizes)) != 1:
         raise ValueError(f"an ensemble needs two or more actors of the same layer sizes, got {sizes}")
-    k, hidden = len(actors), tuple(h * len(actors) for h in sizes[0][1:])
+    k = len(actors)
+    hidden = tuple(h * k for h in sizes[0][1:])
     out = make_actor(sizes[0][0], hidden)
     members = [[m for m in a if isinstance(m, torch.nn.Linear)] for a in actors]
     layers = [m for m in out if isinstance(m, torch.nn.Linear)]
@@ -91,13 +92,13 @@ def ensemble_actor(actors: Sequence[Any]) -> tuple[Any, tuple[int, ...]]:
             layer.bias.zero_()
             for j, member in enumerate(members):
                 w, b = member[depth].weight, member[depth].bias
-                rows = slice(j * w.shape[0], (j + 1) * w.shape[0]) if depth < len(layers) - 1 else slice(None)
                 cols = slice(j * w.shape[1], (j + 1) * w.shape[1]) if depth > 0 else slice(None)
-                if depth < len(layers) - 1:
+                if depth < len(layers) - 1:  # member j's block
+                    rows = slice(j * w.shape[0], (j + 1) * w.shape[0])
                     layer.weight[rows, cols] = w
                     layer.bias[rows] = b
                 else:  # the logits: the members' mean
-                    layer.weight[rows, cols] = w / k
+                    layer.weight[:, cols] += w / k
                     layer.bias += b / k
     out.eval()
     return out, hidden
