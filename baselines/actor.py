@@ -78,13 +78,13 @@ def ensemble_actor(actors: Sequence[Any]) -> tuple[Any, tuple[int, ...]]:
     side by side with block-diagonal weights, so each member's tanh layers stay intact and the
     last layer averages. ValueError naming the sizes when the members differ."""
     torch = _torch()
-    sizes = [tuple(int(m.in_features) for m in a if isinstance(m, torch.nn.Linear)) for a in actors]
+    members = [[m for m in a if isinstance(m, torch.nn.Linear)] for a in actors]
+    sizes = [tuple(int(m.in_features) for m in member) for member in members]
     if len(actors) < 2 or len(set(sizes)) != 1:
         raise ValueError(f"an ensemble needs two or more actors of the same layer sizes, got {sizes}")
     k = len(actors)
     hidden = tuple(h * k for h in sizes[0][1:])
     out = make_actor(sizes[0][0], hidden)
-    members = [[m for m in a if isinstance(m, torch.nn.Linear)] for a in actors]
     layers = [m for m in out if isinstance(m, torch.nn.Linear)]
     with torch.no_grad():
         for depth, layer in enumerate(layers):

@@ -105,7 +105,7 @@ def span_terms(traces: Sequence[dict[str, np.ndarray]], params: Any) -> dict[str
     over every episode's steps in it, and the mean I_MAX there: where a policy's cost comes from."""
     out: dict[str, dict[str, float]] = {}
     for span, window in SPANS.items():
-        parts = [(len(np.arange(len(t["i_max"]))[window]), t) for t in traces]
+        parts = [(len(range(len(t["i_max"]))[window]), t) for t in traces]
         parts = [(n, t) for n, t in parts if n]
         if not parts:
             continue
