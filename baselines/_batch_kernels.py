@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from gt_tracking_env import first_use
 from gt_tracking_env._batch_kernels import Engine, formation_slots, step_worlds, work_arrays
 from gt_tracking_env.batched import GameArrays
 from gt_tracking_env._kernels import joint_costs, predict_positions, profile_costs
@@ -609,3 +610,6 @@ def rollout_worlds(horizon: int, rules: np.ndarray, first: int, rule: Rule, form
                 for i in range(n):
                     error += math.hypot(pos[w, i, 0] - slots[i, 0], pos[w, i, 1] - slots[i, 1])
                 totals[w] += weight * error / n
+
+
+first_use.register(__name__, "baselines.policies:first_use_workload")  # interpreted until compiled, on a first use

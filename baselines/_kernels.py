@@ -15,6 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
+from gt_tracking_env import first_use
 from gt_tracking_env._kernels import (
     EPS_DISTANCE, chosen_positions, deviation_costs, deviation_costs_using, distance, nearest_static, nearest_to,
     profile_costs, profile_costs_using, single_cost, single_cost_parts, weighted_cost,
@@ -303,7 +304,8 @@ def _nearest_robots(q: np.ndarray, first: np.ndarray, nearest: np.ndarray, secon
         for k in range(n):
             if k == j:
                 continue
-            d2 = (q[j, 0] - q[k, 0]) ** 2 + (q[j, 1] - q[k, 1]) ** 2
+            dx, dy = q[j, 0] - q[k, 0], q[j, 1] - q[k, 1]
+            d2 = dx * dx + dy * dy
             if d2 < nearest[j]:
                 first[j], second[j], nearest[j] = k, nearest[j], d2
             elif d2 < second[j]:
@@ -331,7 +333,8 @@ def _team_total(q: np.ndarray, i: int, x: float, y: float, static: np.ndarray, f
         else:
             px, py = q[j, 0], q[j, 1]
             d2 = second[j] if first[j] == i else nearest[j]
-            d2 = min(d2, (px - x) ** 2 + (py - y) ** 2)
+            dx, dy = px - x, py - y
+            d2 = min(d2, dx * dx + dy * dy)
             near = min(static[j], math.sqrt(d2) - gaps[0])
         total += weighted_cost(weights, j, 1.0 / max(EPS_DISTANCE, near), distance(px, py, cx, cy),
                                abs(to_target - iref3[j]), distance(px, py, slots[j, 0], slots[j, 1]))
@@ -389,3 +392,6 @@ def coordinate_descent(
     for x in profile_costs(predicted, d, obstacles, g_hat, slots, iref3, weights, gaps):
         exact += x
     return d, exact, sweeps, converged
+
+
+first_use.register(__name__, "baselines.policies:first_use_workload")  # interpreted until compiled, on a first use

@@ -447,3 +447,14 @@ def parse_settings(name: str) -> tuple[str, dict[str, Any]]:
                 settings[key] = value
     return base, settings
 
+
+
+def first_use_workload() -> None:
+    """What a first use of the controllers compiles (`gt_tracking_env.first_use`'s helper runs
+    it): each game controller's decision on the paper scenario's start."""
+    import gt_tracking_env
+
+    env = gt_tracking_env.parallel_env()
+    observations, _ = env.reset(seed=0)
+    for name in ("nash", "stackelberg", "switching", "team_optimum"):
+        make_policy(name).act(observations, env)

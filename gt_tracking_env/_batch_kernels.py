@@ -34,6 +34,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import literal_unroll, njit, prange
 
+from . import _chipmunk, first_use
 from ._chipmunk import BODY_BIAS_OFFSET, BODY_POSITION_OFFSET, call_set_vector, call_space_step, read_double, write_double
 from ._kernels import cost_terms, fill_observations_using, weighted_cost
 
@@ -607,3 +608,6 @@ def unpack_worlds(targets: np.ndarray, row: np.ndarray, state: tuple, f_position
             write_double(robots[j, i] + _BIAS + 8, row[k + 1])
             k += 2
         call_set_vector(f_position, target_bodies[j], tgt[j, 0], tgt[j, 1])
+
+
+first_use.register(__name__, "gt_tracking_env.env:first_use_workload", _chipmunk.PYTHON_FORMS)  # interpreted until compiled, on a first use

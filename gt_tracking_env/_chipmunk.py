@@ -176,6 +176,33 @@ def read_double(typingctx, at):  # pragma: no cover - compiled
     return types.float64(types.uintp), codegen
 
 
+# The same four operations from Python, for the kernels run interpreted (`first_use`).
+
+_SPACE_STEP = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_double)
+_SET_VECTOR = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_double, ctypes.c_double)
+
+
+def _python_space_step(function: int, space: int, dt: float) -> None:
+    _SPACE_STEP(int(function))(int(space), float(dt))
+
+
+def _python_set_vector(function: int, body: int, x: float, y: float) -> None:
+    _SET_VECTOR(int(function))(int(body), float(x), float(y))
+
+
+def _python_write_double(at: int, value: float) -> None:
+    ctypes.c_double.from_address(int(at)).value = float(value)
+
+
+def _python_read_double(at: int) -> float:
+    return ctypes.c_double.from_address(int(at)).value
+
+
+#: Each intrinsic's Python form.
+PYTHON_FORMS = {call_space_step: _python_space_step, call_set_vector: _python_set_vector,
+                write_double: _python_write_double, read_double: _python_read_double}
+
+
 def _position_offset() -> int:
     """Byte offset of cpBody.p, found by writing a position through chipmunk and finding it."""
     body = pymunk.Body(1.0, 1.0)

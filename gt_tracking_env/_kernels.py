@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
+from . import first_use
+
 #: Floor on distances inside I1 (Eq. 15); the same constant as `model.EPS_DISTANCE`.
 EPS_DISTANCE = 1e-9
 #: Actions per robot; a compile-time constant, so the short loops over actions unroll.
@@ -28,7 +30,8 @@ N_ACTIONS = 3
 @njit(cache=True, nogil=True)
 def distance(ax: float, ay: float, bx: float, by: float) -> float:  # pragma: no cover - compiled
     """Euclidean distance; `sqrt` rather than `hypot`, whose overflow care is ~5x slower."""
-    return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2)
+    dx, dy = ax - bx, ay - by  # products, as numba compiles ** 2 (Python's ** calls pow(), a last bit apart)
+    return math.sqrt(dx * dx + dy * dy)
 
 
 @njit(cache=True, nogil=True)
@@ -66,7 +69,8 @@ def nearest_to(q: np.ndarray, i: int, x: float, y: float, target: np.ndarray, ob
     nearest_sq = math.inf
     for j in range(q.shape[0]):
         if j != i:
-            nearest_sq = min(nearest_sq, (x - q[j, 0]) ** 2 + (y - q[j, 1]) ** 2)
+            dx, dy = x - q[j, 0], y - q[j, 1]
+            nearest_sq = min(nearest_sq, dx * dx + dy * dy)
     return min(nearest_static(x, y, target, obstacles, gaps), math.sqrt(nearest_sq) - gaps[0])
 
 
@@ -249,7 +253,8 @@ def single_cost(q: np.ndarray, i: int, b: int, x: float, y: float, cx: float, cy
     nearest_sq = math.inf
     for j in range(q.shape[0]):
         if j != i:
-            nearest_sq = min(nearest_sq, (x - q[j, 0]) ** 2 + (y - q[j, 1]) ** 2)
+            dx, dy = x - q[j, 0], y - q[j, 1]
+            nearest_sq = min(nearest_sq, dx * dx + dy * dy)
     near = min(static[i, b], math.sqrt(nearest_sq) - gaps[0])
     return weighted_cost(weights, i, 1.0 / max(EPS_DISTANCE, near), distance(x, y, cx, cy),
                          abs(distance(cx, cy, g_hat[0], g_hat[1]) - iref3[i]), slot_distance[i, b])
@@ -368,7 +373,8 @@ def fill_observations_using(
             if nearest_robots:
                 best_d = math.inf
                 for j in range(n):
-                    d = (positions[j, 0] - px) ** 2 + (positions[j, 1] - py) ** 2
+                    dx, dy = positions[j, 0] - px, positions[j, 1] - py
+                    d = dx * dx + dy * dy
                     if not taken[j] and d < best_d:
                         best, best_d = j, d
             else:
@@ -388,9 +394,13 @@ def fill_observations_using(
         for t in range(k):  # the k nearest obstacles, nearest first (ties: lower index)
             best, best_d = -1, math.inf
             for o in range(m):
-                d = (obstacles[o, 0] - px) ** 2 + (obstacles[o, 1] - py) ** 2
+                dx, dy = obstacles[o, 0] - px, obstacles[o, 1] - py
+                d = dx * dx + dy * dy
                 if not taken[o] and d < best_d:
                     best, best_d = o, d
             taken[best] = True
             put(obstacles[best, 0], obstacles[best, 1], col + 2 * t)
             row[col + 2 * k_obstacles + t] = 1.0  # obstacle_mask
+
+
+first_use.register(__name__, "gt_tracking_env.env:first_use_workload")  # interpreted until compiled, on a first use

@@ -59,13 +59,13 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from . import _batch_kernels, _chipmunk, model
+from . import _batch_kernels, _chipmunk, first_use, model
 from .config import ENV_METADATA, EnvConfig, agent_names, coordinate_bound
 from .model import N_ACTIONS, GameState
 from .observations import OMEGA_MAX, ObservationLayout, StateLayout, build_state
 from .physics import CONTACT_KINDS, WALL_RADIUS, World, substep_phases, substep_schedule
 from .scenarios import initial_poses, scenario_family
-from .compile_notice import notice_compiling
+from .compile_notice import is_cached, notice_compiling
 from .threads import check_threads, using_threads
 from .validation import check_int, first_line
 
@@ -369,11 +369,7 @@ class BatchedEnv:
         self.state_space = self.single_state_space = self.state_layout.space(bound)
         self._batched_spaces: tuple[spaces.Box, spaces.MultiDiscrete] | None = None
         self.n_threads = check_threads(n_threads)
-        kernels = [_batch_kernels.step_worlds, _batch_kernels.observe_worlds, _batch_kernels.publish_worlds,
-                   _batch_kernels.end_step]
-        if self.n_threads > 1 and self.n_worlds >= 2 * MIN_WORLDS_PER_THREAD:
-            kernels.append(_batch_kernels.step_worlds_parallel)
-        notice_compiling("the engine's kernels", *kernels, seconds="10 s")
+        self._first_use()
         p = self.params
         self._physics = physics_constants(p)
         self._offsets = np.ascontiguousarray(c.formation_offsets, dtype=float)
@@ -397,6 +393,19 @@ class BatchedEnv:
         self.final_game_states: dict[int, GameState] = {}
         self._rngs: list[np.random.Generator] = []
         self._closed = False
+
+    def _first_use(self) -> None:
+        """On a first use (kernels not cached) the kernels run as Python while a helper process
+        compiles them (`first_use`), or, for a large batch, compile here after a notice."""
+        def kernels() -> list[Any]:
+            names = ["step_worlds", "observe_worlds", "publish_worlds", "end_step"]
+            if self.n_threads > 1 and self.n_worlds >= 2 * MIN_WORLDS_PER_THREAD:
+                names.append("step_worlds_parallel")
+            return [getattr(_batch_kernels, name) for name in names]  # read now: `first_use` swaps them
+
+        if (first_use.interpreted() or not all(is_cached(k) for k in kernels())) and first_use.start(self.n_worlds):
+            return
+        notice_compiling("the engine's kernels", *kernels(), seconds="10 s")
 
     def __getstate__(self) -> dict[str, Any]:
         raise TypeError("a BatchedEnv cannot be copied or pickled (its worlds are live pymunk spaces); build another "
@@ -475,6 +484,7 @@ class BatchedEnv:
         """World w's next episode drawn from `rng` with start jitter `init_noise`: the scenario,
         the start poses and the reports of the start (what the single env's `reset` does; it
         calls this on its one-world engine). Its pymunk space is built when it first needs one."""
+        first_use.refresh()
         c = self.config
         scenario = self.family.build(rng, c.n_obstacles, c.formation_offsets)
         positions, headings = initial_poses(scenario, c.formation_offsets, c.params, rng, init_noise)
@@ -736,6 +746,7 @@ class BatchedEnv:
 
     def _step_kernel(self, turns: np.ndarray, out: _batch_kernels.Outputs) -> None:
         """One period of every world; its outputs published into `out` (empty: none)."""
+        first_use.refresh()  # compiled from here on once the helper is done
         ranges = min(self.n_threads, self.n_worlds // MIN_WORLDS_PER_THREAD)
         engine = self._groups(np.ascontiguousarray(turns, dtype=np.int64))  # the types compiled for
         step = self._entry(_batch_kernels.step_worlds, 0, 0, engine, self._work)

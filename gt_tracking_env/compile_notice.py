@@ -27,8 +27,11 @@ def is_cached(kernel: Any) -> bool:
 
 def notice_compiling(what: str, *kernels: Any, seconds: str) -> None:
     """Print once per process, to stderr, that `what` is being compiled (about `seconds`) when
-    any of `kernels` is not cached yet."""
-    if what in _CHECKED:
+    any of `kernels` is not cached yet; nothing while the kernels run as Python (`first_use`:
+    a helper compiles them, which it said)."""
+    from .first_use import interpreted
+
+    if what in _CHECKED or interpreted():
         return
     _CHECKED.add(what)
     if all(is_cached(k) for k in kernels):

@@ -503,3 +503,18 @@ def parallel_env(**config: Any) -> TargetTrackingEnv:
 def env(**config: Any):
     """The AEC form (`parallel_to_aec`, which adds PettingZoo's order-enforcing wrapper)."""
     return parallel_to_aec(parallel_env(**config))
+
+
+def first_use_workload() -> None:
+    """What a first use compiles (`first_use`'s helper runs it): a single env's and a small
+    batch's reset and step, each step compiling both paths (free space and pymunk's contacts),
+    and a snapshot restored."""
+    from .batched import batched_env
+
+    single = parallel_env()
+    single.reset(seed=0)
+    single.step({agent: 1 for agent in single.agents})
+    single.restore(single.snapshot())
+    batch = batched_env(n_worlds=2)
+    batch.reset(seed=0)
+    batch.step(np.ones((2, batch.n_robots), dtype=np.int64))
