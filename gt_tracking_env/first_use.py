@@ -188,11 +188,29 @@ def _finish() -> None:
     _state.log.close()
 
 
+def _lock_path() -> str:
+    """One lock per cache: the helpers of processes started together (a vector env's workers)
+    compile one after another, the later ones then loading what the first compiled."""
+    import hashlib
+
+    from numba.core import config
+
+    where = config.CACHE_DIR or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    return os.path.join(tempfile.gettempdir(), f"gt_tracking_env-first-use-{hashlib.sha1(where.encode()).hexdigest()[:12]}.lock")
+
+
 def run_workloads(workloads: list[str]) -> None:
-    """Run each "module:function" of `workloads` (what the helper does)."""
-    for workload in workloads:
-        module, _, function = workload.partition(":")
-        getattr(importlib.import_module(module), function)()
+    """Run each "module:function" of `workloads` (what the helper does), one helper at a time."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: helpers may compile side by side
+        fcntl = None
+    with open(_lock_path(), "a") as lock:
+        if fcntl is not None:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        for workload in workloads:
+            module, _, function = workload.partition(":")
+            getattr(importlib.import_module(module), function)()
 
 
 _HELPER = f"import sys; from {__name__} import run_workloads; run_workloads(sys.argv[1:])"

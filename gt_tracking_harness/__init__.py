@@ -7,7 +7,15 @@ the installed `gt-tracking-*` entry points) → the harness → baselines → gt
 a `Runner` says where the episodes run (`Runner(workers=2)`, `Runner(ray_address="auto")`).
 """
 
-from .execution import Runner
-from .scoring import Scores, score_policy
+import os as _os
+
+from gt_tracking_env.first_use import MODE_VARIABLE as _FIRST_USE
+
+# the harness runs long jobs (evaluations, training, in workers too): on a first use, compiling
+# from the start beats running interpreted while a helper compiles (`gt_tracking_env.first_use`)
+_os.environ.setdefault(_FIRST_USE, "compile")
+
+from .execution import Runner  # noqa: E402
+from .scoring import Scores, score_policy  # noqa: E402
 
 __all__ = ["Runner", "Scores", "score_policy"]

@@ -164,12 +164,9 @@ def _pool_worker(parent_pid: int, preload: tuple[str, ...] = (), threads: int = 
 
     import numba
 
-    from gt_tracking_env import first_use
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     exit_with_parent(parent_pid)
     numba.set_num_threads(threads)
-    os.environ.setdefault(first_use.MODE_VARIABLE, "compile")  # a worker's batches run long: compiled beats interpreted
     for module in preload:
         with contextlib.suppress(ImportError):
             importlib.import_module(module)

@@ -210,3 +210,60 @@ print(first_use.interpreted())
     assert out.stdout.strip() == "False"
     assert "the compiling helper failed (exit 1: ModuleNotFoundError: No module named 'gt_tracking_env.no_such_module')" \
         in out.stderr
+
+
+@pytest.fixture
+def helper_stand_in():
+    """Starts a process that stands in for the compiling helper: it exits (0) after `seconds`."""
+    import tempfile
+
+    started = []
+
+    def start(seconds: float) -> subprocess.Popen:
+        started.append(subprocess.Popen([sys.executable, "-c", f"import time; time.sleep({seconds})"]))
+        first_use._state.helper, first_use._state.log = started[-1], tempfile.TemporaryFile()
+        return started[-1]
+
+    yield start
+    for helper in started:
+        helper.wait()
+    first_use._state.helper = None
+
+
+def test_a_step_switches_to_the_compiled_kernels_once_the_helper_is_done(helper_stand_in):
+    env = gt_tracking_env.parallel_env()
+    env.reset(seed=0)
+    with first_use.interpreting():
+        helper = helper_stand_in(1.0)
+        env.step({a: 1 for a in env.agents})
+        helper.wait()
+        assert first_use.interpreted()  # nothing switches between steps
+        env.step({a: 1 for a in env.agents})
+        assert not first_use.interpreted()
+
+
+def test_a_large_batch_waits_for_the_helper_and_runs_compiled(helper_stand_in, capsys):
+    with first_use.interpreting():
+        helper = helper_stand_in(0.5)
+        batch = gt_tracking_env.batched_env(n_worlds=first_use.MAX_INTERPRETED_WORLDS + 1)
+        assert not first_use.interpreted() and helper.returncode == 0
+    assert "waiting for the kernels being compiled" in capsys.readouterr().err
+    batch.reset(seed=0)
+
+
+def test_helpers_of_one_cache_compile_one_after_another(tmp_path):
+    """Processes started together (a vector env's workers) each start a helper: they take
+    turns, so the later ones load what the first compiled instead of compiling it again."""
+    (tmp_path / "slow_workload.py").write_text(
+        "import os, time\n"
+        "def run():\n"
+        "    start = time.time()\n"
+        "    time.sleep(1.0)\n"
+        f"    with open({str(tmp_path / 'times')!r}, 'a') as f:\n"
+        "        f.write(f'{start} {time.time()}\\n')\n")
+    env = dict(os.environ, PYTHONPATH=str(tmp_path), NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    helpers = [subprocess.Popen([sys.executable, "-c", first_use._HELPER, "slow_workload:run"], env=env, cwd=ROOT)
+               for _ in range(2)]
+    assert [h.wait(timeout=120) for h in helpers] == [0, 0]
+    (a0, a1), (b0, b1) = sorted(tuple(map(float, line.split())) for line in (tmp_path / "times").read_text().splitlines())
+    assert b0 >= a1, f"the helpers compiled side by side: {a0:.2f}-{a1:.2f} and {b0:.2f}-{b1:.2f}"
