@@ -10,6 +10,7 @@ import functools
 import gc
 import json
 import importlib
+import os
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -762,6 +763,59 @@ def latency_figure(rows: list[dict[str, Any]], path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     return save_figure(fig, path)
+
+
+#: A fresh process's first use: the single env's first reset and step, then each game
+#: controller's first decision, timed (argv: the mode, and "wait" to time the switch too).
+_FIRST_USE_PROBE = """
+import json, sys, time
+t0 = time.perf_counter()
+import gt_tracking_env
+from baselines.policies import make_policy
+from gt_tracking_env import first_use
+row = {"import_s": time.perf_counter() - t0}
+env = gt_tracking_env.parallel_env()
+t = time.perf_counter(); obs, _ = env.reset(seed=0); row["reset_s"] = time.perf_counter() - t
+t = time.perf_counter(); obs = env.step({a: 1 for a in env.agents})[0]; row["step_s"] = time.perf_counter() - t
+t = time.perf_counter()
+for name in ("nash", "stackelberg", "switching", "team_optimum"):
+    make_policy(name).act(obs, env)
+row["decisions_s"] = time.perf_counter() - t
+row["first_use_s"] = row["reset_s"] + row["step_s"] + row["decisions_s"]
+row["interpreted"] = first_use.interpreted()
+if row["interpreted"] and sys.argv[1] == "wait":
+    first_use.wait()
+    row["compiled_after_s"] = time.perf_counter() - t0
+elif row["interpreted"]:
+    first_use._state.helper.kill()
+print(json.dumps(row))
+"""
+
+
+def cold_start(budget: Budget) -> list[dict[str, Any]]:
+    """A new process's first reset, step and four controllers' decisions with an empty numba
+    cache: run interpreted while a helper compiles (the default, `gt_tracking_env.first_use`),
+    then the process compiling itself (GT_TRACKING_ENV_FIRST_USE=compile), then from the cache
+    the helper filled. Quick: the first row only, its helper stopped."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from gt_tracking_env.first_use import MODE_VARIABLE
+
+    quick = budget.steps < Budget().steps
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        helpers_cache = tempfile.mkdtemp(dir=folder)  # filled by the first run's helper, read by the third
+        runs = [("interpret, empty cache", "interpret", helpers_cache),
+                ("compile, empty cache", "compile", tempfile.mkdtemp(dir=folder)),
+                ("the helper's cache", "interpret", helpers_cache)]
+        for label, mode, where in runs[:1] if quick else runs:
+            out = subprocess.run([sys.executable, "-c", _FIRST_USE_PROBE, "run" if quick else "wait"],
+                                 capture_output=True, text=True, check=True,
+                                 env=dict(os.environ, NUMBA_CACHE_DIR=where, **{MODE_VARIABLE: mode}))
+            rows.append({"run": label, **json.loads(out.stdout.splitlines()[-1])})
+    return rows
 
 
 def snapshots(budget: Budget) -> list[dict[str, Any]]:

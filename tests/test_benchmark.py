@@ -17,7 +17,7 @@ def test_benchmark_quick_smoke(tmp_path):
     out = tmp_path / "bench.json"
     res = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--quick", "--sections",
-         "env,decisions,large_teams,episodes,batched_decisions,snapshots", "--out", str(out),
+         "env,decisions,large_teams,episodes,batched_decisions,snapshots,cold_start", "--out", str(out),
          "--figure", str(tmp_path / "latency.png"),
          "--search-figure", str(tmp_path / "search.png")],
         capture_output=True, text=True, check=True, cwd=ROOT,
@@ -38,6 +38,8 @@ def test_benchmark_quick_smoke(tmp_path):
     assert [(r["n_robots"], r["method"]) for r in data["batched_decisions"]] == [
         (3, "exhaustive"), (8, "exhaustive"), (16, "best_response")]
     assert all(r["compiled_us_1_thread"] > 0 and r["per_world_python_us"] > 0 for r in data["batched_decisions"])
+    [cold] = data["cold_start"]  # quick: the interpreted first use only
+    assert cold["run"] == "interpret, empty cache" and cold["interpreted"] and cold["first_use_s"] > 0
     for peer in data["missing_peers"]:  # a missing peer is said, not silently dropped
         assert f"missing peer: {peer}" in res.stdout
 

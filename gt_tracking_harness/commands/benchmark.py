@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 SECTIONS = ("env", "decisions", "large_teams", "episodes", "ppo", "batched", "batched_decisions", "batched_scaling",
-            "snapshots", "render", "torchrl", "rllib")
+            "snapshots", "render", "torchrl", "rllib", "cold_start")
 
 
 def table(rows: list[dict], title: str) -> str:
@@ -83,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         "render": ("Rendering, rgb_array frames/s", bm.render_throughput),
         "torchrl": ("TorchRL rollouts: native batched env, PettingZooWrapper, VMAS, world-steps/s", bm.torchrl_throughput),
         "rllib": ("RLlib PPO sampling against worlds per env runner, env-steps/s", bm.rllib_throughput),
+        "cold_start": ("First use in a new process with an empty numba cache [s]", bm.cold_start),
     }
     for key in sections:
         title, fn = steps[key]
