@@ -127,9 +127,14 @@ def start(n_worlds: int) -> bool:
         return False
     if mode() == "compile" or n_worlds > MAX_INTERPRETED_WORLDS or _state.helper is not None:
         return False
-    for name in _MODULES:
-        importlib.import_module(name)
-    env = dict(os.environ, **{MODE_VARIABLE: "compile"})
+    from numba.core import config
+
+    # the helper imports this very package and fills the cache this process reads
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, **{MODE_VARIABLE: "compile"},
+               PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
+    if config.CACHE_DIR:
+        env["NUMBA_CACHE_DIR"] = config.CACHE_DIR
     _state.log = tempfile.TemporaryFile()
     try:
         _state.helper = subprocess.Popen([sys.executable, "-c", _HELPER, *_WORKLOADS], env=env,
@@ -152,7 +157,6 @@ def interpreting() -> Iterator[None]:
     if _state.interpreted:
         raise RuntimeError("the kernels already run as Python (a first use's helper is compiling them)")
     for name in _MODULES:
-        importlib.import_module(name)
         _swap_in(name)
     _state.interpreted = True
     try:
