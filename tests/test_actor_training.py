@@ -142,6 +142,15 @@ def test_an_ensemble_never_replaces_a_file_unasked(tmp_path):
     assert kept.read_bytes() == b"the user's"
 
 
+def test_an_ensemble_whose_out_cannot_be_written_is_one_line(tmp_path):
+    """/sys refuses new folders even to root (a read-only folder would not stop root here)."""
+    if not Path("/sys/kernel").is_dir():
+        pytest.skip("no /sys/kernel here")
+    paths = [str(save_actor(tmp_path / f"m{k}.pt", make_actor(20, (8,)), (8,), {})) for k in range(2)]
+    out = "/sys/kernel/gt-tracking-run/e.pt"
+    assert_one_line_error("ensemble_actors.py", [*paths, "--out", out], f"--out {out!r} cannot be written")
+
+
 def test_running_norm_matches_numpy_on_the_concatenation():
     rng = np.random.default_rng(0)
     norm = mappo.RunningNorm(3)

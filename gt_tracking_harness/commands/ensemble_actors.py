@@ -59,8 +59,11 @@ def main(argv: list[str] | None = None) -> int:
         network, hidden = ensemble_actor([actor for actor, _ in loaded])
     except ValueError as err:
         ap.error(str(err))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    save_actor(args.out, network, hidden, meta)
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        save_actor(args.out, network, hidden, meta)
+    except OSError as err:  # a folder that cannot be made or written: one line, as the trainers say it
+        ap.error(f"--out {str(args.out)!r} cannot be written: {err.strerror or err}")
     print(f"wrote {args.out}: the mean of {len(args.members)} actors' logits (hidden {','.join(map(str, hidden))})")
     return 0
 
