@@ -448,7 +448,6 @@ def parse_settings(name: str) -> tuple[str, dict[str, Any]]:
     return base, settings
 
 
-
 def first_use_workload() -> None:
     """What a first use of the controllers compiles (`gt_tracking_env.first_use`'s helper runs
     it): each game controller's decision on the paper scenario's start."""

@@ -11,6 +11,8 @@ from __future__ import annotations
 import sys
 from typing import Any
 
+from .first_use import interpreted
+
 _CHECKED: set[str] = set()  # checked once per process: the check reads files, `act` runs every step
 
 
@@ -29,8 +31,6 @@ def notice_compiling(what: str, *kernels: Any, seconds: str) -> None:
     """Print once per process, to stderr, that `what` is being compiled (about `seconds`) when
     any of `kernels` is not cached yet; nothing while the kernels run as Python (`first_use`:
     a helper compiles them, which it said)."""
-    from .first_use import interpreted
-
     if what in _CHECKED or interpreted():
         return
     _CHECKED.add(what)
