@@ -44,6 +44,9 @@ MODES = ("interpret", "compile")
 #: The largest batch stepped interpreted while the helper compiles; a larger one waits for it.
 MAX_INTERPRETED_WORLDS = 16
 
+#: The folder holding this package (and `baselines`): on the helper's path; one lock per cache.
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
 #: Registered kernel modules and the workloads the helper runs to compile them ("module:function").
 _MODULES: list[str] = []
 _WORKLOADS: list[str] = []
@@ -130,9 +133,8 @@ def start(n_worlds: int) -> bool:
     from numba.core import config
 
     # the helper imports this very package and fills the cache this process reads
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, **{MODE_VARIABLE: "compile"},
-               PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
+               PYTHONPATH=os.pathsep.join(p for p in (_ROOT, os.environ.get("PYTHONPATH")) if p))
     if config.CACHE_DIR:
         env["NUMBA_CACHE_DIR"] = config.CACHE_DIR
     _state.log = tempfile.TemporaryFile()
@@ -199,7 +201,7 @@ def _lock_path() -> str:
 
     from numba.core import config
 
-    where = config.CACHE_DIR or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    where = config.CACHE_DIR or _ROOT
     return os.path.join(tempfile.gettempdir(), f"gt_tracking_env-first-use-{hashlib.sha1(where.encode()).hexdigest()[:12]}.lock")
 
 

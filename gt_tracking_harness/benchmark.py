@@ -803,7 +803,7 @@ def cold_start(budget: Budget) -> list[dict[str, Any]]:
 
     from gt_tracking_env.first_use import MODE_VARIABLE
 
-    quick = budget.steps < Budget().steps
+    quick = budget.steps < 1000
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         helpers_cache = tempfile.mkdtemp(dir=folder)  # filled by the first run's helper, read by the third
